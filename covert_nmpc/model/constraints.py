@@ -1,0 +1,193 @@
+"""Constraints (2), (7), (8), (12) and their robust forms (17)-(20), as margins.
+
+Checked at l = 1..L of the horizon (MODEL.md section 5). As solved by UAV i with
+D_h = Delta^u_ih (D_i = 0) and E_j = Delta^n_ij:
+
+    altitude (17)      Z_min + D_h <= z_h <= Z_max - D_h
+    SNR (18)           sum_h f(d_hj + D_h + E_j) >= C * s_j
+    collision (19)     delta_hg >= S_0 + D_h + D_g          (every pair h < g)
+    avg distance (20)  mean_l d_hj >= S_h + D_h + E_j
+    flight path        |theta_h| <= theta_max               (optional, MODEL.md section 2)
+
+Every margin is "how far inside": positive inside, negative outside. Distances are
+in metres, the SNR margin in dB (10 log10 F - C_dB), angles in radians. All margins
+0 in the instance give the nominal constraints.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model.channel import snr
+from covert_nmpc.model.disguise import track_distances
+from covert_nmpc.model.instance import PlanningInstance
+
+#: A constraint holds when its margin is >= -FEASIBILITY_TOL (metres, dB, radians).
+FEASIBILITY_TOL = 1e-9
+
+
+class Constraint(enum.Enum):
+    ALTITUDE = "altitude"
+    SNR = "snr"
+    COLLISION = "collision"
+    AVG_DISTANCE = "avg_distance"
+    FLIGHT_PATH = "flight_path"
+
+    @property
+    def unit(self) -> str:
+        return {"snr": "dB", "flight_path": "rad"}.get(self.value, "m")
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One violated constraint: which, where (indices), by how much (positive)."""
+
+    constraint: Constraint
+    index: tuple[int, ...]
+    amount: float
+
+    def describe(self) -> str:
+        return f"{self.constraint.value}{list(self.index)} violated by {self.amount:.6g} {self.constraint.unit}"
+
+    def to_dict(self) -> dict:
+        return {"constraint": self.constraint.value, "index": list(self.index), "amount": self.amount, "unit": self.constraint.unit}
+
+
+@dataclass(frozen=True)
+class ViolationWeights:
+    """Weights that add violations of different units into one number (fallback rule)."""
+
+    altitude_per_m: float = 1.0
+    snr_per_db: float = 10.0
+    collision_per_m: float = 1.0
+    avg_distance_per_m: float = 1.0
+    flight_path_per_rad: float = 100.0
+
+
+def pair_list(n_uavs: int) -> tuple[tuple[int, int], ...]:
+    """UAV pairs (h, g) with h < g, in lexicographic order."""
+    return tuple((h, g) for h in range(n_uavs) for g in range(h + 1, n_uavs))
+
+
+@dataclass(frozen=True)
+class ConstraintMargins:
+    """Margins of every constraint, with optional leading batch dimensions ``B``.
+
+    altitude ``(B, N, L)``, snr_db ``(B, M, L)`` (+inf where a node is silent),
+    collision ``(B, P, L)`` over :func:`pair_list`, avg_distance ``(B, N, M)``,
+    flight_path ``(B, N, L)`` or None.
+    """
+
+    altitude: np.ndarray
+    snr_db: np.ndarray
+    collision: np.ndarray
+    avg_distance: np.ndarray
+    flight_path: np.ndarray | None
+    pairs: tuple[tuple[int, int], ...]
+
+    def _items(self):
+        yield Constraint.ALTITUDE, self.altitude
+        yield Constraint.SNR, self.snr_db
+        yield Constraint.COLLISION, self.collision
+        yield Constraint.AVG_DISTANCE, self.avg_distance
+        if self.flight_path is not None:
+            yield Constraint.FLIGHT_PATH, self.flight_path
+
+    def feasible(self, tol: float = FEASIBILITY_TOL) -> np.ndarray | bool:
+        """True where every margin is >= -tol (an array over the batch dimensions)."""
+        ok = None
+        for _, arr in self._items():
+            cur = np.all(arr >= -tol, axis=(-2, -1)) if arr.shape[-1] * arr.shape[-2] else np.ones(arr.shape[:-2], bool)
+            ok = cur if ok is None else ok & cur
+        return ok if np.ndim(ok) else bool(ok)
+
+    def worst(self) -> dict[Constraint, np.ndarray]:
+        """Smallest margin of each constraint (over the batch dimensions)."""
+        out = {}
+        for c, arr in self._items():
+            out[c] = np.min(arr, axis=(-2, -1)) if arr.size else np.full(arr.shape[:-2], np.inf)
+        return out
+
+    def total_violation(self, weights: ViolationWeights = ViolationWeights()) -> np.ndarray | float:
+        """Weighted sum of the amounts by which constraints are violated (0 if feasible)."""
+        w = {
+            Constraint.ALTITUDE: weights.altitude_per_m,
+            Constraint.SNR: weights.snr_per_db,
+            Constraint.COLLISION: weights.collision_per_m,
+            Constraint.AVG_DISTANCE: weights.avg_distance_per_m,
+            Constraint.FLIGHT_PATH: weights.flight_path_per_rad,
+        }
+        total = 0.0
+        for c, arr in self._items():
+            total = total + w[c] * np.sum(np.maximum(-arr, 0.0), axis=(-2, -1))
+        return total
+
+    def violations(self, tol: float = FEASIBILITY_TOL) -> list[Violation]:
+        """Every violated constraint (unbatched margins only)."""
+        if self.altitude.ndim != 2:
+            raise ValueError("violations() needs unbatched margins")
+        out: list[Violation] = []
+        for c, arr in self._items():
+            for idx in zip(*np.nonzero(arr < -tol)):
+                index = tuple(int(i) for i in idx)
+                if c is Constraint.COLLISION:
+                    index = self.pairs[index[0]] + (index[1] + 1,)
+                elif c is not Constraint.AVG_DISTANCE:
+                    index = (index[0], index[1] + 1)  # horizon step l = 1..L
+                out.append(Violation(c, index, float(-arr[idx])))
+        return out
+
+
+def snr_db_margin(distances: np.ndarray, extra: np.ndarray, transmitting: np.ndarray, instance: PlanningInstance) -> np.ndarray:
+    """SNR margin (dB) of (7)/(18) from UAV-node distances ``(..., N, M, L)``.
+
+    ``extra (N, M)`` is D_h + E_j, added to every distance; ``transmitting (M, L)``
+    switches the constraint off where a node is silent (margin +inf).
+    """
+    p = instance.params
+    F = np.sum(snr(distances + extra[..., None], p), axis=-3)  # (..., M, L)
+    with np.errstate(divide="ignore"):
+        margin = 10.0 * np.log10(F) - p.C_db
+    return np.where(transmitting > 0, margin, np.inf)
+
+
+def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> ConstraintMargins:
+    """Margins of the (robust) constraints for UAV tracks ``(..., N, L+1, 5)``.
+
+    The margins of the instance make the constraints robust; zero margins give the
+    nominal ones.
+    """
+    p = instance.params
+    tracks = np.asarray(tracks, dtype=float)
+    future = tracks[..., 1:, :]  # l = 1..L
+    D = instance.uav_margins
+    E = instance.node_margins
+    z = future[..., 2]  # (..., N, L)
+    lower = p.Z_min + D[:, None]
+    upper = p.Z_max - D[:, None]
+    altitude = np.minimum(z - lower, upper - z)
+
+    d = track_distances(tracks, instance.node_trajectories)  # (..., N, M, L+1)
+    d_future = d[..., 1:]
+    extra = D[:, None] + E[None, :]
+    snr_margin = snr_db_margin(d_future, extra, instance.transmitting[:, 1:], instance)
+
+    pairs = pair_list(instance.n_uavs)
+    if pairs:
+        h_idx = np.array([h for h, _ in pairs])
+        g_idx = np.array([g for _, g in pairs])
+        delta = future[..., h_idx, :, :3] - future[..., g_idx, :, :3]
+        sep = np.sqrt(np.sum(delta * delta, axis=-1))  # (..., P, L)
+        collision = sep - (p.S0 + D[h_idx] + D[g_idx])[:, None]
+    else:
+        collision = np.zeros(tracks.shape[:-3] + (0, p.L))
+
+    avg = np.mean(d_future, axis=-1) - (instance.uav_S[:, None] + extra)
+
+    flight_path = None
+    if p.theta_max is not None:
+        flight_path = p.theta_max - np.abs(future[..., 3])
+    return ConstraintMargins(altitude, snr_margin, collision, avg, flight_path, pairs)

@@ -1,0 +1,68 @@
+"""Disguise metric (10) and the discretised objective (13).
+
+    gamma_ij(l) = atan2(q_y - y_i, q_x - x_i)                 horizontal bearing
+    g_ij(l)     = kappa * |wrap(gamma_ij(l) - gamma_ij(l-1))| + |d_ij(l) - d_ij(l-1)|
+    J           = sum_h w_h sum_j sum_{l=1..L} lambda^l g_hj(l)        (13)
+
+with w_h = 1 / S_h by default and bearing differences wrapped to (-pi, pi], so a
+bearing that crosses +-pi does not count as a 2 pi jump.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covert_nmpc.model.params import ModelParams
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi]."""
+    wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def bearings(uav_track: np.ndarray, node_track: np.ndarray) -> np.ndarray:
+    """Bearings gamma from UAVs to nodes over time.
+
+    ``uav_track (..., T, 3+)`` (positions first) and ``node_track (M, T, 3)`` give
+    ``(..., M, T)``.
+    """
+    uav_xy = np.asarray(uav_track)[..., None, :, :2]
+    node_xy = np.asarray(node_track)[..., :2]
+    rel = node_xy - uav_xy
+    return np.arctan2(rel[..., 1], rel[..., 0])
+
+
+def track_distances(uav_track: np.ndarray, node_track: np.ndarray) -> np.ndarray:
+    """3-D UAV-node distances over time: ``(..., T, 3+)`` x ``(M, T, 3)`` -> ``(..., M, T)``."""
+    rel = np.asarray(node_track)[..., :3] - np.asarray(uav_track)[..., None, :, :3]
+    return np.sqrt(np.sum(rel * rel, axis=-1))
+
+
+def disguise_terms(uav_track: np.ndarray, node_track: np.ndarray, kappa: float) -> np.ndarray:
+    """Per-slot disguise g_hj(l), l = 1..T-1, of (10)/(13): shape ``(..., M, T-1)``."""
+    gamma = bearings(uav_track, node_track)
+    d = track_distances(uav_track, node_track)
+    dgamma = wrap_angle(np.diff(gamma, axis=-1))
+    return kappa * np.abs(dgamma) + np.abs(np.diff(d, axis=-1))
+
+
+def uav_objective(
+    uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams, weight: float
+) -> np.ndarray:
+    """One UAV's share of (13): ``weight * sum_j sum_l lambda^l g_hj(l)``.
+
+    ``uav_track (..., L+1, 3+)``, ``node_track (M, L+1, 3)``; returns shape ``(...)``.
+    The objective J is the sum of these shares over the UAVs.
+    """
+    g = disguise_terms(uav_track, node_track, params.kappa)
+    fade = np.asarray(params.horizon_weights[: g.shape[-1]])
+    return weight * np.sum(g * fade, axis=(-2, -1))
+
+
+def objective(
+    uav_tracks: np.ndarray, node_track: np.ndarray, params: ModelParams, weights: np.ndarray
+) -> float:
+    """J of (13) for ``uav_tracks (N, L+1, 3+)`` with per-UAV ``weights (N,)``."""
+    shares = [uav_objective(uav_tracks[h], node_track, params, float(weights[h])) for h in range(len(weights))]
+    return float(np.sum(shares))

@@ -1,0 +1,284 @@
+"""The planning instance: everything one UAV knows when it plans once (INSTANCE.md).
+
+A :class:`PlanningInstance` is the single input of every planner backend. It is
+read from and written to the versioned JSON format ``covert-instance/1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covert_nmpc.errors import InputError
+from covert_nmpc.model.params import ModelParams
+
+FORMAT = "covert-instance/1"
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.array(array, dtype=float)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningInstance:
+    """One planning step of UAV ``planner``, from its own estimates.
+
+    Attributes
+    ----------
+    params: the model parameters.
+    planner: index i of the UAV that plans (its own margin is 0).
+    uav_states: ``(N, 5)`` estimated [x, y, z, theta, psi] of every UAV.
+    uav_S: ``(N,)`` average-distance thresholds S_h (m).
+    uav_margins: ``(N,)`` Delta^u_ih (m), 0 for the planner itself.
+    node_trajectories: ``(M, L+1, 3)`` predicted node positions at l = 0..L.
+    node_margins: ``(M,)`` Delta^n_ij (m).
+    schedule: ``(M, L+1)`` transmission indicator s_j at l = 0..L, or None (always).
+    weights: ``(N,)`` objective weights, or None for 1/S_h.
+    meta: free-form provenance (scenario, slot, seed), kept on round trips.
+    """
+
+    params: ModelParams
+    planner: int
+    uav_states: np.ndarray
+    uav_S: np.ndarray
+    uav_margins: np.ndarray
+    node_trajectories: np.ndarray
+    node_margins: np.ndarray
+    schedule: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if self.schedule is not None:
+            object.__setattr__(self, "schedule", _frozen(self.schedule))
+        if self.weights is not None:
+            object.__setattr__(self, "weights", _frozen(self.weights))
+        self._validate()
+
+    # -- shape ----------------------------------------------------------------
+    @property
+    def n_uavs(self) -> int:
+        return self.uav_states.shape[0]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.node_trajectories.shape[0]
+
+    @property
+    def L(self) -> int:
+        return self.params.L
+
+    @property
+    def objective_weights(self) -> np.ndarray:
+        """w_h of (13): the given weights, or 1/S_h."""
+        return self.weights if self.weights is not None else 1.0 / self.uav_S
+
+    @property
+    def transmitting(self) -> np.ndarray:
+        """``(M, L+1)`` schedule s_j(l) as floats (all ones without a schedule)."""
+        if self.schedule is None:
+            return np.ones((self.n_nodes, self.L + 1))
+        return self.schedule
+
+    def replace(self, **changes: Any) -> "PlanningInstance":
+        """A copy with some fields changed (validated again)."""
+        data = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        data.update(changes)
+        return PlanningInstance(**data)
+
+    def nominal(self) -> "PlanningInstance":
+        """The same instance with all margins 0 (the nominal problem)."""
+        return self.replace(uav_margins=np.zeros(self.n_uavs), node_margins=np.zeros(self.n_nodes))
+
+    def _validate(self) -> None:
+        n, m, L = self.uav_states.shape[0] if self.uav_states.ndim == 2 else -1, None, self.params.L
+        if self.uav_states.ndim != 2 or self.uav_states.shape[1] != 5 or n < 1:
+            raise InputError("uavs[].state", f"need N >= 1 states of 5 numbers, got shape {self.uav_states.shape}")
+        if isinstance(self.planner, bool) or not isinstance(self.planner, (int, np.integer)):
+            raise InputError("planner", f"must be an integer, got {self.planner!r}")
+        if not 0 <= self.planner < n:
+            raise InputError("planner", f"must be in 0..{n - 1}, got {self.planner}")
+        for name, arr in (("uavs[].S", self.uav_S), ("uavs[].margin", self.uav_margins)):
+            if arr.shape != (n,):
+                raise InputError(name, f"need {n} values, got shape {arr.shape}")
+        traj = self.node_trajectories
+        if traj.ndim != 3 or traj.shape[0] < 1 or traj.shape[2] != 3:
+            raise InputError("nodes[].trajectory", f"need M >= 1 trajectories of [x, y, z] points, got shape {traj.shape}")
+        m = traj.shape[0]
+        if traj.shape[1] != L + 1:
+            raise InputError("nodes[].trajectory", f"need L+1 = {L + 1} points (params.L = {L}), got {traj.shape[1]}")
+        if self.node_margins.shape != (m,):
+            raise InputError("nodes[].margin", f"need {m} values, got shape {self.node_margins.shape}")
+        for name, arr in (
+            ("uavs[].state", self.uav_states),
+            ("uavs[].S", self.uav_S),
+            ("uavs[].margin", self.uav_margins),
+            ("nodes[].trajectory", traj),
+            ("nodes[].margin", self.node_margins),
+        ):
+            if not np.all(np.isfinite(arr)):
+                raise InputError(name, "must be finite (found NaN or infinity)")
+        if np.any(self.uav_S < 0):
+            raise InputError("uavs[].S", f"must be >= 0, got {self.uav_S.tolist()}")
+        if np.any(self.uav_margins < 0) or np.any(self.node_margins < 0):
+            raise InputError("margin", "error bounds must be >= 0")
+        if self.uav_margins[self.planner] != 0:
+            raise InputError(
+                f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
+            )
+        if self.schedule is not None:
+            if self.schedule.shape != (m, L + 1) or not np.all(np.isin(self.schedule, (0.0, 1.0))):
+                raise InputError("nodes[].schedule", f"need {L + 1} values of 0 or 1 per node, got shape {self.schedule.shape}")
+        if self.weights is not None:
+            if self.weights.shape != (n,) or not np.all(np.isfinite(self.weights)) or np.any(self.weights < 0):
+                raise InputError("uavs[].weight", f"need {n} finite values >= 0")
+        elif np.any(self.uav_S <= 0):
+            raise InputError("uavs[].S", "must be > 0 when the objective weights default to 1/S")
+
+    # -- JSON -----------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        uavs = []
+        for h in range(self.n_uavs):
+            entry: dict[str, Any] = {
+                "state": self.uav_states[h].tolist(),
+                "S": float(self.uav_S[h]),
+                "margin": float(self.uav_margins[h]),
+            }
+            if self.weights is not None:
+                entry["weight"] = float(self.weights[h])
+            uavs.append(entry)
+        nodes = []
+        for j in range(self.n_nodes):
+            entry = {"trajectory": self.node_trajectories[j].tolist(), "margin": float(self.node_margins[j])}
+            if self.schedule is not None:
+                entry["schedule"] = [int(s) for s in self.schedule[j]]
+            nodes.append(entry)
+        out: dict[str, Any] = {
+            "format": FORMAT,
+            "params": self.params.to_dict(),
+            "planner": int(self.planner),
+            "uavs": uavs,
+            "nodes": nodes,
+        }
+        if self.meta:
+            out["meta"] = self.meta
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "PlanningInstance":
+        if not isinstance(data, dict):
+            raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta"}
+        for key in data:
+            if key not in allowed:
+                raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
+        for key in ("format", "params", "planner", "uavs", "nodes"):
+            if key not in data:
+                raise InputError(key, "missing")
+        if data["format"] != FORMAT:
+            raise InputError("format", f"must be {FORMAT!r}, got {data['format']!r}")
+        params = ModelParams.from_dict(data["params"])
+        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S"})
+        nodes = _list_of_objects(data["nodes"], "nodes", {"trajectory", "margin", "schedule"}, {"trajectory"})
+        states = [_numbers(u["state"], f"uavs[{h}].state", (5,)) for h, u in enumerate(uavs)]
+        S = [_number(u["S"], f"uavs[{h}].S") for h, u in enumerate(uavs)]
+        umargin = [_number(u.get("margin", 0.0), f"uavs[{h}].margin") for h, u in enumerate(uavs)]
+        weights = None
+        if any("weight" in u for u in uavs):
+            if not all("weight" in u for u in uavs):
+                raise InputError("uavs[].weight", "give a weight for every UAV or for none")
+            weights = [_number(u["weight"], f"uavs[{h}].weight") for h, u in enumerate(uavs)]
+        traj = [_numbers(nd["trajectory"], f"nodes[{j}].trajectory", (params.L + 1, 3)) for j, nd in enumerate(nodes)]
+        nmargin = [_number(nd.get("margin", 0.0), f"nodes[{j}].margin") for j, nd in enumerate(nodes)]
+        schedule = None
+        if any("schedule" in nd for nd in nodes):
+            schedule = [
+                _numbers(nd.get("schedule", [1] * (params.L + 1)), f"nodes[{j}].schedule", (params.L + 1,))
+                for j, nd in enumerate(nodes)
+            ]
+        meta = data.get("meta", {})
+        if not isinstance(meta, dict):
+            raise InputError("meta", f"must be an object, got {type(meta).__name__}")
+        return cls(
+            params=params,
+            planner=data["planner"],
+            uav_states=np.array(states),
+            uav_S=np.array(S),
+            uav_margins=np.array(umargin),
+            node_trajectories=np.array(traj),
+            node_margins=np.array(nmargin),
+            schedule=None if schedule is None else np.array(schedule),
+            weights=None if weights is None else np.array(weights),
+            meta=meta,
+        )
+
+    def save(self, path: str | Path) -> None:
+        """Write the instance as JSON (atomically: temporary file, then rename)."""
+        from covert_nmpc.io_utils import atomic_write_text
+
+        atomic_write_text(Path(path), json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PlanningInstance":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise InputError(str(path), f"cannot read instance file: {err.strerror}") from None
+        try:
+            data = json.loads(text, parse_constant=_reject_constant)
+        except json.JSONDecodeError as err:
+            raise InputError(str(path), f"not valid JSON: {err}") from None
+        return cls.from_dict(data)
+
+
+def _reject_constant(name: str) -> float:
+    raise InputError("", f"non-finite number {name} is not allowed")
+
+
+def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:
+    if not isinstance(value, list) or not value:
+        raise InputError(name, "must be a non-empty list")
+    for k, item in enumerate(value):
+        if not isinstance(item, dict):
+            raise InputError(f"{name}[{k}]", f"must be an object, got {type(item).__name__}")
+        for key in item:
+            if key not in allowed:
+                raise InputError(f"{name}[{k}].{key}", f"unknown key (known: {', '.join(sorted(allowed))})")
+        for key in required:
+            if key not in item:
+                raise InputError(f"{name}[{k}].{key}", "missing")
+    return value
+
+
+def _number(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(name, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise InputError(name, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _numbers(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    def check(v: Any, depth: int, path: str) -> None:
+        if depth == len(shape):
+            _number(v, path)
+            return
+        if not isinstance(v, list):
+            raise InputError(path, f"must be a list, got {type(v).__name__}")
+        if len(v) != shape[depth]:
+            raise InputError(path, f"must have {shape[depth]} entries, got {len(v)}")
+        for k, item in enumerate(v):
+            check(item, depth + 1, f"{path}[{k}]")
+
+    check(value, 0, name)
+    return np.array(value, dtype=float)

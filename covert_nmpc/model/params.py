@@ -1,0 +1,145 @@
+"""Model parameters of the paper, Table I and section IV-B.
+
+The parameters are kept in the units of the configuration files (dB, dBm, metres,
+seconds, radians); the properties give the linear SI quantities used in every
+computation (MODEL.md section 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from covert_nmpc.errors import InputError
+
+GRAVITY = 9.81
+
+
+def db_to_linear(db: float) -> float:
+    """Power ratio in dB to a linear ratio."""
+    return 10.0 ** (db / 10.0)
+
+
+def dbm_to_watt(dbm: float) -> float:
+    """Power in dBm to watts."""
+    return 10.0 ** ((dbm - 30.0) / 10.0)
+
+
+def linear_to_db(x: float) -> float:
+    """Linear power ratio to dB (-inf for 0)."""
+    return 10.0 * math.log10(x) if x > 0 else -math.inf
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Everything that defines one planning problem apart from the states.
+
+    Field names follow the planning-instance format (INSTANCE.md) and the paper's
+    symbols. ``theta_max`` is ``None`` when the flight-path angle is free (the paper).
+    """
+
+    P_dbm: float = 20.0  #: node transmit power P (dBm)
+    noise_dbm: float = -80.0  #: noise power sigma0^2 at a UAV (dBm)
+    P0_db: float = -20.0  #: channel gain P0 at 1 m (dB); the paper's -50 dB does not close
+    a: float = 3.0  #: path-loss exponent a
+    C_db: float = 5.0  #: combined-SNR threshold C (dB)
+    kappa: float = 100.0  #: angle weight kappa in the disguise metric (10)
+    S0: float = 100.0  #: UAV-UAV safety distance S_0 (m)
+    V_max: float = 30.0  #: speed limit V_max (m/s)
+    U_max: float = 1.0  #: flight-path-angle rate limit U_max (rad/s)
+    Phi_max: float = 0.5  #: bank-angle limit Phi_max (rad)
+    Z_min: float = 60.0  #: lowest altitude Z_min (m)
+    Z_max: float = 240.0  #: highest altitude Z_max (m)
+    tau: float = 1.0  #: slot length tau (s)
+    L: int = 3  #: slots per horizon L
+    n_v: int = 1  #: speed levels n_v of the grid (14)
+    n_mu: int = 1  #: flight-path-rate levels n_mu of the grid (14)
+    n_phi: int = 1  #: bank-angle levels n_phi of the grid (14)
+    theta_max: float | None = None  #: optional bound on |theta| (rad); None: free
+    fading: float = 1.0  #: fading factor lambda of the objective (section III-A)
+    g: float = GRAVITY  #: gravitational acceleration (m/s^2)
+
+    def __post_init__(self) -> None:
+        prefix = "params"
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "theta_max" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise InputError(f"{prefix}.{f.name}", f"must be finite, got {value!r}")
+        for name in ("L", "n_v", "n_mu", "n_phi"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise InputError(f"{prefix}.{name}", f"must be an integer >= 1, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name in ("a", "kappa", "V_max", "tau", "g"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"{prefix}.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        for name in ("S0", "U_max", "Phi_max"):
+            if getattr(self, name) < 0:
+                raise InputError(f"{prefix}.{name}", f"must be >= 0, got {getattr(self, name)!r}")
+        if self.Phi_max >= math.pi / 2:
+            raise InputError(f"{prefix}.Phi_max", f"must be < pi/2 rad, got {self.Phi_max!r}")
+        if self.Z_min < 0:
+            raise InputError(f"{prefix}.Z_min", f"must be >= 0 m, got {self.Z_min!r}")
+        if self.Z_min >= self.Z_max:
+            raise InputError(
+                f"{prefix}.Z_min", f"must be < Z_max = {self.Z_max!r}, got {self.Z_min!r}"
+            )
+        if not 0 < self.fading <= 1:
+            raise InputError(f"{prefix}.fading", f"must be in (0, 1], got {self.fading!r}")
+        if self.theta_max is not None and not 0 < self.theta_max <= math.pi / 2:
+            raise InputError(
+                f"{prefix}.theta_max", f"must be in (0, pi/2] rad or null, got {self.theta_max!r}"
+            )
+
+    # -- linear SI quantities -------------------------------------------------
+    @property
+    def P_watt(self) -> float:
+        """Transmit power P in watts."""
+        return dbm_to_watt(self.P_dbm)
+
+    @property
+    def noise_watt(self) -> float:
+        """Noise power sigma0^2 in watts."""
+        return dbm_to_watt(self.noise_dbm)
+
+    @property
+    def P0(self) -> float:
+        """Channel gain at 1 m, linear."""
+        return db_to_linear(self.P0_db)
+
+    @property
+    def link_gain(self) -> float:
+        """P * P0 / sigma0^2, so that SNR(d) = link_gain / d^a (eqs. (4)-(5))."""
+        return self.P_watt * self.P0 / self.noise_watt
+
+    @property
+    def C(self) -> float:
+        """Combined-SNR threshold C, linear."""
+        return db_to_linear(self.C_db)
+
+    @property
+    def horizon_weights(self) -> tuple[float, ...]:
+        """lambda^l for l = 1..L (fading of the objective)."""
+        return tuple(self.fading**l for l in range(1, self.L + 1))
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """The fields as a JSON-ready dict (the instance's ``params``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict, prefix: str = "params") -> "ModelParams":
+        """Build from a mapping, rejecting unknown keys with their name."""
+        if not isinstance(data, dict):
+            raise InputError(prefix, f"must be a table/object, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        for key in data:
+            if key not in known:
+                raise InputError(f"{prefix}.{key}", f"unknown key (known: {', '.join(sorted(known))})")
+        try:
+            return cls(**data)
+        except InputError as err:
+            raise InputError(err.field.replace("params", prefix, 1), err.message) from None

@@ -1,0 +1,75 @@
+"""The shared plan scorer: exact J (13) and every constraint for given controls."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, constraint_margins
+from covert_nmpc.model.disguise import uav_objective
+from covert_nmpc.model.instance import PlanningInstance
+from covert_nmpc.model.kinematics import rollout
+
+
+@dataclass(frozen=True)
+class PlanScore:
+    """What the shared model says of one joint plan.
+
+    ``objective`` is the exact J of (13) (true absolute values); ``tracks (N, L+1, 5)``
+    are the predicted UAV states.
+    """
+
+    objective: float
+    shares: np.ndarray
+    tracks: np.ndarray
+    margins: ConstraintMargins
+    tol: float
+
+    @property
+    def violations(self) -> list[Violation]:
+        return self.margins.violations(self.tol)
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.margins.feasible(self.tol))
+
+    @property
+    def total_violation(self) -> float:
+        return float(self.margins.total_violation())
+
+
+def plan_tracks(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """Predicted states ``(..., N, L+1, 5)`` of every UAV for ``controls (..., N, L, 3)``."""
+    p = instance.params
+    return rollout(instance.uav_states, controls, p.tau, p.g)
+
+
+def objective_shares(instance: PlanningInstance, tracks: np.ndarray) -> np.ndarray:
+    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)``; J is their sum over N."""
+    w = instance.objective_weights
+    return np.stack(
+        [uav_objective(tracks[..., h, :, :], instance.node_trajectories, instance.params, float(w[h])) for h in range(instance.n_uavs)],
+        axis=-1,
+    )
+
+
+def check_controls(instance: PlanningInstance, controls: np.ndarray) -> None:
+    """Reject controls of the wrong shape, non-finite, or outside the box of section 6."""
+    p = instance.params
+    controls = np.asarray(controls, dtype=float)
+    if controls.shape != (instance.n_uavs, p.L, 3):
+        raise ValueError(f"controls must have shape {(instance.n_uavs, p.L, 3)}, got {controls.shape}")
+    if not np.all(np.isfinite(controls)):
+        raise ValueError("controls must be finite")
+    if np.any(controls[..., 0] <= 0):
+        raise ValueError("speeds must be > 0")
+
+
+def score_plan(instance: PlanningInstance, controls: np.ndarray, tol: float = FEASIBILITY_TOL) -> PlanScore:
+    """Exact J and all constraint margins of the joint plan ``controls (N, L, 3)``."""
+    check_controls(instance, controls)
+    tracks = plan_tracks(instance, np.asarray(controls, dtype=float))
+    shares = objective_shares(instance, tracks)
+    margins = constraint_margins(tracks, instance)
+    return PlanScore(float(np.sum(shares)), shares, tracks, margins, tol)

@@ -1,0 +1,161 @@
+"""The planner protocol: ``plan(instance) -> PlanResult``, shared by every backend.
+
+A backend may optimise any surrogate internally; the result it returns is always
+re-scored by the shared model (:func:`finish_plan`), so ``objective`` is the exact J
+of (13) and ``status`` is honest. An infeasible or failed solve returns the shared
+fallback plan (MODEL.md section 7) with that status; a backend never raises mid-flight
+for a problem it cannot solve.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, ViolationWeights, score_plan
+
+
+class PlanStatus(enum.Enum):
+    """Outcome of one planning step (INSTANCE.md)."""
+
+    OPTIMAL = "optimal"  #: proved optimal over the backend's search space
+    FEASIBLE = "feasible"  #: satisfies every constraint, optimality not proved
+    INFEASIBLE = "infeasible"  #: no plan found that satisfies the constraints; fallback given
+    FAILED = "failed"  #: the solver broke down (error, time-out); fallback given
+
+    @property
+    def code(self) -> int:
+        return list(PlanStatus).index(self)
+
+    @classmethod
+    def from_code(cls, code: int) -> "PlanStatus":
+        return list(cls)[int(code)]
+
+    @property
+    def ok(self) -> bool:
+        return self in (PlanStatus.OPTIMAL, PlanStatus.FEASIBLE)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A joint plan for all N UAVs, as the planning UAV sees it."""
+
+    status: PlanStatus
+    controls: np.ndarray  #: (N, L, 3) commands [v, mu, phi]
+    objective: float  #: exact J (13) of ``controls``, by the shared model
+    solve_time_s: float
+    sequences: np.ndarray | None = None  #: (N, L) grid indices, or None if off-grid
+    fallback: bool = False  #: True when ``controls`` come from the fallback rule
+    total_violation: float = 0.0  #: weighted violation of ``controls`` (0 if feasible)
+    stats: dict[str, float] = field(default_factory=dict)  #: backend counters
+    message: str = ""
+
+    def first_control(self, uav: int) -> np.ndarray:
+        return self.controls[uav, 0]
+
+    def to_json_dict(self, planner: int) -> dict[str, Any]:
+        """The ``solve --json`` object of INSTANCE.md (plus fallback, stats, message)."""
+        return {
+            "status": self.status.value,
+            "objective": self.objective,
+            "sequences": None if self.sequences is None else self.sequences.astype(int).tolist(),
+            "controls": self.controls.tolist(),
+            "first_control": self.controls[planner, 0].tolist(),
+            "solve_time_s": self.solve_time_s,
+            "fallback": self.fallback,
+            "total_violation": self.total_violation,
+            "stats": self.stats,
+            "message": self.message,
+        }
+
+
+@dataclass(frozen=True)
+class PlannerContext:
+    """What a backend gets when it is created for one UAV of a run."""
+
+    uav: int = 0  #: index of the UAV that owns this planner
+    seed: int = 0  #: seed for any randomness of the backend
+    fallback_weights: ViolationWeights = ViolationWeights()
+
+
+class Planner(abc.ABC):
+    """A planning backend. One instance per UAV; it may keep state between slots."""
+
+    name: str = "planner"
+
+    def __init__(self, context: PlannerContext) -> None:
+        self.context = context
+
+    @abc.abstractmethod
+    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
+        """Plan for every UAV of ``instance``.
+
+        ``seed_controls (N, L, 3)``, if given, is a plan to warm-start from (an
+        incumbent for discrete backends, an initial guess for continuous ones).
+        """
+
+    def reset(self) -> None:
+        """Forget any state kept between slots (warm starts)."""
+
+
+def finish_plan(
+    instance: PlanningInstance,
+    controls: np.ndarray | None,
+    claimed: PlanStatus,
+    started: float,
+    *,
+    sequences: np.ndarray | None = None,
+    stats: dict[str, float] | None = None,
+    message: str = "",
+    tol: float = FEASIBILITY_TOL,
+    fallback_start: np.ndarray | None = None,
+    weights: ViolationWeights = ViolationWeights(),
+) -> PlanResult:
+    """Re-score a backend's plan with the shared model and apply the fallback rule.
+
+    ``claimed`` is what the backend believes. A plan claimed optimal or feasible that
+    fails the shared checker (beyond ``tol``) is reported infeasible. Whenever the
+    final status is infeasible or failed, the plan is replaced by the shared fallback
+    (seeded from the backend's plan if it has one, else ``fallback_start``).
+    """
+    from covert_nmpc.planners.fallback import fallback_plan
+
+    stats = dict(stats or {})
+    status = claimed
+    if controls is not None:
+        controls = np.asarray(controls, dtype=float)
+        valid = controls.shape == (instance.n_uavs, instance.L, 3) and np.all(np.isfinite(controls)) and np.all(controls[..., 0] > 0)
+        if not valid:
+            status, message = PlanStatus.FAILED, (message + "; " if message else "") + "backend returned invalid controls"
+            controls = None
+    if controls is not None and status.ok:
+        score = score_plan(instance, controls, tol)
+        if score.feasible:
+            return PlanResult(status, controls, score.objective, time.perf_counter() - started, sequences, False, 0.0, stats, message)
+        worst = ", ".join(v.describe() for v in score.violations[:3])
+        status, message = PlanStatus.INFEASIBLE, (message + "; " if message else "") + f"plan failed the shared check: {worst}"
+    if status.ok:  # claimed success without a plan
+        status = PlanStatus.FAILED
+    start = controls if controls is not None else fallback_start
+    fb_controls, fb_sequences, fb_score = fallback_plan(instance, start, weights)
+    return PlanResult(
+        status,
+        fb_controls,
+        fb_score.objective,
+        time.perf_counter() - started,
+        fb_sequences,
+        True,
+        fb_score.total_violation if not fb_score.feasible else 0.0,
+        stats,
+        message,
+    )
+
+
+def grid_of(instance: PlanningInstance) -> ControlGrid:
+    """The control grid (14) of an instance's parameters."""
+    return ControlGrid(instance.params)
