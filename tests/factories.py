@@ -53,3 +53,31 @@ def random_instance(
         umargin = np.zeros(n_uavs)
         nmargin = np.zeros(n_nodes)
     return PlanningInstance(p, planner, states, S, umargin, traj, nmargin)
+
+
+def stationary_nodes(params: ModelParams, xy) -> np.ndarray:
+    """``(M, L+1, 3)`` trajectories of nodes that stay at the ground points ``xy (M, 2)``."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    traj = np.zeros((xy.shape[0], params.L + 1, 3))
+    traj[..., :2] = xy[:, None, :]
+    return traj
+
+
+def hand_instance(
+    params: ModelParams,
+    uav_states,
+    node_trajectories,
+    S=None,
+    uav_margins=None,
+    node_margins=None,
+    planner: int = 0,
+    **extra,
+) -> PlanningInstance:
+    """A planning instance from explicit arrays; S defaults to 160, 140, ..., margins to 0."""
+    states = np.asarray(uav_states, dtype=float).reshape(-1, 5)
+    traj = np.asarray(node_trajectories, dtype=float)
+    n, m = states.shape[0], traj.shape[0]
+    S = np.array([160.0, 140.0, 120.0, 130.0][:n] + [150.0] * max(0, n - 4)) if S is None else S
+    uav_margins = np.zeros(n) if uav_margins is None else uav_margins
+    node_margins = np.zeros(m) if node_margins is None else node_margins
+    return PlanningInstance(params, planner, states, S, uav_margins, traj, node_margins, **extra)
