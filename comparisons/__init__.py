@@ -1,0 +1,1 @@
+"""Comparisons: figures from saved logs, benchmarks, shadow runs, sweeps and reports."""

@@ -1,0 +1,190 @@
+"""The ``covert-nmpc`` command line. Each subcommand is a thin wrapper over a library
+function (:func:`covert_nmpc.runs.run_scenario`, the planner registry, the
+feasibility check, the comparison harness).
+
+Exit codes: 0 success, 1 the run failed (solver crash, interruption), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from covert_nmpc.errors import InputError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that exits with code 2 and one line on a usage error (it does already,
+    but prints the usage block first; we keep that) ."""
+
+
+def _constraints_choices() -> list[str]:
+    from covert_nmpc.config.scenario import ConstraintMode
+
+    return [m.value for m in ConstraintMode]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from covert_nmpc.planners.registry import backend_names
+
+    parser = _Parser(prog="covert-nmpc", description="Decentralised MPC for covert UAV eavesdropping.")
+    parser.add_argument("--version", action="version", version=_version())
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="fly one scenario with one backend; write a run directory")
+    run.add_argument("scenario", help="preset name (see 'scenarios') or a scenario .toml file")
+    run.add_argument("--backend", choices=backend_names(), help="override [planner] backend")
+    run.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
+    run.add_argument("--slots", type=int, help="override [scenario] slots")
+    run.add_argument("--seed", type=int, help="override [scenario] seed")
+    run.add_argument("--out", type=Path, help="run directory (default runs/<scenario>-<backend>-<constraints>-seed<seed>)")
+    run.add_argument("--force", action="store_true", help="replace an existing run directory")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--dump-instances", action="store_true", help="save every planning step as an instance file")
+    run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    solve = sub.add_parser("solve", help="solve one planning-instance file")
+    solve.add_argument("instance", type=Path)
+    solve.add_argument("--backend", default="tree-exact", choices=backend_names())
+    solve.add_argument("--config", help="scenario file or preset whose [planner.<backend>] table gives the options")
+    solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+    check = sub.add_parser("check", help="closed-form feasibility check of a scenario (MODEL.md section 9)")
+    check.add_argument("scenario")
+    check.add_argument("--constraints", choices=_constraints_choices())
+
+    scen = sub.add_parser("scenarios", help="list the built-in presets, or print one as TOML")
+    scen.add_argument("name", nargs="?")
+    return parser
+
+
+def _version() -> str:
+    import covert_nmpc
+
+    return f"covert-nmpc {covert_nmpc.__version__}"
+
+
+def _load(name: str, backend: str | None = None, constraints: str | None = None):
+    from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+
+    scenario = load_scenario(name)
+    if backend or constraints:
+        scenario = scenario.with_backend(
+            backend or scenario.planner.backend, ConstraintMode(constraints) if constraints else None
+        )
+    return scenario
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from covert_nmpc.runs import default_run_dir, run_scenario
+
+    scenario = _load(args.scenario, args.backend, args.constraints)
+    changes = {}
+    if args.slots is not None:
+        changes["slots"] = args.slots
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if changes:
+        scenario = scenario.with_run(**changes)
+    out = args.out or default_run_dir(scenario)
+    bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
+    try:
+        outcome = run_scenario(
+            scenario, out, force=args.force, plots=not args.no_plots, dump_instances=args.dump_instances,
+            on_slot=lambda record: bar.update(1),
+        )
+    finally:
+        bar.close()
+    m = outcome.metrics
+    if not args.quiet:
+        print(f"run directory: {outcome.out_dir}")
+        print(
+            f"slots {m['slots']}{'' if m['complete'] else ' (partial)'}: min F = {_fmt(m['min_snr_db'])} dB "
+            f"(C = {m['C_db']:g} dB, {m['slots_below_C']} slots below), min separation {_fmt(m['min_separation_m'])} m "
+            f"(S0 = {m['S0_m']:g} m, {m['slots_below_S0']} slots below), altitude violations {m['altitude_violations']}, "
+            f"infeasible UAV-slots {m['infeasible_slots']}/{m['uav_slots']}, "
+            f"disguise {_fmt(m['disguise_mean_per_uav_per_node_per_slot'])} per UAV per node per slot, "
+            f"median plan {1e3 * m['solve_time']['median_s']:.2f} ms"
+        )
+    if outcome.error is not None:
+        print(f"covert-nmpc: run stopped after {m['slots']} slots: {outcome.log.meta.get('error')}; partial log kept", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _fmt(value) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    from covert_nmpc.model import PlanningInstance
+    from covert_nmpc.planners import PlannerContext, make_planner
+
+    instance = PlanningInstance.load(args.instance)
+    options = None
+    if args.config:
+        scenario = _load(args.config, args.backend)
+        options = scenario.planner.options
+    planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
+    started = time.perf_counter()
+    result = planner.plan(instance)
+    out = result.to_json_dict(instance.planner)
+    out["solve_time_s"] = time.perf_counter() - started
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"status {out['status']}, objective J = {out['objective']:.6g}, first control {out['first_control']}")
+        print(f"solve time {1e3 * out['solve_time_s']:.2f} ms{', fallback plan' if result.fallback else ''}")
+        if result.message:
+            print(result.message)
+    return EXIT_OK if result.status.value != "failed" else EXIT_FAILED
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from covert_nmpc.feasibility import check_scenario
+
+    scenario = _load(args.scenario, None, args.constraints)
+    report = check_scenario(scenario)
+    verdict = "feasible as far as the closed-form check can tell" if report.feasible else "REFUSED"
+    print(f"{scenario.run.name}: {verdict}")
+    print(report.text())
+    return EXIT_OK if report.feasible else EXIT_BAD_INPUT
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from covert_nmpc.config.scenario import load_scenario, preset_names, preset_text
+
+    if args.name:
+        print(preset_text(args.name), end="")
+        return EXIT_OK
+    for name in preset_names():
+        print(f"{name:16s} {load_scenario(name).run.description}")
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "solve": cmd_solve, "check": cmd_check, "scenarios": cmd_scenarios}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except InputError as err:
+        print(f"covert-nmpc: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("covert-nmpc: interrupted", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Scenario configuration: TOML files, typed dataclasses, built-in presets."""

@@ -1,0 +1,291 @@
+"""Scenario files: TOML loaded into typed, frozen dataclasses.
+
+A scenario holds the model parameters (``[model]``), the UAV team (``[[uavs]]``), the
+roads and nodes (``[[roads]]``, ``[[nodes]]``), estimation (``[estimation]``), the
+planner (``[planner]`` with ``backend`` and a table per backend for its options) and the
+run (``[scenario]``). See docs/configuration.md for every key.
+"""
+
+from __future__ import annotations
+
+import enum
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covert_nmpc.config.tables import convert, load_table, table_of
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import ModelParams, ViolationWeights
+from covert_nmpc.planners.registry import get_backend
+from covert_nmpc.world.nodes import NodeConfig
+from covert_nmpc.world.roads import RoadConfig
+
+
+class ConstraintMode(enum.Enum):
+    ROBUST = "robust"  #: error-bound-tightened constraints (17)-(20)
+    NOMINAL = "nominal"  #: the constraints (2), (7), (8), (12) on the estimates
+
+
+class EstimationMode(enum.Enum):
+    BOUNDED = "bounded"  #: the paper's: uniform errors in the ball of each bound, every slot
+    KALMAN = "kalman"  #: a constant-velocity Kalman filter per tracked object
+
+
+class MarginSource(enum.Enum):
+    CONFIG = "config"  #: the configured error bounds
+    COVARIANCE = "covariance"  #: k standard deviations of the filter's predicted covariance
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``[scenario]``: identity and length of a run."""
+
+    name: str = "scenario"
+    description: str = ""
+    slots: int = 90
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.slots < 1:
+            raise InputError("slots", f"must be >= 1, got {self.slots}")
+        if self.seed < 0:
+            raise InputError("seed", f"must be >= 0, got {self.seed}")
+
+
+@dataclass(frozen=True)
+class UavConfig:
+    """``[[uavs]]``: initial true state [x, y, z, theta, psi], threshold S_h, weight."""
+
+    state: tuple[float, float, float, float, float]
+    S: float
+    name: str = ""
+    weight: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.S <= 0:
+            raise InputError("S", f"must be > 0 m, got {self.S}")
+        if self.weight is not None and self.weight < 0:
+            raise InputError("weight", f"must be >= 0, got {self.weight}")
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """``[estimation.kalman]``: measurement and process noise of the filters."""
+
+    uav_measurement_std: float = 5.0  #: m, per axis
+    node_measurement_std: float = 8.0  #: m, per axis
+    process_noise: float = 1.0  #: white-acceleration spectral density (m^2/s^3)
+    margin_sigmas: float = 3.0  #: k of the covariance-based margins
+
+    def __post_init__(self) -> None:
+        for name in ("uav_measurement_std", "node_measurement_std", "process_noise", "margin_sigmas"):
+            if getattr(self, name) < 0:
+                raise InputError(name, f"must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    """``[estimation]``: how each UAV estimates the others and the nodes (S1).
+
+    ``uav_bounds[i][h]`` is Delta^u_ih and ``node_bounds[i][j]`` is Delta^n_ij (m);
+    the diagonal of ``uav_bounds`` is ignored (D_ii = 0). ``angle_bounds[i][h]``
+    optionally bounds the error of UAV i's estimate of UAV h's theta and psi (rad).
+    """
+
+    mode: EstimationMode = EstimationMode.BOUNDED
+    uav_bounds: tuple[tuple[float, ...], ...] = ()
+    node_bounds: tuple[tuple[float, ...], ...] = ()
+    angle_bounds: tuple[tuple[float, ...], ...] | None = None
+    margin_source: MarginSource = MarginSource.CONFIG
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """``[planner]``: the backend, robust or nominal constraints, backend options."""
+
+    backend: str = "tree-exact"
+    constraints: ConstraintMode = ConstraintMode.ROBUST
+    options: Any = None  #: the backend's options dataclass (from ``[planner.<backend>]``)
+    other_options: dict[str, Any] = field(default_factory=dict)  #: raw option tables of every backend named
+    fallback: ViolationWeights = field(default_factory=ViolationWeights)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario file."""
+
+    run: RunConfig
+    model: ModelParams
+    uavs: tuple[UavConfig, ...]
+    roads: tuple[RoadConfig, ...]
+    nodes: tuple[NodeConfig, ...]
+    estimation: EstimationConfig
+    planner: PlannerConfig
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uavs)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    def uav_bounds(self) -> np.ndarray:
+        """Delta^u as an (N, N) array with a zero diagonal."""
+        D = np.array(self.estimation.uav_bounds, dtype=float).reshape(self.n_uavs, self.n_uavs)
+        np.fill_diagonal(D, 0.0)
+        return D
+
+    def node_bounds(self) -> np.ndarray:
+        """Delta^n as an (N, M) array."""
+        return np.array(self.estimation.node_bounds, dtype=float).reshape(self.n_uavs, self.n_nodes)
+
+    def with_backend(self, backend: str, constraints: ConstraintMode | None = None) -> "Scenario":
+        """The same scenario flown by another backend (options from its table, if any)."""
+        options = _backend_options(backend, self.planner.other_options.get(backend, {}), f"planner.{backend}")
+        planner = replace(
+            self.planner,
+            backend=backend,
+            options=options,
+            other_options={**self.planner.other_options, backend: table_of(options)},
+            constraints=constraints or self.planner.constraints,
+        )
+        return replace(self, planner=planner)
+
+    def with_run(self, **changes: Any) -> "Scenario":
+        return replace(self, run=replace(self.run, **changes))
+
+
+PRESET_PACKAGE = "covert_nmpc.config.presets"
+
+
+def preset_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files(PRESET_PACKAGE).iterdir() if p.name.endswith(".toml"))
+
+
+def preset_text(name: str) -> str:
+    if name not in preset_names():
+        raise InputError("scenario", f"unknown preset {name!r} (known: {', '.join(preset_names())})")
+    return resources.files(PRESET_PACKAGE).joinpath(f"{name}.toml").read_text()
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a preset by name or a scenario TOML file by path."""
+    text = None
+    path = Path(name_or_path)
+    if str(name_or_path) in preset_names():
+        text = preset_text(str(name_or_path))
+    elif path.suffix == ".toml" or path.exists():
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise InputError(str(path), f"cannot read scenario file: {err.strerror}") from None
+    else:
+        raise InputError("scenario", f"{name_or_path!r} is neither a preset ({', '.join(preset_names())}) nor a file")
+    return parse_scenario(text)
+
+
+def parse_scenario(text: str) -> Scenario:
+    """Parse and validate scenario TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError("scenario", f"not valid TOML: {err}") from None
+    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner"}
+    for key in data:
+        if key not in known:
+            raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
+    run = load_table(RunConfig, data.get("scenario", {}), "scenario")
+    model = ModelParams.from_dict(data.get("model", {}), "model")
+    uavs = _array_of_tables(UavConfig, data, "uavs")
+    roads = _array_of_tables(RoadConfig, data, "roads")
+    nodes = _array_of_tables(NodeConfig, data, "nodes")
+    estimation = load_table(EstimationConfig, data.get("estimation", {}), "estimation")
+    planner = _planner(data.get("planner", {}))
+    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner)
+    _cross_check(scenario)
+    return scenario
+
+
+def _array_of_tables(cls: type, data: dict, key: str) -> tuple:
+    items = data.get(key)
+    if not isinstance(items, list) or not items:
+        raise InputError(key, f"need at least one [[{key}]] table")
+    return tuple(load_table(cls, item, f"{key}[{k}]") for k, item in enumerate(items))
+
+
+def _backend_options(backend: str, table: Any, path: str) -> Any:
+    spec = get_backend(backend)
+    return load_table(spec.options_type, table, path)
+
+
+def _planner(table: Any) -> PlannerConfig:
+    if not isinstance(table, dict):
+        raise InputError("planner", f"must be a table, got {table!r}")
+    backend = convert(table.get("backend", PlannerConfig.backend), str, "planner.backend")
+    get_backend(backend)  # unknown names rejected here
+    constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
+    fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
+    others = {}
+    for key, value in table.items():
+        if key in ("backend", "constraints", "fallback"):
+            continue
+        if not isinstance(value, dict):
+            raise InputError(f"planner.{key}", f"unknown key (known: backend, constraints, fallback, or a [planner.<backend>] table)")
+        _backend_options(key, value, f"planner.{key}")  # validate even if not flown
+        others[key] = value
+    options = _backend_options(backend, others.get(backend, {}), f"planner.{backend}")
+    others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
+    return PlannerConfig(backend, constraints, options, others, fallback)
+
+
+def _cross_check(s: Scenario) -> None:
+    n, m = s.n_uavs, s.n_nodes
+    road_names = [r.name for r in s.roads]
+    if len(set(road_names)) != len(road_names):
+        raise InputError("roads", f"road names must be unique, got {road_names}")
+    for k, node in enumerate(s.nodes):
+        if node.road not in road_names:
+            raise InputError(f"nodes[{k}].road", f"unknown road {node.road!r} (roads: {', '.join(road_names)})")
+    est = s.estimation
+    if np.shape(est.uav_bounds) != (n, n):
+        raise InputError("estimation.uav_bounds", f"need an {n} x {n} matrix (N = {n} UAVs), got shape {np.shape(est.uav_bounds)}")
+    if np.shape(est.node_bounds) != (n, m):
+        raise InputError("estimation.node_bounds", f"need an {n} x {m} matrix (N = {n} UAVs, M = {m} nodes), got shape {np.shape(est.node_bounds)}")
+    if est.angle_bounds is not None and np.shape(est.angle_bounds) != (n, n):
+        raise InputError("estimation.angle_bounds", f"need an {n} x {n} matrix, got shape {np.shape(est.angle_bounds)}")
+    for name, matrix in (("uav_bounds", est.uav_bounds), ("node_bounds", est.node_bounds), ("angle_bounds", est.angle_bounds or ())):
+        values = np.array(matrix, dtype=float)
+        if values.size and np.any(values < 0):
+            raise InputError(f"estimation.{name}", f"error bounds must be >= 0, got {values.tolist()}")
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    """The scenario as a TOML-ready dict; :func:`parse_scenario` of its dump gives it back."""
+    planner: dict[str, Any] = {
+        "backend": s.planner.backend,
+        "constraints": s.planner.constraints.value,
+        "fallback": table_of(s.planner.fallback),
+    }
+    planner.update(s.planner.other_options)
+    return {
+        "scenario": table_of(s.run),
+        "model": {k: v for k, v in s.model.to_dict().items() if v is not None},
+        "uavs": [table_of(u) for u in s.uavs],
+        "roads": [table_of(r) for r in s.roads],
+        "nodes": [table_of(n) for n in s.nodes],
+        "estimation": table_of(s.estimation),
+        "planner": planner,
+    }
+
+
+def scenario_to_toml(s: Scenario) -> str:
+    """The exact scenario (with any overrides applied) as TOML text."""
+    import tomli_w
+
+    return tomli_w.dumps(scenario_to_dict(s))

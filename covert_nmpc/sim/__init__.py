@@ -1,0 +1,1 @@
+"""Decentralised closed-loop simulation: estimation, the loop, the log, metrics."""

@@ -1,0 +1,103 @@
+"""The simulation log: what happened in a closed-loop run, saved as one ``.npz`` file.
+
+The format is documented in docs/log_format.md. Reports read only this file (and the
+metrics derived from it), so figures can be redrawn without re-running.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covert_nmpc.errors import InputError
+from covert_nmpc.io_utils import atomic_write_bytes
+
+LOG_FORMAT = "covert-log/1"
+
+
+@dataclass
+class SimLog:
+    """Arrays of a run. K slots, N UAVs, M nodes, L horizon steps.
+
+    Rows of the per-slot arrays past ``meta["slots_done"]`` are unused (partial logs).
+    """
+
+    meta: dict[str, Any]
+    t: np.ndarray  #: (K+1,) times t_k (s)
+    uav_states: np.ndarray  #: (K+1, N, 5) true states
+    node_positions: np.ndarray  #: (K+1, M, 3) true node positions
+    transmitting: np.ndarray  #: (K+1, M) schedule s_j(t_k)
+    alive: np.ndarray  #: (K+1, N) whether the UAV is flying
+    commands: np.ndarray  #: (K, N, 3) applied first commands
+    est_uav_states: np.ndarray  #: (K, N, N, 5) UAV i's estimate of UAV h
+    est_node_trajectories: np.ndarray  #: (K, N, M, L+1, 3) UAV i's node predictions
+    uav_margins: np.ndarray  #: (K, N, N) margins Delta^u_ih used by UAV i
+    node_margins: np.ndarray  #: (K, N, M) margins Delta^n_ij used by UAV i
+    plans: np.ndarray  #: (K, N, N, L, 3) UAV i's plan for every UAV h
+    sequences: np.ndarray  #: (K, N, N, L) grid indices of the plans, -1 if off-grid
+    status: np.ndarray  #: (K, N) PlanStatus codes (see meta["status_names"])
+    objective: np.ndarray  #: (K, N) exact J of UAV i's plan
+    solve_time: np.ndarray  #: (K, N) wall-clock seconds of UAV i's planning call
+    fallback: np.ndarray  #: (K, N) the plan came from the fallback rule
+    total_violation: np.ndarray  #: (K, N) weighted violation of the plan as planned
+
+    @property
+    def slots_done(self) -> int:
+        return int(self.meta.get("slots_done", self.commands.shape[0]))
+
+    @property
+    def complete(self) -> bool:
+        return not self.meta.get("partial", False)
+
+    @classmethod
+    def empty(cls, meta: dict[str, Any], slots: int, n: int, m: int, L: int) -> "SimLog":
+        return cls(
+            meta=meta,
+            t=np.zeros(slots + 1),
+            uav_states=np.full((slots + 1, n, 5), np.nan),
+            node_positions=np.full((slots + 1, m, 3), np.nan),
+            transmitting=np.ones((slots + 1, m)),
+            alive=np.ones((slots + 1, n), dtype=bool),
+            commands=np.full((slots, n, 3), np.nan),
+            est_uav_states=np.full((slots, n, n, 5), np.nan),
+            est_node_trajectories=np.full((slots, n, m, L + 1, 3), np.nan),
+            uav_margins=np.zeros((slots, n, n)),
+            node_margins=np.zeros((slots, n, m)),
+            plans=np.full((slots, n, n, L, 3), np.nan),
+            sequences=np.full((slots, n, n, L), -1, dtype=np.int32),
+            status=np.full((slots, n), -1, dtype=np.int8),
+            objective=np.full((slots, n), np.nan),
+            solve_time=np.full((slots, n), np.nan),
+            fallback=np.zeros((slots, n), dtype=bool),
+            total_violation=np.zeros((slots, n)),
+        )
+
+    def to_bytes(self) -> bytes:
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
+        meta = dict(self.meta, format=LOG_FORMAT)
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+        return buffer.getvalue()
+
+    def save(self, path: str | Path) -> None:
+        atomic_write_bytes(Path(path), self.to_bytes())
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SimLog":
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                if meta.get("format") != LOG_FORMAT:
+                    raise InputError(str(path), f"not a {LOG_FORMAT} log (format {meta.get('format')!r})")
+                arrays = {f.name: data[f.name] for f in fields(cls) if f.name != "meta"}
+        except (OSError, KeyError, ValueError) as err:
+            if isinstance(err, InputError):
+                raise
+            raise InputError(str(path), f"cannot read log: {err}") from None
+        return cls(meta=meta, **arrays)

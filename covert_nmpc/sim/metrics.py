@@ -1,0 +1,141 @@
+"""Metrics of a closed-loop run, judged on the true positions (docs/log_format.md).
+
+Instants k = 1..K (after each flown slot) are judged; t_0 is the given initial state.
+Disguise is the paper's g_hj (10) per slot on the flown trajectory, without the 1/S_h
+weights (the paper's Figs. 5h-7d plot it so).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model import ModelParams, pair_list, snr
+from covert_nmpc.model.disguise import disguise_terms, track_distances
+from covert_nmpc.planners.base import PlanStatus
+from covert_nmpc.sim.log import SimLog
+
+#: Tolerance when judging the truth (m, dB).
+JUDGE_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class RunSeries:
+    """Time series of a run, for plots and metrics (instants 0..K_done)."""
+
+    t: np.ndarray  #: (T,)
+    min_snr_db: np.ndarray  #: (T,) min over transmitting nodes of F_j in dB (nan if none)
+    snr_db: np.ndarray  #: (T, M) F_j in dB
+    min_separation: np.ndarray  #: (T,) smallest UAV-UAV distance (inf for one UAV)
+    disguise: np.ndarray  #: (T-1, N, M) g_hj per slot
+    window_avg_margin: np.ndarray  #: (W, N, M) mean_l d_hj - S_h over flown windows
+
+
+def series(log: SimLog) -> RunSeries:
+    params = ModelParams(**log.meta["params"])
+    K = log.slots_done
+    T = K + 1
+    states = log.uav_states[:T]
+    nodes = log.node_positions[:T]
+    alive = log.alive[:T]
+    # distances (T, N, M)
+    d = track_distances(states.transpose(1, 0, 2), nodes.transpose(1, 0, 2)).transpose(2, 0, 1)
+    f = np.where(alive[:, :, None], snr(d, params), 0.0)
+    F = np.sum(f, axis=1)
+    with np.errstate(divide="ignore"):
+        F_db = 10 * np.log10(F)
+    tx = log.transmitting[:T] > 0
+    masked = np.where(tx, F_db, np.inf)
+    min_db = np.min(masked, axis=1)
+    min_db = np.where(np.isinf(min_db), np.nan, min_db)
+    pairs = pair_list(states.shape[1])
+    if pairs:
+        seps = np.stack(
+            [
+                np.where(alive[:, h] & alive[:, g], np.linalg.norm(states[:, h, :3] - states[:, g, :3], axis=1), np.inf)
+                for h, g in pairs
+            ],
+            axis=1,
+        )
+        min_sep = np.min(seps, axis=1)
+    else:
+        min_sep = np.full(T, np.inf)
+    g = disguise_terms(states.transpose(1, 0, 2), nodes.transpose(1, 0, 2), params.kappa)  # (N, M, T-1)
+    L = params.L
+    S = np.asarray(log.meta["uav_S"], dtype=float)
+    windows = max(T - L, 0)
+    avg = np.stack([np.mean(d[w + 1 : w + L + 1], axis=0) for w in range(windows)]) if windows else np.zeros((0,) + d.shape[1:])
+    avg_margin = avg - S[None, :, None]
+    return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), avg_margin)
+
+
+def _time_stats(values: np.ndarray) -> dict[str, float]:
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return {"median_s": float("nan"), "p95_s": float("nan"), "max_s": float("nan")}
+    return {
+        "median_s": float(np.median(values)),
+        "p95_s": float(np.percentile(values, 95)),
+        "max_s": float(np.max(values)),
+    }
+
+
+def compute_metrics(log: SimLog) -> dict:
+    """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
+    params = ModelParams(**log.meta["params"])
+    s = series(log)
+    K = log.slots_done
+    n = log.uav_states.shape[1]
+    judged = slice(1, K + 1)
+    min_db = s.min_snr_db[judged]
+    below = np.nan_to_num(min_db, nan=np.inf) < params.C_db - JUDGE_TOL
+    z = log.uav_states[judged, :, 2]
+    alive = log.alive[judged]
+    alt_bad = ((z < params.Z_min - JUDGE_TOL) | (z > params.Z_max + JUDGE_TOL)) & alive
+    sep = s.min_separation[judged]
+    status = log.status[:K]
+    infeasible = np.isin(status, [PlanStatus.INFEASIBLE.code, PlanStatus.FAILED.code])
+    per_uav = []
+    names = log.meta["uav_names"]
+    disguise = s.disguise  # (K, N, M)
+    for h in range(n):
+        per_uav.append(
+            {
+                "name": names[h],
+                "infeasible_slots": int(np.sum(infeasible[:, h])),
+                "fallback_slots": int(np.sum(log.fallback[:K, h])),
+                "altitude_violations": int(np.sum(alt_bad[:, h])),
+                "avg_distance_windows_violated": int(np.sum(np.any(s.window_avg_margin[:, h, :] < -JUDGE_TOL, axis=-1))),
+                "avg_distance_min_margin_m": float(np.min(s.window_avg_margin[:, h, :])) if s.window_avg_margin.size else None,
+                "disguise_mean_per_slot_per_node": [float(v) for v in np.mean(disguise[:, h, :], axis=0)] if K else [],
+                "disguise_cumulative_per_node": [float(v) for v in np.sum(disguise[:, h, :], axis=0)],
+                "solve_time": _time_stats(log.solve_time[:K, h]),
+                "status_counts": {st.value: int(np.sum(status[:, h] == st.code)) for st in PlanStatus},
+            }
+        )
+    windows = s.window_avg_margin
+    return {
+        "scenario": log.meta["scenario"],
+        "backend": log.meta["backend"],
+        "constraints": log.meta["constraints"],
+        "estimation": log.meta["estimation"],
+        "seed": log.meta["seed"],
+        "slots": K,
+        "complete": log.complete,
+        "C_db": params.C_db,
+        "S0_m": params.S0,
+        "min_snr_db": float(np.nanmin(min_db)) if np.any(np.isfinite(min_db)) else None,
+        "slots_below_C": int(np.sum(below)),
+        "min_separation_m": float(np.min(sep)) if np.isfinite(np.min(sep)) else None,
+        "slots_below_S0": int(np.sum(sep < params.S0 - JUDGE_TOL)),
+        "altitude_violations": int(np.sum(alt_bad)),
+        "avg_distance_windows_violated": int(np.sum(np.any(windows < -JUDGE_TOL, axis=(-2, -1)))) if windows.size else 0,
+        "disguise_mean_per_uav_per_node_per_slot": float(np.mean(disguise)) if disguise.size else None,
+        "disguise_cumulative_total": float(np.sum(disguise)),
+        "infeasible_slots": int(np.sum(infeasible)),
+        "fallback_slots": int(np.sum(log.fallback[:K])),
+        "uav_slots": int(K * n),
+        "solve_time": _time_stats(log.solve_time[:K].ravel()),
+        "per_uav": per_uav,
+    }

@@ -1,0 +1,161 @@
+"""The decentralised closed-loop simulator (S1-S4 of section III-A, every UAV alone).
+
+Each slot, each UAV i builds its own planning instance from its own estimates (S1),
+calls its own planner (S2-S3) and applies only its own first command (S4). The truth
+advances with the shared step; constraints are judged on the true positions
+(:mod:`covert_nmpc.sim.metrics`). Nothing is shared between the UAVs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import covert_nmpc
+from covert_nmpc.config.scenario import Scenario, scenario_to_toml
+from covert_nmpc.model import PlanningInstance, step
+from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
+from covert_nmpc.planners.base import PlanResult
+from covert_nmpc.sim.estimation import make_estimator
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.world.nodes import GroundNodes
+from covert_nmpc.world.roads import Road
+
+
+@dataclass(frozen=True)
+class SlotRecord:
+    """Passed to the per-slot callback (progress bars, shadow comparisons)."""
+
+    slot: int
+    instances: list[PlanningInstance]
+    results: list[PlanResult]
+
+
+def build_world(scenario: Scenario) -> GroundNodes:
+    roads = {r.name: Road(r) for r in scenario.roads}
+    return GroundNodes(scenario.nodes, roads, scenario.model.tau)
+
+
+class Simulation:
+    """One closed-loop run of a scenario with the backend its planner table names."""
+
+    def __init__(self, scenario: Scenario, dump_dir: Path | None = None) -> None:
+        self.scenario = scenario
+        self.dump_dir = dump_dir
+        self.world = build_world(scenario)
+        seed = scenario.run.seed
+        n = scenario.n_uavs
+        self.estimators = [make_estimator(scenario, i, np.random.default_rng([seed, 1, i])) for i in range(n)]
+        self.planners = [
+            make_planner(
+                scenario.planner.backend,
+                PlannerContext(uav=i, seed=seed, fallback_weights=scenario.planner.fallback),
+                scenario.planner.options,
+            )
+            for i in range(n)
+        ]
+
+    def _meta(self) -> dict:
+        s = self.scenario
+        return {
+            "scenario": s.run.name,
+            "backend": s.planner.backend,
+            "constraints": s.planner.constraints.value,
+            "estimation": s.estimation.mode.value,
+            "seed": s.run.seed,
+            "slots": s.run.slots,
+            "n_uavs": s.n_uavs,
+            "n_nodes": s.n_nodes,
+            "L": s.model.L,
+            "uav_names": [u.name or f"UAV{h + 1}" for h, u in enumerate(s.uavs)],
+            "node_names": [nd.name or f"node{j + 1}" for j, nd in enumerate(s.nodes)],
+            "status_names": [st.value for st in PlanStatus],
+            "params": s.model.to_dict(),
+            "uav_S": [u.S for u in s.uavs],
+            "scenario_toml": scenario_to_toml(s),
+            "version": covert_nmpc.__version__,
+            "partial": True,
+            "slots_done": 0,
+        }
+
+    def instance_for(self, uav: int, slot: int, estimate, schedule: np.ndarray | None) -> PlanningInstance:
+        s = self.scenario
+        weights = None
+        if any(u.weight is not None for u in s.uavs):
+            weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in s.uavs])
+        return PlanningInstance(
+            params=s.model,
+            planner=uav,
+            uav_states=estimate.uav_states,
+            uav_S=np.array([u.S for u in s.uavs]),
+            uav_margins=estimate.uav_margins,
+            node_trajectories=estimate.node_trajectories,
+            node_margins=estimate.node_margins,
+            schedule=schedule,
+            weights=weights,
+            meta={"scenario": s.run.name, "slot": slot, "seed": s.run.seed, "backend": s.planner.backend},
+        )
+
+    def run(self, on_slot: Callable[[SlotRecord], None] | None = None, log: SimLog | None = None) -> SimLog:
+        """Fly the whole scenario. ``on_slot`` is called after every slot.
+
+        The log is filled in place as the run goes (``meta["slots_done"]``), so a caller
+        that catches an interruption can still save the slots already flown.
+        """
+        s = self.scenario
+        p = s.model
+        n, m, L, slots = s.n_uavs, s.n_nodes, p.L, s.run.slots
+        log = log if log is not None else SimLog.empty(self._meta(), slots, n, m, L)
+        self.log = log
+        true = np.array([u.state for u in s.uavs], dtype=float)
+        log.t[:] = np.arange(slots + 1) * p.tau
+        log.uav_states[0] = true
+        log.node_positions[:] = self.world.positions(log.t).transpose(1, 0, 2)
+        log.transmitting[:] = self.world.schedule(np.arange(slots + 1)).T
+        if self.dump_dir is not None:
+            self.dump_dir.mkdir(parents=True, exist_ok=True)
+        for k in range(slots):
+            t_future = (k + np.arange(L + 1)) * p.tau
+            node_future = self.world.positions(t_future)  # (M, L+1, 3)
+            schedule = self.world.schedule(k + np.arange(L + 1)) if self.world.has_schedule else None
+            commands = np.zeros((n, 3))
+            instances, results = [], []
+            for i in range(n):
+                estimate = self.estimators[i].estimate(k, true, node_future)
+                instance = self.instance_for(i, k, estimate, schedule)
+                started = time.perf_counter()
+                result = self.planners[i].plan(instance)
+                elapsed = time.perf_counter() - started
+                commands[i] = result.controls[i, 0]
+                self._record(log, k, i, instance, result, elapsed)
+                if self.dump_dir is not None:
+                    instance.save(self.dump_dir / f"slot{k:04d}_uav{i + 1}.json")
+                instances.append(instance)
+                results.append(result)
+            log.commands[k] = commands
+            true = step(true, commands, p.tau, p.g)
+            log.uav_states[k + 1] = true
+            log.meta["slots_done"] = k + 1
+            if on_slot is not None:
+                on_slot(SlotRecord(k, instances, results))
+        log.meta["partial"] = False
+        return log
+
+    @staticmethod
+    def _record(log: SimLog, k: int, i: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:
+        log.est_uav_states[k, i] = instance.uav_states
+        log.est_node_trajectories[k, i] = instance.node_trajectories
+        log.uav_margins[k, i] = instance.uav_margins
+        log.node_margins[k, i] = instance.node_margins
+        log.plans[k, i] = result.controls
+        if result.sequences is not None:
+            log.sequences[k, i] = result.sequences
+        log.status[k, i] = result.status.code
+        log.objective[k, i] = result.objective
+        log.solve_time[k, i] = elapsed
+        log.fallback[k, i] = result.fallback
+        log.total_violation[k, i] = result.total_violation

@@ -1,0 +1,1 @@
+"""Ground world: roads and nodes."""
