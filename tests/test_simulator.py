@@ -1,0 +1,109 @@
+"""The decentralised closed loop, its log and its metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covert_nmpc.config.scenario import load_scenario
+from covert_nmpc.feasibility import check_scenario
+from covert_nmpc.model import ModelParams, PlanningInstance, snr, step
+from covert_nmpc.planners import PlanStatus
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics import compute_metrics, series
+from covert_nmpc.sim.simulator import Simulation
+
+
+@pytest.mark.parametrize("name", ["paper-case1", "paper-case2", "paper-case3"])
+def test_short_run_per_preset(name, tmp_path):
+    s = load_scenario(name).with_backend("random").with_run(slots=6)
+    log = Simulation(s, dump_dir=tmp_path / "inst").run()
+    assert log.complete and log.slots_done == 6
+    n, m = s.n_uavs, s.n_nodes
+    assert log.uav_states.shape == (7, n, 5) and log.plans.shape == (6, n, n, 3, 3)
+    # each UAV flies its own first command; the truth advances by the shared step
+    for k in range(6):
+        for i in range(n):
+            np.testing.assert_array_equal(log.commands[k, i], log.plans[k, i, i, 0])
+        np.testing.assert_allclose(log.uav_states[k + 1], step(log.uav_states[k], log.commands[k], 1.0), atol=1e-12)
+    # every planning step was dumped and loads back with the logged estimates
+    files = sorted((tmp_path / "inst").glob("*.json"))
+    assert len(files) == 6 * n
+    inst = PlanningInstance.load(tmp_path / "inst" / "slot0003_uav2.json")
+    np.testing.assert_array_equal(inst.uav_states, log.est_uav_states[3, 1])
+    np.testing.assert_array_equal(inst.node_trajectories, log.est_node_trajectories[3, 1])
+    assert inst.planner == 1 and inst.meta["slot"] == 3
+
+
+def test_each_uav_uses_its_own_estimates():
+    s = load_scenario("paper-case1").with_backend("random").with_run(slots=3)
+    log = Simulation(s).run()
+    est = log.est_uav_states
+    # UAV 1 knows itself exactly, UAV 2's view of UAV 1 is off by at most Delta^u_21 = 20 m
+    np.testing.assert_array_equal(est[:, 0, 0], log.uav_states[:3, 0])
+    err = np.linalg.norm(est[:, 1, 0, :3] - log.uav_states[:3, 0, :3], axis=-1)
+    assert np.all(err <= 20 + 1e-9) and np.all(err > 0)
+
+
+def test_runs_are_reproducible_for_a_seed():
+    s = load_scenario("paper-case2").with_backend("random").with_run(slots=10)
+    a, b = Simulation(s).run(), Simulation(s).run()
+    np.testing.assert_array_equal(a.uav_states, b.uav_states)
+    c = Simulation(s.with_run(seed=99)).run()
+    assert not np.array_equal(a.uav_states, c.uav_states)
+
+
+def test_log_round_trip(tmp_path):
+    s = load_scenario("paper-case2").with_backend("random").with_run(slots=5)
+    log = Simulation(s).run()
+    log.save(tmp_path / "log.npz")
+    back = SimLog.load(tmp_path / "log.npz")
+    assert back.meta["scenario"] == "paper-case2" and back.complete
+    for name in ("uav_states", "plans", "status", "solve_time", "est_node_trajectories"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(log, name))
+    assert compute_metrics(back) == compute_metrics(log)
+
+
+def test_metrics_recomputed_by_hand():
+    s = load_scenario("paper-case1").with_backend("random").with_run(slots=12)
+    log = Simulation(s).run()
+    m = compute_metrics(log)
+    p = ModelParams(**log.meta["params"])
+    below = 0
+    min_db = np.inf
+    for k in range(1, 13):
+        F = [sum(snr(np.linalg.norm(log.uav_states[k, h, :3] - log.node_positions[k, j]), p) for h in range(2)) for j in range(3)]
+        worst = 10 * np.log10(min(F))
+        min_db = min(min_db, worst)
+        below += worst < p.C_db
+    assert m["slots_below_C"] == below
+    assert m["min_snr_db"] == pytest.approx(min_db)
+    sep = np.linalg.norm(log.uav_states[1:, 0, :3] - log.uav_states[1:, 1, :3], axis=1)
+    assert m["min_separation_m"] == pytest.approx(sep.min())
+    z = log.uav_states[1:, :, 2]
+    assert m["altitude_violations"] == int(np.sum((z < 60) | (z > 240)))
+    st = log.status
+    assert m["infeasible_slots"] == int(np.sum(st == PlanStatus.INFEASIBLE.code))
+    ser = series(log)
+    assert ser.disguise.shape == (12, 2, 3)
+    assert m["disguise_cumulative_total"] == pytest.approx(ser.disguise.sum())
+    # mean per UAV per node per slot
+    assert m["disguise_mean_per_uav_per_node_per_slot"] == pytest.approx(ser.disguise.sum() / (12 * 2 * 3))
+
+
+def test_feasibility_check():
+    assert check_scenario(load_scenario("paper-case1")).feasible
+    report = check_scenario(load_scenario("paper-literal"))
+    assert not report.feasible
+    assert "C = 5 dB needs d <= 39.8 m with 2 UAVs, but Z_min = 60 m" in report.refusals[0]
+
+
+def test_feasibility_refuses_close_starts_and_empty_bands():
+    from covert_nmpc.config.scenario import parse_scenario, preset_text
+
+    text = preset_text("paper-case1").replace("state = [0.0, 200.0, 150.0", "state = [0.0, -150.0, 150.0")
+    report = check_scenario(parse_scenario(text))
+    assert any("start 50.0 m apart, closer than S_0 = 100 m" in r for r in report.refusals)
+    text = preset_text("paper-case1").replace("Z_max = 240.0", "Z_max = 90.0")
+    report = check_scenario(parse_scenario(text))
+    assert any("robust altitude band [80, 70] m is empty" in r for r in report.refusals), report.refusals
