@@ -61,7 +61,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     scen = sub.add_parser("scenarios", help="list the built-in presets, or print one as TOML")
     scen.add_argument("name", nargs="?")
+
+    comp = sub.add_parser("compare", help="closed-loop comparison of backends; writes a report directory")
+    comp.add_argument("--scenarios", default="paper-case1,paper-case2,paper-case3", help="comma-separated presets or files")
+    comp.add_argument("--backends", default=None, help=f"comma-separated (default: {','.join(DEFAULT_BACKENDS)}, those installed)")
+    comp.add_argument("--constraints", default="robust,nominal", help="comma-separated: robust, nominal")
+    comp.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 20, --quick 2)")
+    comp.add_argument("--slots", type=int, default=None, help="slots per run (default the scenario's, --quick 30)")
+    comp.add_argument("--quick", action="store_true", help="2 seeds of 30 slots: a few minutes on 2 cores")
+    comp.add_argument("--out", type=Path, default=Path("report"), help="report directory (resumed if it exists)")
+    comp.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    comp.add_argument("--dask-scheduler", default=None, help="address of an existing Dask scheduler, tcp://host:port")
+    comp.add_argument("--quiet", action="store_true")
+
+    rep = sub.add_parser("report", help="redraw the report of a compare directory, or the figures of a run directory")
+    rep.add_argument("directory", type=Path)
     return parser
+
+
+DEFAULT_BACKENDS = ("tree-paper", "tree-exact", "nmpc", "hybrid", "random")
 
 
 def _version() -> str:
@@ -170,7 +188,82 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "solve": cmd_solve, "check": cmd_check, "scenarios": cmd_scenarios}
+def _csv(value: str, field: str, allowed: list[str] | None = None) -> tuple[str, ...]:
+    items = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not items:
+        raise InputError(field, f"needs at least one value, got {value!r}")
+    if allowed is not None:
+        for item in items:
+            if item not in allowed:
+                raise InputError(field, f"unknown value {item!r} (known: {', '.join(allowed)})")
+    return items
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import os
+
+    from tqdm import tqdm
+
+    from comparisons.report import write_report
+    from comparisons.sweep import SweepSpec, run_sweep
+    from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+    from covert_nmpc.planners.registry import backend_names
+
+    known = backend_names()
+    backends = _csv(args.backends, "--backends", known) if args.backends else tuple(b for b in DEFAULT_BACKENDS if b in known)
+    scenarios = _csv(args.scenarios, "--scenarios")
+    for name in scenarios:
+        load_scenario(name)  # bad names fail before any work
+    modes = tuple(ConstraintMode(c) for c in _csv(args.constraints, "--constraints", _constraints_choices()))
+    n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 20)
+    slots = args.slots if args.slots is not None else (30 if args.quick else None)
+    if n_seeds < 1:
+        raise InputError("--seeds", f"must be >= 1, got {n_seeds}")
+    if slots is not None and slots < 1:
+        raise InputError("--slots", f"must be >= 1, got {slots}")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    spec = SweepSpec(scenarios, backends, modes, tuple(range(n_seeds)), slots)
+    cells = spec.cells()
+    bar = tqdm(total=len(cells), unit="run", disable=args.quiet, desc="compare", file=sys.stderr)
+    try:
+        run_sweep(spec, args.out, workers=workers, dask_scheduler=args.dask_scheduler, on_done=lambda c, m: bar.update(1))
+    finally:
+        bar.close()
+    command = "covert-nmpc compare " + " ".join(
+        [f"--scenarios {','.join(scenarios)}", f"--backends {','.join(backends)}", f"--constraints {','.join(m.value for m in modes)}",
+         f"--seeds {n_seeds}"] + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
+    )
+    path = write_report(args.out, command=command)
+    if not args.quiet:
+        print(f"report: {path}")
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from comparisons.report import write_report
+
+    directory = args.directory
+    if (directory / "log.npz").exists():
+        from comparisons.figures import save_run_figures
+        from covert_nmpc.sim.log import SimLog
+
+        paths = save_run_figures(SimLog.load(directory / "log.npz"), directory / "plots")
+        print(f"redrew {len(paths)} figures in {directory / 'plots'}")
+        return EXIT_OK
+    if (directory / "runs").is_dir():
+        print(f"report: {write_report(directory)}")
+        return EXIT_OK
+    raise InputError(str(directory), "is neither a run directory (log.npz) nor a compare directory (runs/)")
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "solve": cmd_solve,
+    "check": cmd_check,
+    "scenarios": cmd_scenarios,
+    "compare": cmd_compare,
+    "report": cmd_report,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

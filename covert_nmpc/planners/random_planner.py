@@ -1,9 +1,16 @@
 """The paper's randomised baseline (section IV-B).
 
 Every slot, every UAV applies a command drawn uniformly from the grid (14). The
-baseline ignores the constraints by design: its plan is scored honestly (status
-``feasible`` when it happens to satisfy them, ``infeasible`` otherwise) but never
-replaced by the fallback rule, so the simulator flies what the paper's baseline flies.
+baseline ignores the surveillance, collision and average-distance constraints by
+design: its plan is scored honestly (status ``feasible`` when it happens to satisfy
+them, ``infeasible`` otherwise) but never replaced by the fallback rule.
+
+**[choice]** The paper does not say whether its random UAVs keep to the altitude band
+(2). With theta free and mu = +-U_max, a uniform random walk of the flight-path angle
+flies a UAV into the ground within seconds, which no real baseline would do. By
+default (``keep_altitude_band = true``) each command is drawn uniformly among those that
+keep the next state inside [Z_min, Z_max] (and |theta| <= theta_max when set), or the
+one closest to the band when none does; ``false`` gives the unconstrained draw.
 """
 
 from __future__ import annotations
@@ -13,13 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan
+from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan, step
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus
 
 
 @dataclass(frozen=True)
 class RandomOptions:
-    """The random baseline has no options."""
+    """Options of the random baseline (``[planner.random]``)."""
+
+    keep_altitude_band: bool = True  #: draw only commands that keep the altitude band
 
 
 class RandomPlanner(Planner):
@@ -36,7 +45,10 @@ class RandomPlanner(Planner):
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
         grid = ControlGrid(instance.params)
-        sequences = self._rng.integers(0, grid.size, size=(instance.n_uavs, instance.L))
+        if self.options.keep_altitude_band:
+            sequences = self._draw_in_band(instance, grid)
+        else:
+            sequences = self._rng.integers(0, grid.size, size=(instance.n_uavs, instance.L))
         controls = grid.controls(sequences)
         score = score_plan(instance, controls)
         status = PlanStatus.FEASIBLE if score.feasible else PlanStatus.INFEASIBLE
@@ -50,6 +62,26 @@ class RandomPlanner(Planner):
             total_violation=0.0 if score.feasible else score.total_violation,
             message="random baseline: constraints are not enforced",
         )
+
+
+    def _draw_in_band(self, instance: PlanningInstance, grid: ControlGrid) -> np.ndarray:
+        p = instance.params
+        states = np.array(instance.uav_states)
+        sequences = np.zeros((instance.n_uavs, instance.L), dtype=np.int64)
+        for l in range(instance.L):
+            nxt = step(states[:, None, :], grid.commands[None, :, :], p.tau, p.g)  # (N, K, 5)
+            z = nxt[..., 2]
+            outside = np.maximum(p.Z_min - z, 0.0) + np.maximum(z - p.Z_max, 0.0)
+            if p.theta_max is not None:
+                outside = outside + 1e3 * np.maximum(np.abs(nxt[..., 3]) - p.theta_max, 0.0)
+            for h in range(instance.n_uavs):
+                allowed = np.flatnonzero(outside[h] == 0.0)
+                if allowed.size:
+                    sequences[h, l] = allowed[self._rng.integers(allowed.size)]
+                else:
+                    sequences[h, l] = int(np.argmin(outside[h]))
+            states = nxt[np.arange(instance.n_uavs), sequences[:, l]]
+        return sequences
 
 
 def _make(context: PlannerContext, options: RandomOptions) -> RandomPlanner:

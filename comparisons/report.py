@@ -1,0 +1,148 @@
+"""The comparison report: tables, the paper's figures (Figs. 5-7) and the claims table,
+redrawn from the saved runs of a sweep (nothing is re-run)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from comparisons.claims import PAPER_METHOD, evaluate_claims  # noqa: E402
+from comparisons.document import Document  # noqa: E402
+from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_min_snr, plot_tracks  # noqa: E402
+from comparisons.stats import mean_ci  # noqa: E402
+from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
+from covert_nmpc.sim.log import SimLog  # noqa: E402
+
+
+def load_cells(root: Path) -> list[tuple[Path, dict]]:
+    """(run directory, metrics) of every finished cell under ``root/runs``."""
+    out = []
+    for path in sorted((root / "runs").glob("*/metrics.json")):
+        metrics = json.loads(path.read_text())
+        out.append((path.parent, metrics))
+    return out
+
+
+def _order(backend: str) -> int:
+    order = ["tree-paper", "tree-exact", "tree-brute", "nmpc", "hybrid", "random"]
+    return order.index(backend) if backend in order else len(order)
+
+
+def summary_rows(metrics: list[dict]) -> list[list[str]]:
+    groups: dict[tuple, list[dict]] = {}
+    for m in metrics:
+        groups.setdefault((m["scenario"], m["backend"], m["constraints"]), []).append(m)
+    rows = []
+    for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], _order(kv[0][1]), kv[0][2])):
+        rows.append(
+            [
+                scen,
+                backend,
+                mode,
+                str(len(ms)),
+                mean_ci([m["slots_below_C"] for m in ms]).fmt(1),
+                mean_ci([m["min_snr_db"] for m in ms]).fmt(2),
+                mean_ci([m["slots_below_S0"] for m in ms]).fmt(1),
+                mean_ci([m["altitude_violations"] for m in ms]).fmt(1),
+                mean_ci([100.0 * m["infeasible_slots"] / m["uav_slots"] for m in ms]).fmt(1),
+                mean_ci([m["disguise_mean_per_uav_per_node_per_slot"] for m in ms]).fmt(2),
+                f"{1e3 * float(sorted(m['solve_time']['median_s'] for m in ms)[len(ms) // 2]):.2f}",
+            ]
+        )
+    return rows
+
+
+SUMMARY_HEADER = [
+    "scenario", "backend", "constraints", "seeds", "slots below C", "min F (dB)", "slots below S0",
+    "altitude viol.", "infeasible UAV-slots (%)", "disguise / UAV / node / slot", "median plan (ms)",
+]
+
+
+def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
+    seeds = sorted(
+        (m["seed"], path)
+        for path, m in cells
+        if m["scenario"] == scenario and m["backend"] == backend and (constraints is None or m["constraints"] == constraints)
+    )
+    return seeds[0][1] if seeds else None
+
+
+def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[tuple[str, str]]:
+    """Figures in the form of the paper's Fig. 5: tracks and altitudes for nominal,
+    robust and the random baseline; min_j F_j against C; cumulative disguise."""
+    picks = [
+        ("no error bounds", _pick(cells, scenario, method, "nominal")),
+        ("with error bounds", _pick(cells, scenario, method, "robust")),
+        ("random baseline", _pick(cells, scenario, "random")),
+    ]
+    picks = [(label, path) for label, path in picks if path is not None]
+    made = []
+    if picks:
+        logs = [(label, SimLog.load(path / "log.npz")) for label, path in picks]
+        fig, axes = plt.subplots(len(logs), 2, figsize=(11, 4.2 * len(logs)), squeeze=False)
+        for row, (label, log) in enumerate(logs):
+            plot_tracks(axes[row, 0], log, f"{scenario}: {label} ({log.meta['backend']}), horizontal")
+            plot_altitudes(axes[row, 1], log, f"{scenario}: {label}, altitude")
+        fig.tight_layout()
+        name = f"{scenario}_tracks.png"
+        fig.savefig(fig_dir / name, dpi=90)
+        plt.close(fig)
+        made.append((name, f"{scenario}: UAV tracks (a-f of the paper's figure), seed of the first run"))
+    # SNR and disguise: every backend, robust, plus the nominal method and random
+    compare = []
+    for _, m in cells:
+        if m["scenario"] == scenario:
+            compare.append((m["backend"], m["constraints"]))
+    compare = sorted(set(compare), key=lambda bc: (_order(bc[0]), bc[1]))
+    logs, labels = [], []
+    for backend, mode in compare:
+        path = _pick(cells, scenario, backend, mode)
+        logs.append(SimLog.load(path / "log.npz"))
+        labels.append(f"{backend} ({mode})")
+    if logs:
+        for kind, draw, caption in (
+            ("min_snr", plot_min_snr, "eavesdropping performance: min_j F_j against C (g)"),
+            ("disguise", plot_cumulative_disguise, "cumulative disguise (h)"),
+        ):
+            fig, ax = plt.subplots(figsize=(9, 4.5))
+            draw(ax, logs, labels)
+            ax.set_title(f"{scenario}: {caption}")
+            fig.tight_layout()
+            name = f"{scenario}_{kind}.png"
+            fig.savefig(fig_dir / name, dpi=90)
+            plt.close(fig)
+            made.append((name, f"{scenario}: {caption}"))
+    return made
+
+
+def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str = PAPER_METHOD) -> Path:
+    """Write ``report.md``, ``report.html`` and ``figures/`` under ``root``."""
+    root = Path(root)
+    cells = load_cells(root)
+    metrics = [m for _, m in cells]
+    fig_dir = root / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    doc = Document(title)
+    if command:
+        doc.para("Regenerate with:")
+        doc.code(command)
+    doc.para(
+        f"{len(cells)} closed-loop runs. Every metric is judged on the true positions; intervals are 95% Student-t "
+        "intervals of the mean over seeds. The paper's method is the tree search with its pruning (tree-paper)."
+    )
+    doc.heading("The paper's claims beside our measurements")
+    doc.table(["claim (MODEL.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
+    doc.heading("All runs")
+    doc.table(SUMMARY_HEADER, summary_rows(metrics))
+    for scenario in sorted({m["scenario"] for m in metrics}):
+        doc.heading(f"Figures: {scenario}")
+        for name, caption in scenario_figures(cells, scenario, fig_dir, method):
+            doc.image(f"figures/{name}", caption)
+    atomic_write_text(root / "report.md", doc.markdown())
+    atomic_write_text(root / "report.html", doc.html())
+    return root / "report.md"
