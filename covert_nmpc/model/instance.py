@@ -129,8 +129,10 @@ class PlanningInstance:
                 raise InputError(name, "must be finite (found NaN or infinity)")
         if np.any(self.uav_S < 0):
             raise InputError("uavs[].S", f"must be >= 0, got {self.uav_S.tolist()}")
-        if np.any(self.uav_margins < 0) or np.any(self.node_margins < 0):
-            raise InputError("margin", "error bounds must be >= 0")
+        for name, arr in (("uavs", self.uav_margins), ("nodes", self.node_margins)):
+            if np.any(arr < 0):
+                k = int(np.argmax(arr < 0))
+                raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -235,14 +237,12 @@ class PlanningInstance:
         except OSError as err:
             raise InputError(str(path), f"cannot read instance file: {err.strerror}") from None
         try:
-            data = json.loads(text, parse_constant=_reject_constant)
+            # NaN and +-Infinity (not JSON, but Python writes them) are read as floats so
+            # that the field checks below reject them with the name of the field.
+            data = json.loads(text, parse_constant=float)
         except json.JSONDecodeError as err:
             raise InputError(str(path), f"not valid JSON: {err}") from None
         return cls.from_dict(data)
-
-
-def _reject_constant(name: str) -> float:
-    raise InputError("", f"non-finite number {name} is not allowed")
 
 
 def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:
