@@ -191,3 +191,61 @@ def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> Constr
     if p.theta_max is not None:
         flight_path = p.theta_max - np.abs(future[..., 3])
     return ConstraintMargins(altitude, snr_margin, collision, avg, flight_path, pairs)
+
+
+# -- per-UAV and per-pair pieces ----------------------------------------------
+# The joint margins above, split along the structure that a search over per-UAV
+# candidates uses: (17), (20) and the flight-path bound concern one UAV, (19) one
+# pair, and (18) is a sum of per-UAV terms. They agree with constraint_margins
+# (tests/test_tree_candidates.py checks it).
+
+
+def altitude_margin(z: np.ndarray, instance: PlanningInstance, h: int | np.ndarray) -> np.ndarray:
+    """Altitude margin (2)/(17) of UAV ``h`` at altitudes ``z``, in metres.
+
+    ``h`` is a UAV index, or an integer array of UAV indices broadcastable with ``z``.
+    """
+    p = instance.params
+    D = instance.uav_margins[h]
+    return np.minimum(z - (p.Z_min + D), (p.Z_max - D) - z)
+
+
+def flight_path_margin(theta: np.ndarray, instance: PlanningInstance) -> np.ndarray | None:
+    """Margin theta_max - |theta| of the optional flight-path bound; None when unbounded."""
+    theta_max = instance.params.theta_max
+    return None if theta_max is None else theta_max - np.abs(theta)
+
+
+def avg_distance_margin(d_future: np.ndarray, instance: PlanningInstance, h: int) -> np.ndarray:
+    """Average-distance margin (12)/(20) of UAV ``h``.
+
+    ``d_future (..., M, L)`` are its distances to the nodes at l = 1..L; returns
+    ``(..., M)``: mean_l d_hj - (S_h + D_h + E_j).
+    """
+    extra = float(instance.uav_margins[h]) + instance.node_margins
+    return np.mean(d_future, axis=-1) - (float(instance.uav_S[h]) + extra)
+
+
+def snr_terms(d_future: np.ndarray, instance: PlanningInstance, h: int) -> np.ndarray:
+    """UAV ``h``'s worst-case terms f(d_hj + D_h + E_j) of (18), linear, shape of ``d_future (..., M, L)``.
+
+    F_j(l) of (18) is the sum of these terms over the UAVs, in the order h = 0..N-1.
+    """
+    extra = float(instance.uav_margins[h]) + instance.node_margins
+    return snr(d_future + extra[:, None], instance.params)
+
+
+def snr_floor(instance: PlanningInstance, tol: float = FEASIBILITY_TOL) -> float:
+    """Smallest linear F_j that passes the SNR check (7)/(18) with tolerance ``tol`` (dB)."""
+    return float(10.0 ** ((instance.params.C_db - tol) / 10.0))
+
+
+def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance: PlanningInstance, h: int, g: int) -> np.ndarray:
+    """Collision margin (8)/(19) of UAVs ``h`` and ``g``: delta_hg - (S_0 + D_h + D_g).
+
+    ``positions_h`` and ``positions_g`` are broadcastable ``(..., 3)`` arrays; returns ``(...)``.
+    """
+    delta = np.asarray(positions_h) - np.asarray(positions_g)
+    sep = np.sqrt(np.sum(delta * delta, axis=-1))
+    D = instance.uav_margins
+    return sep - (instance.params.S0 + float(D[h]) + float(D[g]))

@@ -32,6 +32,9 @@ class BackendSpec:
 #: name -> "module:attribute" of a BackendSpec; extended by entry points.
 BUILTIN_BACKENDS: dict[str, str] = {
     "random": "covert_nmpc.planners.random_planner:SPEC",
+    "tree-exact": "tree_search.backends:EXACT_SPEC",
+    "tree-paper": "tree_search.backends:PAPER_SPEC",
+    "tree-brute": "tree_search.backends:BRUTE_SPEC",
 }
 
 

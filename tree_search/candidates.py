@@ -1,0 +1,221 @@
+"""Per-UAV candidate sequences of the tree search (S2) and their per-UAV pruning.
+
+Each UAV's tree has the K commands of the grid (14) as children of every vertex; a
+vertex at depth l is the state after the prefix (k_1..k_l), and a leaf is one of the
+K^L sequences. The tree is grown depth by depth with the shared slot step, so every
+state is computed once per prefix (vectorised over all UAVs and prefixes). Pruning
+that concerns one UAV alone happens here, before any joint work:
+
+1. altitude band (2)/(17), and the optional flight-path bound |theta| <= theta_max: a
+   vertex outside removes itself and its subtree;
+2. average distance (12)/(20): a leaf whose mean distance to a node is too small.
+
+For the surviving sequences the per-UAV share of the objective (13) and the
+worst-case SNR terms f(d_hj + D_h + E_j) of (18) at every (node, slot) where the node
+transmits are computed once. Slots where a node is silent impose no SNR constraint
+(Remark II.1) and are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, step, uav_objective
+from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, flight_path_margin, snr_floor, snr_terms
+from covert_nmpc.model.disguise import track_distances
+
+
+@dataclass(frozen=True)
+class PruneCounts:
+    """How many of one UAV's sequences survive each pruning stage.
+
+    ``vertices_outside``: vertices outside the altitude band or flight-path bound whose
+    parent was inside (each removes itself and its subtree); ``sequences``: K^L;
+    ``after_altitude``, ``after_avg_distance`` and ``after_snr``: sequences left after
+    each stage (``after_snr`` equals ``after_avg_distance`` without the SNR prefilter).
+    """
+
+    sequences: int
+    vertices_outside: int
+    after_altitude: int
+    after_avg_distance: int
+    after_snr: int
+
+
+@dataclass(frozen=True)
+class UavCandidates:
+    """The surviving sequences of one UAV, sorted by objective share descending.
+
+    Ties in share keep ascending sequence code. ``positions (C, L, 3)`` are the
+    positions at l = 1..L, ``snr (C, Q)`` the worst-case SNR terms on the Q active
+    (node, slot) pairs of :attr:`SearchProblem.active`.
+    """
+
+    uav: int
+    codes: np.ndarray
+    positions: np.ndarray
+    shares: np.ndarray
+    snr: np.ndarray
+    counts: PruneCounts
+
+    @property
+    def size(self) -> int:
+        return int(self.codes.shape[0])
+
+    def take(self, index: np.ndarray) -> "UavCandidates":
+        """The candidates at ``index`` (an index array that keeps the sorted order)."""
+        return UavCandidates(self.uav, self.codes[index], self.positions[index], self.shares[index], self.snr[index], self.counts)
+
+    def lookup(self, code: int) -> int:
+        """Row of sequence ``code``, or -1 if it did not survive the pruning."""
+        rows = np.nonzero(self.codes == code)[0]
+        return int(rows[0]) if rows.size else -1
+
+
+@dataclass(frozen=True)
+class SearchProblem:
+    """Everything a joint search needs: one :class:`UavCandidates` per UAV.
+
+    ``active (Q, 2)`` lists the (node j, slot l) pairs, l = 1..L, where node j
+    transmits; ``floor`` is the smallest combined SNR that passes the shared check.
+    """
+
+    instance: PlanningInstance
+    grid: ControlGrid
+    uavs: tuple[UavCandidates, ...]
+    active: np.ndarray
+    floor: float
+    tol: float
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uavs)
+
+    def replace_uavs(self, uavs: tuple[UavCandidates, ...]) -> "SearchProblem":
+        return SearchProblem(self.instance, self.grid, tuple(uavs), self.active, self.floor, self.tol)
+
+    def controls(self, codes: np.ndarray) -> np.ndarray:
+        """Sequence codes ``(N,)`` to the joint controls ``(N, L, 3)``."""
+        return self.grid.controls(self.grid.decode(np.asarray(codes, dtype=np.int64)))
+
+    def sequences(self, codes: np.ndarray) -> np.ndarray:
+        return self.grid.decode(np.asarray(codes, dtype=np.int64))
+
+
+def active_pairs(instance: PlanningInstance) -> np.ndarray:
+    """``(Q, 2)`` (node, slot-1) indices where the node transmits at l = 1..L."""
+    return np.argwhere(instance.transmitting[:, 1:] > 0)
+
+
+@dataclass(frozen=True)
+class _Leaves:
+    """One UAV's leaves after the vertex pruning: codes, tracks ``(C, L+1, 5)`` and
+    distances to the nodes ``(C, M, L)`` at l = 1..L."""
+
+    codes: np.ndarray
+    tracks: np.ndarray
+    d_future: np.ndarray
+    vertices_outside: int
+
+
+def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> list[_Leaves]:
+    """Grow every UAV's tree depth by depth, dropping vertices outside (17) / theta_max.
+
+    A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
+    applied to its parent's state, and so is its distance to every node; all UAVs'
+    vertices of one depth go through one vectorised call.
+    """
+    p = instance.params
+    K = grid.size
+    n = instance.n_uavs
+    nodes = instance.node_trajectories
+    owner = np.arange(n)
+    codes = np.zeros(n, dtype=np.int64)
+    levels = [instance.uav_states]  # vertex states per depth, grouped by owner, codes ascending
+    parents, dists = [], []
+    outside = np.zeros(n, dtype=np.int64)
+    for l in range(1, p.L + 1):
+        states = step(np.repeat(levels[-1], K, axis=0), np.tile(grid.commands, (levels[-1].shape[0], 1)), p.tau, p.g)
+        child_owner = np.repeat(owner, K)
+        ok = altitude_margin(states[:, 2], instance, child_owner) >= -tol
+        fp = flight_path_margin(states[:, 3], instance)
+        if fp is not None:
+            ok &= fp >= -tol
+        outside += np.bincount(child_owner[~ok], minlength=n)
+        keep = np.nonzero(ok)[0]
+        parents.append(keep // K)
+        codes = (np.repeat(codes, K) * K + np.tile(np.arange(K), owner.size))[keep]
+        owner = child_owner[keep]
+        levels.append(states[keep])
+        dists.append(track_distances(states[keep, None, :], nodes[:, l : l + 1])[..., 0])  # (V, M)
+    # walk back from the leaves to collect each leaf's path
+    rows = np.arange(owner.size)
+    tracks = np.empty((owner.size, p.L + 1, 5))
+    d_future = np.empty((owner.size, nodes.shape[0], p.L))
+    for l in range(p.L, 0, -1):
+        tracks[:, l] = levels[l][rows]
+        d_future[:, :, l - 1] = dists[l - 1][rows]
+        rows = parents[l - 1][rows]
+    tracks[:, 0] = levels[0][rows]
+    bounds = np.searchsorted(owner, np.arange(n + 1))
+    return [_Leaves(codes[a:b], tracks[a:b], d_future[a:b], int(outside[h])) for h, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
+
+
+def snr_prefilter(terms: list[np.ndarray], floor: float) -> list[np.ndarray]:
+    """Masks of the candidates that can still reach C with the other UAVs' best terms.
+
+    Candidate c of UAV h is dropped when, at some active (node, slot), the sum over
+    UAVs in order h = 0..N-1 of c's term and the largest term of every other UAV stays
+    below ``floor``: no combination that uses c can meet (18). Dropping candidates
+    lowers the maxima, so the rule repeats until nothing changes. Sums run in the same
+    order as every search's, and floating-point addition is monotone, so no candidate
+    of a feasible combination is ever dropped.
+    """
+    masks = [np.ones(t.shape[0], dtype=bool) for t in terms]
+    changed = True
+    while changed and all(m.any() for m in masks):
+        changed = False
+        maxima = [t[m].max(axis=0) for t, m in zip(terms, masks)]
+        for h, t in enumerate(terms):
+            total = None
+            for g, top in enumerate(maxima):
+                value = t if g == h else top
+                total = value if total is None else total + value
+            keep = masks[h] & np.all(total >= floor, axis=-1)
+            if keep.sum() < masks[h].sum():
+                masks[h] = keep
+                changed = True
+                if not keep.any():
+                    break
+                maxima[h] = t[keep].max(axis=0)
+    return masks
+
+
+def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True) -> SearchProblem:
+    """Candidates of every UAV after the per-UAV pruning, with shares and SNR terms.
+
+    ``prefilter`` adds :func:`snr_prefilter` (used by the exact search; the paper's
+    procedure does not have it). Shares are computed last, for the survivors only.
+    """
+    grid = ControlGrid(instance.params)
+    active = active_pairs(instance)
+    floor = snr_floor(instance, tol)
+    weights = instance.objective_weights
+    total = grid.size**instance.L
+    stage = []
+    for h, leaves in enumerate(grow_trees(instance, grid, tol)):
+        keep = np.all(avg_distance_margin(leaves.d_future, instance, h) >= -tol, axis=-1)
+        terms = snr_terms(leaves.d_future[keep], instance, h)[:, active[:, 0], active[:, 1]]
+        stage.append((leaves, keep, terms))
+    masks = snr_prefilter([t for _, _, t in stage], floor) if prefilter else [np.ones(t.shape[0], bool) for _, _, t in stage]
+    uavs = []
+    for h, ((leaves, keep, terms), mask) in enumerate(zip(stage, masks)):
+        rows = np.nonzero(keep)[0][mask]
+        codes, tracks = leaves.codes[rows], leaves.tracks[rows]
+        shares = uav_objective(tracks, instance.node_trajectories, instance.params, float(weights[h]))
+        order = np.lexsort((codes, -shares))
+        counts = PruneCounts(total, leaves.vertices_outside, int(keep.size), int(keep.sum()), int(rows.size))
+        uavs.append(UavCandidates(h, codes[order], tracks[order, 1:, :3], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
+    return SearchProblem(instance, grid, tuple(uavs), active, floor, tol)
