@@ -107,3 +107,23 @@ def test_feasibility_refuses_close_starts_and_empty_bands():
     text = preset_text("paper-case1").replace("Z_max = 240.0", "Z_max = 90.0")
     report = check_scenario(parse_scenario(text))
     assert any("robust altitude band [80, 70] m is empty" in r for r in report.refusals), report.refusals
+
+
+def test_a_backend_that_raises_flies_the_fallback(monkeypatch):
+    from covert_nmpc.planners.random_planner import RandomPlanner
+
+    calls = {"n": 0}
+    original = RandomPlanner.plan
+
+    def flaky(self, instance, seed_controls=None):
+        calls["n"] += 1
+        if instance.meta["slot"] == 2 and instance.planner == 0:
+            raise RuntimeError("solver exploded")
+        return original(self, instance, seed_controls)
+
+    monkeypatch.setattr(RandomPlanner, "plan", flaky)
+    s = load_scenario("paper-case2").with_backend("random").with_run(slots=4)
+    log = Simulation(s).run()
+    assert log.complete and calls["n"] == 8
+    assert log.status[2, 0] == PlanStatus.FAILED.code and log.fallback[2, 0]
+    assert not log.fallback[1, 0] and not log.fallback[2, 1]

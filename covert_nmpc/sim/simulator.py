@@ -19,7 +19,7 @@ import covert_nmpc
 from covert_nmpc.config.scenario import Scenario, scenario_to_toml
 from covert_nmpc.model import PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
-from covert_nmpc.planners.base import PlanResult
+from covert_nmpc.planners.base import PlanResult, finish_plan
 from covert_nmpc.sim.estimation import make_estimator
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.world.nodes import GroundNodes
@@ -128,7 +128,7 @@ class Simulation:
                 estimate = self.estimators[i].estimate(k, true, node_future)
                 instance = self.instance_for(i, k, estimate, schedule)
                 started = time.perf_counter()
-                result = self.planners[i].plan(instance)
+                result = self._plan_safely(i, instance, started)
                 elapsed = time.perf_counter() - started
                 commands[i] = result.controls[i, 0]
                 self._record(log, k, i, instance, result, elapsed)
@@ -144,6 +144,21 @@ class Simulation:
                 on_slot(SlotRecord(k, instances, results))
         log.meta["partial"] = False
         return log
+
+    def _plan_safely(self, i: int, instance: PlanningInstance, started: float) -> PlanResult:
+        """Call UAV i's backend; an exception inside it is caught here, at the backend
+        boundary, and the UAV flies the shared fallback (status ``failed``)."""
+        try:
+            return self.planners[i].plan(instance)
+        except Exception as err:  # a backend bug must not end the mission
+            return finish_plan(
+                instance,
+                None,
+                PlanStatus.FAILED,
+                started,
+                message=f"backend raised {type(err).__name__}: {err}",
+                weights=self.scenario.planner.fallback,
+            )
 
     @staticmethod
     def _record(log: SimLog, k: int, i: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:

@@ -1,0 +1,95 @@
+"""Sweeps: cells persist as they finish, resume without rework, and the Dask path
+gives the same results as the local one."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from comparisons.report import write_report
+from comparisons.stats import mean_ci
+from comparisons.sweep import Cell, SweepSpec, cell_dir, run_sweep
+from covert_nmpc.cli import main
+from covert_nmpc.config.scenario import ConstraintMode
+from covert_nmpc.sim.log import SimLog
+
+SPEC = SweepSpec(("paper-case2",), ("random",), (ConstraintMode.ROBUST,), (0, 1), slots=4)
+
+
+def test_sweep_runs_every_cell_once_and_resumes(tmp_path):
+    done = []
+    results = run_sweep(SPEC, tmp_path, on_done=lambda c, m: done.append(c.id))
+    assert len(results) == 2 and len(done) == 2
+    stamp = {c.id: os.stat(cell_dir(tmp_path, c) / "log.npz").st_mtime_ns for c in SPEC.cells()}
+    # a finished sweep reruns nothing
+    again = run_sweep(SPEC, tmp_path)
+    assert again == results
+    assert {c.id: os.stat(cell_dir(tmp_path, c) / "log.npz").st_mtime_ns for c in SPEC.cells()} == stamp
+    # a lost or partial cell is redone, the others are kept
+    first, second = SPEC.cells()
+    metrics_path = cell_dir(tmp_path, second) / "metrics.json"
+    partial = json.loads(metrics_path.read_text())
+    partial["complete"] = False
+    metrics_path.write_text(json.dumps(partial))
+    run_sweep(SPEC, tmp_path)
+    assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns == stamp[first.id]
+    assert json.loads(metrics_path.read_text())["complete"]
+
+
+def test_process_pool_gives_the_same_logs(tmp_path):
+    run_sweep(SPEC, tmp_path / "serial")
+    run_sweep(SPEC, tmp_path / "pool", workers=2)
+    for cell in SPEC.cells():
+        a = SimLog.load(cell_dir(tmp_path / "serial", cell) / "log.npz")
+        b = SimLog.load(cell_dir(tmp_path / "pool", cell) / "log.npz")
+        np.testing.assert_array_equal(a.uav_states, b.uav_states)
+        np.testing.assert_array_equal(a.plans, b.plans)
+
+
+def test_dask_local_cluster_gives_the_same_logs(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="the dask extra is not installed")
+    run_sweep(SPEC, tmp_path / "local")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        run_sweep(SPEC, tmp_path / "dask", dask_scheduler=cluster.scheduler_address)
+    for cell in SPEC.cells():
+        a = SimLog.load(cell_dir(tmp_path / "local", cell) / "log.npz")
+        b = SimLog.load(cell_dir(tmp_path / "dask", cell) / "log.npz")
+        np.testing.assert_array_equal(a.uav_states, b.uav_states)
+
+
+def test_random_baseline_is_swept_once_per_seed():
+    spec = SweepSpec(("paper-case1",), ("random",), (ConstraintMode.ROBUST, ConstraintMode.NOMINAL), (0,), 5)
+    assert [c.constraints for c in spec.cells()] == [ConstraintMode.ROBUST]
+    assert Cell("x.toml", "random", ConstraintMode.ROBUST, 3, 5).id == "x__random__robust__seed3__k5"
+
+
+def test_report_is_redrawn_from_saved_runs(tmp_path, capsys):
+    run_sweep(SPEC, tmp_path)
+    path = write_report(tmp_path)
+    text = path.read_text()
+    assert "The paper's claims beside our measurements" in text
+    assert "| paper-case2 | random | robust | 2 |" in text
+    assert (tmp_path / "report.html").read_text().startswith("<!DOCTYPE html>")
+    assert (tmp_path / "figures" / "paper-case2_min_snr.png").exists()
+    (tmp_path / "report.md").unlink()
+    assert main(["report", str(tmp_path)]) == 0
+    assert (tmp_path / "report.md").read_text() == text
+
+
+def test_compare_cli_rejects_bad_lists(tmp_path, capsys):
+    assert main(["compare", "--backends", "random,simplex", "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "--backends: unknown value 'simplex'" in capsys.readouterr().err
+    assert main(["compare", "--scenarios", "paper-case9", "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert main(["compare", "--seeds", "0", "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert not (tmp_path / "r").exists()
+
+
+def test_mean_ci():
+    ci = mean_ci([1.0, 2.0, 3.0, None, float("nan")])
+    assert ci.n == 3 and ci.mean == pytest.approx(2.0)
+    # t_{0.975, 2} = 4.303, s = 1, n = 3
+    assert ci.high - ci.mean == pytest.approx(4.302652729911275 / np.sqrt(3))
+    assert mean_ci([]).fmt() == "n/a"
