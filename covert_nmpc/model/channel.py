@@ -41,3 +41,12 @@ def range_for_threshold(n_uavs: int, params: ModelParams) -> float:
     Solves n * G / d^a = C for d, with G the link gain. One UAV alone: n = 1.
     """
     return float((n_uavs * params.link_gain / params.C) ** (1.0 / params.a))
+
+
+def snr_casadi(d, link_gain, a):
+    """f(d) = link_gain / d^a of (4)-(5) for CasADi expressions (the NMPC's form).
+
+    ``link_gain`` = P P0 / sigma0^2 and ``a`` may be CasADi symbols, so an NLP keeps
+    them as parameters; :func:`snr` is the numpy form of the same equation.
+    """
+    return link_gain / d**a

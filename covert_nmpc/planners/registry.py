@@ -35,6 +35,7 @@ BUILTIN_BACKENDS: dict[str, str] = {
     "tree-exact": "tree_search.backends:EXACT_SPEC",
     "tree-paper": "tree_search.backends:PAPER_SPEC",
     "tree-brute": "tree_search.backends:BRUTE_SPEC",
+    "nmpc": "covert_nmpc.nmpc.backend:SPEC",
 }
 
 

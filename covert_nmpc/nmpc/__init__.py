@@ -1,0 +1,10 @@
+"""Continuous NMPC backend (CasADi multiple shooting) and the hybrid with the tree search.
+
+The NLP of (13) subject to the robust (17)-(20) over the hull of the grid (14) is
+built once per problem shape and solved every slot with new parameters.
+"""
+
+from covert_nmpc.nmpc.backend import SPEC, NmpcPlanner
+from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions, ProblemShape
+
+__all__ = ["SPEC", "AbsMode", "NlpSolver", "NmpcOptions", "NmpcPlanner", "ProblemShape"]

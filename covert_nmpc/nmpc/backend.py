@@ -1,0 +1,183 @@
+"""The ``nmpc`` backend: continuous commands by multiple-shooting NLP (CasADi).
+
+Per slot: fill the cached NLP of the instance's shape with the instance's numbers,
+solve it from one or more initial guesses, and return the best feasible plan among
+the NLP results and the guesses themselves, re-scored by the shared model
+(:func:`covert_nmpc.planners.base.finish_plan`).
+
+Statuses (always with a plan, never an exception):
+
+- ``feasible``: the returned plan passes the shared checker (tolerance check_tol).
+  The message says whether it is an NLP result or a starting plan (for example
+  the seed, kept because the NLP failed or found less).
+- ``infeasible``: no candidate passes, and the solver reported local
+  infeasibility, or converged to a point that fails the check, or the robust
+  altitude band is empty. The shared fallback plan is returned.
+- ``failed``: no candidate passes and the solver broke down (iteration or time
+  budget, evaluation error, non-finite numbers). The shared fallback plan is returned.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.nmpc.constraints import constraint_bounds
+from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
+from covert_nmpc.nmpc.parameters import instance_values
+from covert_nmpc.nmpc.selection import Candidate, score_candidates
+from covert_nmpc.nmpc.solver import BuiltSolver, SolveOutcome
+from covert_nmpc.nmpc.warm_start import Start, constant_grid_plans, initial_vector, into_box, shifted, sign_parameters, valid_plan
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+
+
+class NmpcPlanner(Planner):
+    """Continuous NMPC over the hull of the grid; one NLP cache per planner."""
+
+    name = "nmpc"
+
+    def __init__(self, context: PlannerContext, options: NmpcOptions = NmpcOptions()) -> None:
+        super().__init__(context)
+        self.options = options
+        self._solvers: dict[ProblemShape, BuiltSolver] = {}
+        self._previous: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the previous plan (the NLP cache is kept: it holds no slot data)."""
+        self._previous = None
+
+    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
+        started = time.perf_counter()
+        try:
+            result = self._plan(instance, seed_controls, started)
+        except Exception as err:  # the backend boundary: report, never raise mid-flight
+            start = seed_controls if valid_plan(instance, seed_controls) else None
+            result = finish_plan(
+                instance, None, PlanStatus.FAILED, started, message=f"nmpc error: {type(err).__name__}: {err}", tol=self.options.check_tol, fallback_start=start
+            )
+        self._previous = result.controls
+        return result
+
+    # -- one slot -------------------------------------------------------------------
+    def solver_for(self, shape: ProblemShape) -> tuple[BuiltSolver, float]:
+        """The cached solver of ``shape`` and the time spent building it now (0 if cached)."""
+        if shape in self._solvers:
+            return self._solvers[shape], 0.0
+        built = BuiltSolver(shape, self.options, self._wall_limit())
+        self._solvers[shape] = built
+        return built, built.build_time_s
+
+    def _wall_limit(self) -> float | None:
+        o = self.options
+        if o.time_budget_s is None:
+            return None
+        rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
+        return o.time_budget_s / (o.n_starts * rounds)
+
+    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
+        o = self.options
+        shape = ProblemShape(instance.n_uavs, instance.n_nodes, instance.L)
+        built, build_time = self.solver_for(shape)
+        clock = time.perf_counter()  # the time budget covers the solves, not the one-off build
+        notes: list[str] = []
+        starts = self._starts(instance, seed_controls, notes)
+        V = built.problem.variables
+        lbx, ubx = V.bounds(instance, o.backoff)
+        empty = np.nonzero(lbx > ubx)[0]
+        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0}
+        if empty.size:
+            notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
+            return self._finish(instance, [], starts, stats, notes, started, infeasible=True)
+        lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.backoff)
+        values = instance_values(instance, with_signs=o.abs_mode is AbsMode.SIGN_FIX)
+        outcomes: list[tuple[Start, SolveOutcome]] = []
+        for start in starts:
+            if outcomes and o.time_budget_s is not None and time.perf_counter() - clock > o.time_budget_s:
+                notes.append(f"time budget {o.time_budget_s:g} s spent before start {start.label}")
+                break
+            outcome = self._solve_from(built, instance, values, start.controls, (lbx, ubx, lbg, ubg), stats)
+            outcomes.append((start, outcome))
+            notes.append(f"start {start.label}: {outcome.status} ({outcome.iterations} it)")
+        return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
+
+    def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str]) -> list[Start]:
+        """Initial guesses in order: the seed, else the shifted previous plan, then grid plans."""
+        starts: list[Start] = []
+        if seed_controls is not None:
+            if valid_plan(instance, seed_controls):
+                starts.append(Start("seed", into_box(instance, seed_controls)))
+            else:
+                notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
+        if not starts and self.options.warm_start and valid_plan(instance, self._previous):
+            starts.append(Start("shift", into_box(instance, shifted(self._previous))))
+        grid = ControlGrid(instance.params)
+        for extra in constant_grid_plans(grid, instance.n_uavs, instance.L, self.options.n_starts):
+            if len(starts) >= self.options.n_starts:
+                break
+            starts.append(extra)
+        return starts
+
+    def _solve_from(self, built: BuiltSolver, instance: PlanningInstance, values: dict, controls: np.ndarray, bounds: tuple, stats: dict) -> SolveOutcome:
+        """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX)."""
+        o = self.options
+        V, layout = built.problem.variables, built.problem.parameters
+        rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
+        best: SolveOutcome | None = None
+        guess = controls
+        for _ in range(rounds):
+            if o.abs_mode is AbsMode.SIGN_FIX:
+                values = dict(values, sign=sign_parameters(instance, guess))
+            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds)
+            stats["nlp_solves"] += 1
+            stats["nlp_iterations"] += outcome.iterations
+            stats["nlp_time_s"] += outcome.time_s
+            if best is not None and not outcome.converged:
+                break  # keep the last converged round
+            best = outcome
+            if not outcome.converged or outcome.w is None:
+                break
+            new_guess = into_box(instance, V.controls(outcome.w))
+            if o.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
+                break  # signs settled: the next round would solve the same problem
+            guess = new_guess
+        stats["nlp_converged"] += float(best.converged)
+        return best
+
+    def _finish(self, instance, outcomes, starts, stats, notes, started, infeasible: bool) -> PlanResult:
+        o = self.options
+        candidates: list[Candidate] = []
+        for start, outcome in outcomes:
+            usable = outcome.w is not None and np.all(np.isfinite(outcome.w)) and (outcome.converged or o.accept_unconverged)
+            if usable:
+                candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True))
+        candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
+        message = "; ".join(notes)
+        scored = score_candidates(instance, candidates, o.check_tol) if candidates else None
+        best = scored.best_feasible() if scored is not None else None
+        if best is not None:
+            winner = scored.candidates[best]
+            stats["winner_from_nlp"] = float(winner.from_nlp)
+            if not winner.from_nlp:
+                message += f"; returned starting plan {winner.label} (no NLP result was feasible and better)"
+            return finish_plan(instance, winner.controls, PlanStatus.FEASIBLE, started, stats=stats, message=message, tol=o.check_tol)
+        stats["winner_from_nlp"] = 0.0
+        checked_out = any(c.from_nlp for c in candidates)
+        infeasible = infeasible or checked_out or any(out.infeasible for _, out in outcomes)
+        status = PlanStatus.INFEASIBLE if infeasible else PlanStatus.FAILED
+        start = scored.candidates[scored.least_violation()].controls if scored is not None else None
+        return finish_plan(instance, start, status, started, stats=stats, message=message or "no start", tol=o.check_tol)
+
+    def _controls(self, instance: PlanningInstance, outcome: SolveOutcome) -> np.ndarray:
+        shape = ProblemShape(instance.n_uavs, instance.n_nodes, instance.L)
+        return self._solvers[shape].problem.variables.controls(outcome.w)
+
+
+def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:
+    return NmpcPlanner(context, options)
+
+
+from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
+
+SPEC = BackendSpec("nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)")

@@ -1,0 +1,111 @@
+"""Options of the NMPC backend and the shape that keys its NLP cache.
+
+One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots) and per
+options of a planner, then reused every slot with new parameter values (states,
+node predictions, margins, weights, schedule and the model parameters).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from covert_nmpc.errors import InputError
+
+
+class NlpSolver(enum.Enum):
+    """The NLP solver inside CasADi."""
+
+    IPOPT = "ipopt"  #: interior point, MUMPS linear solver (default)
+    FATROP = "fatrop"  #: structure-exploiting interior point (stage-wise NLP)
+
+
+class AbsMode(enum.Enum):
+    """How the absolute values of the objective (13) are made smooth."""
+
+    SMOOTH = "smooth"  #: |x| ~ sqrt(x^2 + eps^2), one NLP solve
+    SIGN_FIX = "sign-fix"  #: |x| = s x with s = sign(x) fixed at the guess, a few rounds
+
+
+@dataclass(frozen=True)
+class NmpcOptions:
+    """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``).
+
+    Units: eps in metres (it smooths both |kappa dgamma| and |dd| of (10), which
+    are metres-like), times in seconds, check_tol in the shared checker's units
+    (m, dB, rad), backoff in the NLP's scaled constraint units (dimensionless).
+    """
+
+    solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver
+    abs_mode: AbsMode = AbsMode.SMOOTH  #: treatment of |x| in (13)
+    eps: float = 1e-3  #: smoothing of |x| (m), AbsMode.SMOOTH only
+    sign_rounds: int = 3  #: most rounds of AbsMode.SIGN_FIX
+    max_iter: int = 200  #: solver iteration limit per NLP solve (0 allowed: no iteration)
+    tol: float = 1e-6  #: solver convergence tolerance (IPOPT ``tol``)
+    time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
+    n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
+    warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
+    check_tol: float = 1e-6  #: tolerance of the shared checker on the returned plan
+    backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
+    accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check
+    exact_hessian: bool = True  #: exact Hessian (else limited-memory BFGS)
+
+    def __post_init__(self) -> None:
+        for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                try:
+                    value = enum_type(value)
+                except ValueError:
+                    known = ", ".join(e.value for e in enum_type)
+                    raise InputError(name, f"unknown value {value!r} (known: {known})") from None
+                object.__setattr__(self, name, value)
+            elif not isinstance(value, enum_type):
+                raise InputError(name, f"must be one of {[e.value for e in enum_type]}, got {value!r}")
+        _positive(self, "eps")
+        _positive(self, "tol")
+        _positive(self, "check_tol")
+        _integer(self, "sign_rounds", 1)
+        _integer(self, "max_iter", 0)
+        _integer(self, "n_starts", 1)
+        if not _is_number(self.backoff) or not 0 <= self.backoff < 1:
+            raise InputError("backoff", f"must be in [0, 1), got {self.backoff!r}")
+        if self.time_budget_s is not None:
+            _positive(self, "time_budget_s")
+        for name in ("warm_start", "accept_unconverged", "exact_hessian"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class ProblemShape:
+    """What fixes the structure of the NLP; everything else is a parameter.
+
+    theta_max is a plain variable bound (MODEL.md section 2), so whether it is set
+    does not change the NLP and is not part of the shape.
+    """
+
+    n_uavs: int
+    n_nodes: int
+    L: int
+
+    @property
+    def n_pairs(self) -> int:
+        return self.n_uavs * (self.n_uavs - 1) // 2
+
+
+def _is_number(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _positive(options: NmpcOptions, name: str) -> None:
+    value = getattr(options, name)
+    if not _is_number(value) or value <= 0:
+        raise InputError(name, f"must be a finite number > 0, got {value!r}")
+
+
+def _integer(options: NmpcOptions, name: str, least: int) -> None:
+    value = getattr(options, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise InputError(name, f"must be an integer >= {least}, got {value!r}")

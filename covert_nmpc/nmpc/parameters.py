@@ -1,0 +1,138 @@
+"""The parameter vector of the NLP: what changes from slot to slot.
+
+Everything an instance holds enters the NLP as a parameter value, never as a
+constant baked into the expressions, so one NLP serves every slot of a shape:
+
+    x0       (N, 5)        planner's estimates of the UAV states at l = 0
+    q        (M, L+1, 3)   predicted node positions at l = 0..L
+    snr_shift(N, M)        D_h + E_j, added to d_hj in the robust SNR (18)
+    gain     ()            link gain P P0 / sigma0^2 of f(d) = gain / d^a, (4)-(5)
+    log_C    ()            log C, so that (18) reads log(sum_h f) - log C >= 0
+    a        ()            path-loss exponent
+    coll_r2  (P,)          (S_0 + D_h + D_g)^2 of the robust collision (19)
+    coll_inv (P,)          1 / max(coll_r2, 1 m^2), the scale of (19)
+    avg_thr  (N, M)        S_h + D_h + E_j of the robust average distance (20)
+    avg_inv  (N, M)        1 / max(avg_thr, 1 m), the scale of (20)
+    weight   (N, L)        w_h lambda^l of the objective (13)
+    kappa    ()            angle weight of (10)
+    tau, g   ()            slot length and gravity of the step (1)
+    sign     (N, M, L, 2)  signs of (kappa dgamma, dd) for AbsMode.SIGN_FIX only
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from covert_nmpc.model import PlanningInstance, pair_list
+from covert_nmpc.nmpc.options import ProblemShape
+
+#: the average-distance scale never drops below this (m), so S_h = 0 stays finite
+MIN_DISTANCE_SCALE = 1.0
+
+
+def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    N, M, L = shape.n_uavs, shape.n_nodes, shape.L
+    blocks = [
+        ("x0", (N, 5)),
+        ("q", (M, L + 1, 3)),
+        ("snr_shift", (N, M)),
+        ("gain", ()),
+        ("log_C", ()),
+        ("a", ()),
+        ("coll_r2", (shape.n_pairs,)),
+        ("coll_inv", (shape.n_pairs,)),
+        ("avg_thr", (N, M)),
+        ("avg_inv", (N, M)),
+        ("weight", (N, L)),
+        ("kappa", ()),
+        ("tau", ()),
+        ("g", ()),
+    ]
+    if with_signs:
+        blocks.append(("sign", (N, M, L, 2)))
+    return tuple(blocks)
+
+
+@dataclass(frozen=True)
+class ParamLayout:
+    """Names, shapes and offsets of the blocks of the flat parameter vector (C order)."""
+
+    shape: ProblemShape
+    with_signs: bool
+
+    @property
+    def blocks(self) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        return _blocks(self.shape, self.with_signs)
+
+    @property
+    def offsets(self) -> dict[str, tuple[int, tuple[int, ...]]]:
+        out, at = {}, 0
+        for name, shp in self.blocks:
+            out[name] = (at, shp)
+            at += math.prod(shp)
+        return out
+
+    @property
+    def size(self) -> int:
+        return sum(math.prod(shp) for _, shp in self.blocks)
+
+    def symbols(self) -> "ParamSymbols":
+        return ParamSymbols(self, ca.SX.sym("p", self.size))
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The flat vector from one array per block (missing blocks are an error)."""
+        out = np.empty(self.size)
+        for name, (at, shp) in self.offsets.items():
+            arr = np.asarray(values[name], dtype=float)
+            if arr.shape != shp:
+                raise ValueError(f"parameter {name} must have shape {shp}, got {arr.shape}")
+            out[at : at + arr.size] = arr.reshape(-1)
+        return out
+
+
+class ParamSymbols:
+    """Symbolic access to the blocks: ``P.get('q', j, l)`` is the SX of q[j, l, :]."""
+
+    def __init__(self, layout: ParamLayout, vector: ca.SX) -> None:
+        self.layout = layout
+        self.vector = vector
+        self._offsets = layout.offsets
+
+    def get(self, name: str, *index: int) -> ca.SX:
+        at, shp = self._offsets[name]
+        strides = [math.prod(shp[k + 1 :]) for k in range(len(shp))]
+        start = at + sum(i * s for i, s in zip(index, strides))
+        length = math.prod(shp[len(index) :])
+        return self.vector[start : start + length]
+
+
+def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, np.ndarray]:
+    """Parameter blocks of an instance (sign block: all +1, set later by the caller)."""
+    p = instance.params
+    D, E = instance.uav_margins, instance.node_margins
+    pairs = pair_list(instance.n_uavs)
+    radius = np.array([p.S0 + D[h] + D[g] for h, g in pairs])
+    thr = instance.uav_S[:, None] + D[:, None] + E[None, :]
+    values = {
+        "x0": instance.uav_states,
+        "q": instance.node_trajectories,
+        "snr_shift": D[:, None] + E[None, :],
+        "gain": np.array(p.link_gain),
+        "log_C": np.array(math.log(p.C)),
+        "a": np.array(p.a),
+        "coll_r2": radius**2,
+        "coll_inv": 1.0 / np.maximum(radius, MIN_DISTANCE_SCALE) ** 2,
+        "avg_thr": thr,
+        "avg_inv": 1.0 / np.maximum(thr, MIN_DISTANCE_SCALE),
+        "weight": instance.objective_weights[:, None] * np.asarray(p.horizon_weights)[None, :],
+        "kappa": np.array(p.kappa),
+        "tau": np.array(p.tau),
+        "g": np.array(p.g),
+    }
+    if with_signs:
+        values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L, 2))
+    return values

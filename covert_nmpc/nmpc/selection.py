@@ -1,0 +1,56 @@
+"""The final choice among candidate plans, by the shared model only.
+
+Candidates are the NLP results and the plans the NLP started from (the seed, the
+shifted previous plan, multi-start plans). Every one is scored with the exact J of
+(13) and the exact constraints (shared checker, tolerance ``check_tol``), and the
+best feasible wins. Since a given seed is always a candidate, a feasible seed can
+never be beaten by a worse NLP result: J(returned) >= J(seed) by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model import PlanningInstance, constraint_margins
+from covert_nmpc.model.plan import objective_shares, plan_tracks
+
+
+@dataclass(frozen=True)
+class Candidate:
+    label: str
+    controls: np.ndarray
+    from_nlp: bool
+
+
+@dataclass(frozen=True)
+class Scored:
+    """Exact J, feasibility and total violation of every candidate, in order."""
+
+    candidates: tuple[Candidate, ...]
+    objective: np.ndarray
+    feasible: np.ndarray
+    violation: np.ndarray
+
+    def best_feasible(self) -> int | None:
+        """Index of the feasible candidate with the largest J (first on ties), or None."""
+        if not np.any(self.feasible):
+            return None
+        J = np.where(self.feasible, self.objective, -np.inf)
+        return int(np.argmax(J))
+
+    def least_violation(self) -> int:
+        """Index of the candidate with the smallest weighted violation (first on ties)."""
+        return int(np.argmin(np.nan_to_num(self.violation, nan=np.inf)))
+
+
+def score_candidates(instance: PlanningInstance, candidates: list[Candidate], tol: float) -> Scored:
+    """Score all candidates at once (batched over the shared model)."""
+    stack = np.stack([c.controls for c in candidates])  # (K, N, L, 3)
+    tracks = plan_tracks(instance, stack)
+    margins = constraint_margins(tracks, instance)
+    J = np.sum(objective_shares(instance, tracks), axis=-1)
+    feasible = np.asarray(margins.feasible(tol), dtype=bool) & np.isfinite(J)
+    violation = np.asarray(margins.total_violation(), dtype=float)
+    return Scored(tuple(candidates), J, feasible, violation)

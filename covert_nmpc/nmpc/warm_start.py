@@ -1,0 +1,89 @@
+"""Initial guesses of the NLP: the shifted previous plan, a given seed, multi-starts.
+
+Every guess is a joint plan of commands ``(N, L, 3)``; the states of the
+multiple-shooting NLP are filled in by rolling the plan out with the shared step
+from the instance's states, so a guess starts with zero shooting gaps. The same
+plans are also candidates of the final choice (the backend returns the best
+feasible of the NLP results and these plans by the exact J).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.model.disguise import bearings, track_distances, wrap_angle
+from covert_nmpc.model.plan import plan_tracks
+from covert_nmpc.nmpc.cost import signs_of
+from covert_nmpc.nmpc.variables import VarLayout
+
+
+@dataclass(frozen=True)
+class Start:
+    """One initial guess and where it comes from (``seed``, ``shift``, ``grid k``)."""
+
+    label: str
+    controls: np.ndarray
+
+
+def shifted(controls: np.ndarray) -> np.ndarray:
+    """The previous slot's plan moved one slot ahead, its last command held."""
+    controls = np.asarray(controls, dtype=float)
+    return np.concatenate([controls[:, 1:, :], controls[:, -1:, :]], axis=1)
+
+
+def constant_grid_plans(grid: ControlGrid, n_uavs: int, L: int, count: int) -> list[Start]:
+    """``count`` distinct plans in which every UAV holds one grid command (14).
+
+    Plan s gives UAV h the command order[(s + h) mod K], where ``order`` starts with
+    straight level flight at full speed and then follows the index order of (14).
+    """
+    p = grid.params
+    straight = grid.index(p.n_v, 0, 0)
+    order = [straight] + [k for k in range(grid.size) if k != straight]
+    out = []
+    for s in range(min(count, grid.size)):
+        picks = [order[(s + h) % grid.size] for h in range(n_uavs)]
+        controls = np.repeat(grid.commands[picks][:, None, :], L, axis=1)
+        out.append(Start(f"grid {picks[0]}", controls))
+    return out
+
+
+def valid_plan(instance: PlanningInstance, controls: np.ndarray | None) -> bool:
+    """A plan the NLP can start from: right shape, finite, speeds > 0."""
+    if controls is None:
+        return False
+    controls = np.asarray(controls, dtype=float)
+    return controls.shape == (instance.n_uavs, instance.L, 3) and bool(np.all(np.isfinite(controls))) and bool(np.all(controls[..., 0] > 0))
+
+
+def into_box(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """Commands clipped to the hull of the grid (MODEL.md section 6)."""
+    grid = ControlGrid(instance.params)
+    return np.clip(np.asarray(controls, dtype=float), grid.lower, grid.upper)
+
+
+def initial_vector(layout: VarLayout, instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """The NLP's decision vector for a plan: commands and their rolled-out states."""
+    tracks = plan_tracks(instance, controls)
+    sums = None
+    if layout.stagewise:
+        d = track_distances(tracks, instance.node_trajectories)  # (N, M, L+1)
+        partial = np.concatenate([np.zeros(d.shape[:2] + (1,)), np.cumsum(d[..., 1:], axis=-1)], axis=-1)
+        sums = np.moveaxis(partial, -1, 0)  # (L+1, N, M)
+    return layout.pack(controls, tracks, sums)
+
+
+def disguise_arguments(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """``(N, M, L, 2)``: kappa * wrapped dgamma and dd of (10) for a plan, by the shared model."""
+    tracks = plan_tracks(instance, controls)
+    dgamma = wrap_angle(np.diff(bearings(tracks, instance.node_trajectories), axis=-1))
+    dd = np.diff(track_distances(tracks, instance.node_trajectories), axis=-1)
+    return np.stack([instance.params.kappa * dgamma, dd], axis=-1)
+
+
+def sign_parameters(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """Signs of the arguments of |.| at a plan, for AbsMode.SIGN_FIX."""
+    return signs_of(disguise_arguments(instance, controls))
