@@ -61,8 +61,7 @@ def test_claimed_objective_is_ignored_off_grid() -> None:
     """A continuous plan is scored by the shared model; sequences stay None."""
     inst = descending_instance()
     controls = straight(inst)
-    controls[:, :, 1] = 0.8  # climb: feasible
-    controls[:, :, 0] = 27.3
+    controls[:, :, 1] = 0.8  # climb: feasible, off the grid (mu = 0.8 rad/s)
     res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
     assert res.status is PlanStatus.FEASIBLE and res.sequences is None and not res.fallback
     assert res.objective == score_plan(inst, controls).objective
@@ -286,3 +285,17 @@ def test_registry_builds_the_random_backend() -> None:
     with pytest.raises(InputError) as err:
         get_backend("no-such-backend")
     assert err.value.field == "planner.backend" and "no-such-backend" in err.value.message
+
+
+def test_controls_outside_the_box_are_invalid_and_tiny_excursions_clipped() -> None:
+    inst = descending_instance()
+    controls = straight(inst)
+    controls[:, :, 1] = 0.8
+    controls[0, 0, 0] = 27.3  # below V_max / n_v = 30 m/s
+    res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
+    assert res.status is PlanStatus.FAILED and res.fallback
+    assert "outside [30, 30]" in res.message
+    controls[0, 0, 0] = 30.0
+    controls[0, 1, 1] = 1.0 + 1e-9  # an IPOPT-sized excursion past U_max is clipped
+    res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
+    assert not res.fallback and res.controls[0, 1, 1] == 1.0

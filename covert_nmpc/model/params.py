@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+import numpy as np
+
 from covert_nmpc.errors import InputError
 
 GRAVITY = 9.81
@@ -65,8 +67,11 @@ class ModelParams:
             value = getattr(self, f.name)
             if f.name == "theta_max" and value is None:
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise InputError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
+            if isinstance(value, (np.integer, np.floating)):
+                value = value.item()
+                object.__setattr__(self, f.name, value)
             if not math.isfinite(value):
                 raise InputError(f"{prefix}.{f.name}", f"must be finite, got {value!r}")
         for name in ("L", "n_v", "n_mu", "n_phi"):

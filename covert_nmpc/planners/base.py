@@ -128,10 +128,9 @@ def finish_plan(
     stats = dict(stats or {})
     status = claimed
     if controls is not None:
-        controls = np.asarray(controls, dtype=float)
-        valid = controls.shape == (instance.n_uavs, instance.L, 3) and np.all(np.isfinite(controls)) and np.all(controls[..., 0] > 0)
-        if not valid:
-            status, message = PlanStatus.FAILED, (message + "; " if message else "") + "backend returned invalid controls"
+        controls, problem = _inside_box(instance, controls)
+        if problem:
+            status, message = PlanStatus.FAILED, (message + "; " if message else "") + f"backend returned invalid controls: {problem}"
             controls = None
     if controls is not None and status.ok:
         score = score_plan(instance, controls, tol)
@@ -150,10 +149,33 @@ def finish_plan(
         time.perf_counter() - started,
         fb_sequences,
         True,
-        fb_score.total_violation if not fb_score.feasible else 0.0,
+        0.0 if fb_score.feasible else float(fb_score.margins.total_violation(weights)),
         stats,
         message,
     )
+
+
+#: Controls may leave the box of MODEL.md section 6 by this much (relative to each
+#: bound's scale) and are then clipped onto it; further out they are invalid.
+BOX_TOL = 1e-6
+
+
+def _inside_box(instance: PlanningInstance, controls: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """Check a backend's controls against shape, finiteness and the box (v in
+    [V_max/n_v, V_max], |mu| <= U_max, |phi| <= Phi_max); clip tiny excursions."""
+    controls = np.asarray(controls, dtype=float)
+    if controls.shape != (instance.n_uavs, instance.L, 3):
+        return None, f"shape {controls.shape}, expected {(instance.n_uavs, instance.L, 3)}"
+    if not np.all(np.isfinite(controls)):
+        return None, "not finite"
+    grid = ControlGrid(instance.params)
+    lo, hi = grid.lower, grid.upper
+    scale = np.maximum(np.abs(hi), 1.0)
+    excess = np.maximum(lo - controls, 0.0) + np.maximum(controls - hi, 0.0)
+    if np.any(excess > BOX_TOL * scale):
+        worst = np.unravel_index(np.argmax(excess / scale), excess.shape)
+        return None, f"control {list(worst)} = {controls[worst]:.6g} outside [{lo[worst[-1]]:.6g}, {hi[worst[-1]]:.6g}]"
+    return np.clip(controls, lo, hi), ""
 
 
 def grid_of(instance: PlanningInstance) -> ControlGrid:
