@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
@@ -48,8 +49,11 @@ class RunConfig:
     description: str = ""
     slots: int = 90
     seed: int = 0
+    plan_time_budget: float | None = None  #: s per UAV-slot; over it the UAV flies its fallback
 
     def __post_init__(self) -> None:
+        if self.plan_time_budget is not None and self.plan_time_budget <= 0:
+            raise InputError("plan_time_budget", f"must be > 0 s, got {self.plan_time_budget}")
         if self.slots < 1:
             raise InputError("slots", f"must be >= 1, got {self.slots}")
         if self.seed < 0:
@@ -102,6 +106,17 @@ class EstimationConfig:
     angle_bounds: tuple[tuple[float, ...], ...] | None = None
     margin_source: MarginSource = MarginSource.CONFIG
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    node_margin_growth: float = 5.0  #: m added to a node's margin per slot without a measurement
+    uav_margin_growth: float | None = None  #: m per slot for a UAV; None: V_max * tau
+    lost_track_slots: int = 3  #: slots without a measurement after which a UAV is taken as gone
+
+    def __post_init__(self) -> None:
+        if self.node_margin_growth < 0:
+            raise InputError("node_margin_growth", f"must be >= 0, got {self.node_margin_growth}")
+        if self.uav_margin_growth is not None and self.uav_margin_growth < 0:
+            raise InputError("uav_margin_growth", f"must be >= 0, got {self.uav_margin_growth}")
+        if self.lost_track_slots < 1:
+            raise InputError("lost_track_slots", f"must be >= 1, got {self.lost_track_slots}")
 
 
 @dataclass(frozen=True)
@@ -126,6 +141,11 @@ class Scenario:
     nodes: tuple[NodeConfig, ...]
     estimation: EstimationConfig
     planner: PlannerConfig
+    faults: tuple[FaultConfig, ...] = ()
+
+    @property
+    def fault_schedule(self) -> FaultSchedule:
+        return FaultSchedule(self.faults)
 
     @property
     def n_uavs(self) -> int:
@@ -196,7 +216,7 @@ def parse_scenario(text: str) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError("scenario", f"not valid TOML: {err}") from None
-    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner"}
+    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults"}
     for key in data:
         if key not in known:
             raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
@@ -207,7 +227,8 @@ def parse_scenario(text: str) -> Scenario:
     nodes = _array_of_tables(NodeConfig, data, "nodes")
     estimation = load_table(EstimationConfig, data.get("estimation", {}), "estimation")
     planner = _planner(data.get("planner", {}))
-    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner)
+    faults = _array_of_tables(FaultConfig, data, "faults") if "faults" in data else ()
+    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults)
     _cross_check(scenario)
     return scenario
 
@@ -252,6 +273,13 @@ def _cross_check(s: Scenario) -> None:
     for k, node in enumerate(s.nodes):
         if node.road not in road_names:
             raise InputError(f"nodes[{k}].road", f"unknown road {node.road!r} (roads: {', '.join(road_names)})")
+    for k, fault in enumerate(s.faults):
+        if fault.uav >= n:
+            raise InputError(f"faults[{k}].uav", f"must be in 0..{n - 1} (N = {n} UAVs), got {fault.uav}")
+        if fault.index is not None:
+            limit = n if fault.target is TargetKind.UAV else m
+            if fault.index >= limit:
+                raise InputError(f"faults[{k}].index", f"must be in 0..{limit - 1}, got {fault.index}")
     est = s.estimation
     if np.shape(est.uav_bounds) != (n, n):
         raise InputError("estimation.uav_bounds", f"need an {n} x {n} matrix (N = {n} UAVs), got shape {np.shape(est.uav_bounds)}")
@@ -281,6 +309,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "nodes": [table_of(n) for n in s.nodes],
         "estimation": table_of(s.estimation),
         "planner": planner,
+        **({"faults": [table_of(f) for f in s.faults]} if s.faults else {}),
     }
 
 

@@ -10,7 +10,12 @@ nodes, node predictions over the horizon, and the margins of the robust constrai
   Margins are the configured bounds or k standard deviations of the predicted
   covariance.
 
-UAV i always knows its own state exactly (D_ii = 0).
+UAV i always knows its own state exactly (D_ii = 0). When a measurement is missing
+(a ``lost_measurements`` fault, or a UAV that left), the estimator keeps predicting
+from its last estimate: a node along its last predicted track, extended at its last
+predicted velocity; a UAV flying straight on at V_max. The margins grow by
+``node_margin_growth`` / ``uav_margin_growth`` per slot of prediction age; a UAV not
+measured for ``lost_track_slots`` slots is taken as gone and left out of the plans.
 """
 
 from __future__ import annotations
@@ -23,16 +28,20 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
 from covert_nmpc.config.scenario import ConstraintMode, EstimationMode, MarginSource, Scenario
+from covert_nmpc.model import step
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """What UAV i believes at one slot."""
+    """What UAV i believes at one slot. Rows of UAVs it does not know are NaN."""
 
     uav_states: np.ndarray  #: (N, 5)
     node_trajectories: np.ndarray  #: (M, L+1, 3), l = 0..L
     uav_margins: np.ndarray  #: (N,) Delta^u_ih used as margins (0 when nominal)
     node_margins: np.ndarray  #: (M,) Delta^n_ij used as margins (0 when nominal)
+    uav_known: np.ndarray  #: (N,) bool: UAVs it tracks (itself always)
+    uav_age: np.ndarray  #: (N,) slots since its last measurement of each UAV
+    node_age: np.ndarray  #: (M,) slots since its last measurement of each node
 
 
 def uniform_ball(rng: np.random.Generator, radius: np.ndarray, dim: int) -> np.ndarray:
@@ -55,18 +64,67 @@ class Estimator(abc.ABC):
         self.robust = scenario.planner.constraints is ConstraintMode.ROBUST
         self.D = scenario.uav_bounds()[uav]
         self.E = scenario.node_bounds()[uav]
+        est = scenario.estimation
+        p = scenario.model
+        self.node_growth = est.node_margin_growth
+        self.uav_growth = est.uav_margin_growth if est.uav_margin_growth is not None else p.V_max * p.tau
+        self.lost_track_slots = est.lost_track_slots
+        n, m = scenario.n_uavs, scenario.n_nodes
+        self.uav_age = np.zeros(n, dtype=int)
+        self.node_age = np.zeros(m, dtype=int)
+        self.uav_seen = np.zeros(n, dtype=bool)
+        self.uav_seen[uav] = True
+
+    def estimate(
+        self,
+        slot: int,
+        true_uavs: np.ndarray,
+        true_node_future: np.ndarray,
+        uav_visible: np.ndarray | None = None,
+        node_visible: np.ndarray | None = None,
+    ) -> Estimate:
+        """Estimate from the truth at slot ``slot``: ``true_uavs (N, 5)`` and the true
+        node positions at l = 0..L, ``(M, L+1, 3)``. Only what the sensors see is used:
+        ``uav_visible (N,)`` and ``node_visible (M,)`` say which objects are measured."""
+        n, m = true_uavs.shape[0], true_node_future.shape[0]
+        uav_visible = np.ones(n, bool) if uav_visible is None else np.asarray(uav_visible, bool).copy()
+        node_visible = np.ones(m, bool) if node_visible is None else np.asarray(node_visible, bool)
+        uav_visible[self.uav] = True
+        self.uav_age = np.where(uav_visible, 0, self.uav_age + 1)
+        self.node_age = np.where(node_visible, 0, self.node_age + 1)
+        self.uav_seen |= uav_visible
+        uavs, nodes, um, nm = self._estimate(slot, true_uavs, true_node_future, uav_visible, node_visible)
+        known = self.uav_seen & (self.uav_age < self.lost_track_slots)
+        uavs = np.where(known[:, None], uavs, np.nan)
+        um = um + self.uav_growth * self.uav_age
+        nm = nm + self.node_growth * self.node_age
+        um, nm = self._margins(um, nm)
+        return Estimate(uavs, nodes, um, nm, known, self.uav_age.copy(), self.node_age.copy())
 
     @abc.abstractmethod
-    def estimate(self, slot: int, true_uavs: np.ndarray, true_node_future: np.ndarray) -> Estimate:
-        """Estimate from the truth at slot ``slot``: ``true_uavs (N, 5)`` and the true
-        node positions at l = 0..L, ``(M, L+1, 3)`` (only what a sensor would see is used)."""
+    def _estimate(self, slot, true_uavs, true_node_future, uav_visible, node_visible):
+        """(uav_states, node_trajectories, uav_margins, node_margins) before ageing."""
 
     def _margins(self, uav_m: np.ndarray, node_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not self.robust:
             return np.zeros_like(uav_m), np.zeros_like(node_m)
-        uav_m = uav_m.copy()
+        uav_m = np.array(uav_m, dtype=float)
         uav_m[self.uav] = 0.0
-        return uav_m, node_m
+        return uav_m, np.array(node_m, dtype=float)
+
+
+def extend_track(track: np.ndarray, shift: int) -> np.ndarray:
+    """A predicted track ``(..., L+1, 3)`` made ``shift`` slots ago, seen from now:
+    points past its end continue at its last velocity."""
+    L1 = track.shape[-2]
+    idx = shift + np.arange(L1)
+    inside = np.minimum(idx, L1 - 1)
+    out = track[..., inside, :].copy()
+    if L1 >= 2:
+        vel = track[..., -1, :] - track[..., -2, :]
+        beyond = np.maximum(idx - (L1 - 1), 0)
+        out = out + beyond[:, None] * vel[..., None, :]
+    return out
 
 
 class BoundedEstimator(Estimator):
@@ -76,22 +134,32 @@ class BoundedEstimator(Estimator):
         super().__init__(scenario, uav, rng)
         angles = scenario.estimation.angle_bounds
         self.angle_bounds = None if angles is None else np.array(angles, dtype=float)[uav]
+        self._uavs: np.ndarray | None = None
+        self._nodes: np.ndarray | None = None
 
-    def estimate(self, slot: int, true_uavs: np.ndarray, true_node_future: np.ndarray) -> Estimate:
+    def _estimate(self, slot, true_uavs, true_node_future, uav_visible, node_visible):
         n = true_uavs.shape[0]
-        uavs = np.array(true_uavs, dtype=float)
+        p = self.scenario.model
+        fresh = np.array(true_uavs, dtype=float)
         D = self.D.copy()
         D[self.uav] = 0.0
-        uavs[:, :3] += uniform_ball(self.rng, D, 3)
+        fresh[:, :3] += uniform_ball(self.rng, D, 3)
         if self.angle_bounds is not None:
             bound = self.angle_bounds.copy()
             bound[self.uav] = 0.0
-            uavs[:, 3:5] += self.rng.uniform(-1, 1, size=(n, 2)) * bound[:, None]
+            fresh[:, 3:5] += self.rng.uniform(-1, 1, size=(n, 2)) * bound[:, None]
         shift = uniform_ball(self.rng, self.E, 2)  # (M, 2)
-        nodes = np.array(true_node_future, dtype=float)
-        nodes[..., :2] += shift[:, None, :]
-        um, nm = self._margins(self.D, self.E)
-        return Estimate(uavs, nodes, um, nm)
+        fresh_nodes = np.array(true_node_future, dtype=float)
+        fresh_nodes[..., :2] += shift[:, None, :]
+        if self._uavs is None:
+            self._uavs = np.full_like(fresh, np.nan)
+            self._nodes = fresh_nodes.copy()
+        # UAVs not measured fly straight on at V_max in the estimator's mind
+        coast = step(self._uavs, np.array([p.V_max, 0.0, 0.0]), p.tau, p.g)
+        self._uavs = np.where(uav_visible[:, None], fresh, coast)
+        aged = np.stack([extend_track(self._nodes[j], 1) for j in range(len(node_visible))])
+        self._nodes = np.where(node_visible[:, None, None], fresh_nodes, aged)
+        return self._uavs.copy(), self._nodes.copy(), self.D, self.E
 
 
 class KalmanEstimator(Estimator):
@@ -123,16 +191,20 @@ class KalmanEstimator(Estimator):
         pos = P[0::2, 0::2]
         return float(np.sqrt(max(np.max(np.linalg.eigvalsh(pos)), 0.0)))
 
-    def _track(self, filters: dict[int, KalmanFilter], key: int, z: np.ndarray, std: float) -> KalmanFilter:
+    def _track(self, filters: dict[int, KalmanFilter], key: int, z: np.ndarray, std: float, seen: bool) -> KalmanFilter | None:
+        """Predict, and update when ``seen``; None for an object never measured."""
         if key not in filters:
+            if not seen:
+                return None
             filters[key] = self._new_filter(len(z), z, std)
         else:
             kf = filters[key]
             kf.predict()
-            kf.update(z)
+            if seen:
+                kf.update(z)
         return filters[key]
 
-    def estimate(self, slot: int, true_uavs: np.ndarray, true_node_future: np.ndarray) -> Estimate:
+    def _estimate(self, slot, true_uavs, true_node_future, uav_visible, node_visible):
         n = true_uavs.shape[0]
         m = true_node_future.shape[0]
         cfg = self.cfg
@@ -142,7 +214,10 @@ class KalmanEstimator(Estimator):
             if h == self.uav:
                 continue
             z = true_uavs[h, :3] + self.rng.normal(0.0, cfg.uav_measurement_std, 3)
-            kf = self._track(self.uav_filters, h, z, cfg.uav_measurement_std)
+            kf = self._track(self.uav_filters, h, z, cfg.uav_measurement_std, bool(uav_visible[h]))
+            if kf is None:
+                uavs[h] = np.nan
+                continue
             pos, vel = kf.x[0::2], kf.x[1::2]
             uavs[h, :3] = pos
             if np.linalg.norm(vel) > 1.0:  # heading from the velocity estimate once it means something
@@ -153,7 +228,9 @@ class KalmanEstimator(Estimator):
         node_sigma = np.zeros(m)
         for j in range(m):
             z = true_node_future[j, 0, :2] + self.rng.normal(0.0, cfg.node_measurement_std, 2)
-            kf = self._track(self.node_filters, j, z, cfg.node_measurement_std)
+            kf = self._track(self.node_filters, j, z, cfg.node_measurement_std, bool(node_visible[j]))
+            if kf is None:  # cannot happen: every node is measured at slot 0 (faults start later)
+                raise RuntimeError(f"node {j} was never measured")
             x, P = kf.x.copy(), kf.P.copy()
             sig = 0.0
             for l in range(self.L + 1):
@@ -163,10 +240,11 @@ class KalmanEstimator(Estimator):
                 P = kf.F @ P @ kf.F.T + kf.Q
             node_sigma[j] = sig
         if self.scenario.estimation.margin_source is MarginSource.COVARIANCE:
-            um, nm = self._margins(cfg.margin_sigmas * uav_sigma, cfg.margin_sigmas * node_sigma)
-        else:
-            um, nm = self._margins(self.D, self.E)
-        return Estimate(uavs, nodes, um, nm)
+            # the covariance grows by itself while a measurement is missing: undo the ageing
+            um = cfg.margin_sigmas * uav_sigma - self.uav_growth * self.uav_age
+            nm = cfg.margin_sigmas * node_sigma - self.node_growth * self.node_age
+            return uavs, nodes, um, nm
+        return uavs, nodes, self.D, self.E
 
 
 def make_estimator(scenario: Scenario, uav: int, rng: np.random.Generator) -> Estimator:

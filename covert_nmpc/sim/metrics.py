@@ -28,8 +28,8 @@ class RunSeries:
     min_snr_db: np.ndarray  #: (T,) min over transmitting nodes of F_j in dB (nan if none)
     snr_db: np.ndarray  #: (T, M) F_j in dB
     min_separation: np.ndarray  #: (T,) smallest UAV-UAV distance (inf for one UAV)
-    disguise: np.ndarray  #: (T-1, N, M) g_hj per slot
-    window_avg_margin: np.ndarray  #: (W, N, M) mean_l d_hj - S_h over flown windows
+    disguise: np.ndarray  #: (T-1, N, M) g_hj per slot (NaN where the UAV was not flying)
+    window_avg_margin: np.ndarray  #: (W, N, M) mean_l d_hj - S_h over flown windows (NaN: UAV not flying)
 
 
 def series(log: SimLog) -> RunSeries:
@@ -62,11 +62,16 @@ def series(log: SimLog) -> RunSeries:
     else:
         min_sep = np.full(T, np.inf)
     g = disguise_terms(states.transpose(1, 0, 2), nodes.transpose(1, 0, 2), params.kappa)  # (N, M, T-1)
+    flying = (alive[:-1] & alive[1:]).T  # (N, T-1): slots a UAV flew from start to end
+    g = np.where(flying[:, None, :], g, np.nan)
     L = params.L
     S = np.asarray(log.meta["uav_S"], dtype=float)
     windows = max(T - L, 0)
     avg = np.stack([np.mean(d[w + 1 : w + L + 1], axis=0) for w in range(windows)]) if windows else np.zeros((0,) + d.shape[1:])
     avg_margin = avg - S[None, :, None]
+    if windows:
+        whole = np.stack([np.all(alive[w : w + L + 1], axis=0) for w in range(windows)])  # (W, N)
+        avg_margin = np.where(whole[:, :, None], avg_margin, np.nan)
     return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), avg_margin)
 
 
@@ -78,6 +83,33 @@ def _time_stats(values: np.ndarray) -> dict[str, float]:
         "median_s": float(np.median(values)),
         "p95_s": float(np.percentile(values, 95)),
         "max_s": float(np.max(values)),
+    }
+
+
+def _nanmean(x: np.ndarray) -> float | None:
+    x = np.asarray(x, dtype=float)
+    return float(np.nanmean(x)) if np.any(np.isfinite(x)) else None
+
+
+def _nanmin(x: np.ndarray) -> float | None:
+    x = np.asarray(x, dtype=float)
+    return float(np.nanmin(x)) if np.any(np.isfinite(x)) else None
+
+
+def _estimation_errors(log: SimLog, i: int) -> dict[str, float | None]:
+    """UAV i's empirical estimation errors against the truth (m): other UAVs' positions
+    and the nodes' current positions (l = 0), median and max over the run."""
+    K = log.slots_done
+    others = [h for h in range(log.uav_states.shape[1]) if h != i]
+    uav_err = np.linalg.norm(log.est_uav_states[:K, i, others, :3] - log.uav_states[:K, others, :3], axis=-1)
+    node_err = np.linalg.norm(log.est_node_trajectories[:K, i, :, 0, :2] - log.node_positions[:K, :, :2], axis=-1)
+    uav_err = uav_err[np.isfinite(uav_err)]
+    node_err = node_err[np.isfinite(node_err)]
+    return {
+        "uav_median": float(np.median(uav_err)) if uav_err.size else None,
+        "uav_max": float(np.max(uav_err)) if uav_err.size else None,
+        "node_median": float(np.median(node_err)) if node_err.size else None,
+        "node_max": float(np.max(node_err)) if node_err.size else None,
     }
 
 
@@ -107,9 +139,10 @@ def compute_metrics(log: SimLog) -> dict:
                 "fallback_slots": int(np.sum(log.fallback[:K, h])),
                 "altitude_violations": int(np.sum(alt_bad[:, h])),
                 "avg_distance_windows_violated": int(np.sum(np.any(s.window_avg_margin[:, h, :] < -JUDGE_TOL, axis=-1))),
-                "avg_distance_min_margin_m": float(np.min(s.window_avg_margin[:, h, :])) if s.window_avg_margin.size else None,
-                "disguise_mean_per_slot_per_node": [float(v) for v in np.mean(disguise[:, h, :], axis=0)] if K else [],
-                "disguise_cumulative_per_node": [float(v) for v in np.sum(disguise[:, h, :], axis=0)],
+                "avg_distance_min_margin_m": _nanmin(s.window_avg_margin[:, h, :]),
+                "disguise_mean_per_slot_per_node": [_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])],
+                "disguise_cumulative_per_node": [float(v) for v in np.nansum(disguise[:, h, :], axis=0)],
+                "estimation_error_m": _estimation_errors(log, h),
                 "solve_time": _time_stats(log.solve_time[:K, h]),
                 "status_counts": {st.value: int(np.sum(status[:, h] == st.code)) for st in PlanStatus},
             }
@@ -131,8 +164,9 @@ def compute_metrics(log: SimLog) -> dict:
         "slots_below_S0": int(np.sum(sep < params.S0 - JUDGE_TOL)),
         "altitude_violations": int(np.sum(alt_bad)),
         "avg_distance_windows_violated": int(np.sum(np.any(windows < -JUDGE_TOL, axis=(-2, -1)))) if windows.size else 0,
-        "disguise_mean_per_uav_per_node_per_slot": float(np.mean(disguise)) if disguise.size else None,
-        "disguise_cumulative_total": float(np.sum(disguise)),
+        "disguise_mean_per_uav_per_node_per_slot": _nanmean(disguise),
+        "disguise_cumulative_total": float(np.nansum(disguise)),
+        "uavs_lost": int(np.sum(~log.alive[K])),
         "infeasible_slots": int(np.sum(infeasible)),
         "fallback_slots": int(np.sum(log.fallback[:K])),
         "uav_slots": int(K * n),

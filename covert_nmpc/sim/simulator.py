@@ -9,13 +9,14 @@ advances with the shared step; constraints are judged on the true positions
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 import covert_nmpc
+from covert_nmpc.config.faults import TargetKind
 from covert_nmpc.config.scenario import Scenario, scenario_to_toml
 from covert_nmpc.model import PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
@@ -33,6 +34,7 @@ class SlotRecord:
     slot: int
     instances: list[PlanningInstance]
     results: list[PlanResult]
+    planners: list[int] = field(default_factory=list)  #: team index of the UAV behind each entry
 
 
 def build_world(scenario: Scenario) -> GroundNodes:
@@ -58,6 +60,7 @@ class Simulation:
             )
             for i in range(n)
         ]
+        self._previous: dict[int, tuple[list[int], np.ndarray]] = {}
 
     def _meta(self) -> dict:
         s = self.scenario
@@ -83,21 +86,30 @@ class Simulation:
         }
 
     def instance_for(self, uav: int, slot: int, estimate, schedule: np.ndarray | None) -> PlanningInstance:
+        """UAV ``uav``'s planning instance: the UAVs it knows, in team order
+        (``meta["uav_ids"]`` maps instance indices back to the team)."""
         s = self.scenario
+        ids = np.flatnonzero(estimate.uav_known)
         weights = None
         if any(u.weight is not None for u in s.uavs):
-            weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in s.uavs])
+            weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in s.uavs])[ids]
         return PlanningInstance(
             params=s.model,
-            planner=uav,
-            uav_states=estimate.uav_states,
-            uav_S=np.array([u.S for u in s.uavs]),
-            uav_margins=estimate.uav_margins,
+            planner=int(np.flatnonzero(ids == uav)[0]),
+            uav_states=estimate.uav_states[ids],
+            uav_S=np.array([u.S for u in s.uavs])[ids],
+            uav_margins=estimate.uav_margins[ids],
             node_trajectories=estimate.node_trajectories,
             node_margins=estimate.node_margins,
             schedule=schedule,
             weights=weights,
-            meta={"scenario": s.run.name, "slot": slot, "seed": s.run.seed, "backend": s.planner.backend},
+            meta={
+                "scenario": s.run.name,
+                "slot": slot,
+                "seed": s.run.seed,
+                "backend": s.planner.backend,
+                "uav_ids": [int(h) for h in ids],
+            },
         )
 
     def run(self, on_slot: Callable[[SlotRecord], None] | None = None, log: SimLog | None = None) -> SimLog:
@@ -108,10 +120,12 @@ class Simulation:
         """
         s = self.scenario
         p = s.model
+        faults = s.fault_schedule
         n, m, L, slots = s.n_uavs, s.n_nodes, p.L, s.run.slots
         log = log if log is not None else SimLog.empty(self._meta(), slots, n, m, L)
         self.log = log
         true = np.array([u.state for u in s.uavs], dtype=float)
+        alive = np.ones(n, dtype=bool)
         log.t[:] = np.arange(slots + 1) * p.tau
         log.uav_states[0] = true
         log.node_positions[:] = self.world.positions(log.t).transpose(1, 0, 2)
@@ -119,36 +133,71 @@ class Simulation:
         if self.dump_dir is not None:
             self.dump_dir.mkdir(parents=True, exist_ok=True)
         for k in range(slots):
+            alive &= np.array([not faults.dropped(h, k) for h in range(n)])
+            log.alive[k] = alive
             t_future = (k + np.arange(L + 1)) * p.tau
             node_future = self.world.positions(t_future)  # (M, L+1, 3)
             schedule = self.world.schedule(k + np.arange(L + 1)) if self.world.has_schedule else None
-            commands = np.zeros((n, 3))
-            instances, results = [], []
-            for i in range(n):
-                estimate = self.estimators[i].estimate(k, true, node_future)
+            commands = np.full((n, 3), np.nan)
+            instances, results, planners = [], [], []
+            for i in np.flatnonzero(alive):
+                uav_visible = alive & np.array([faults.sees(i, TargetKind.UAV, h, k) for h in range(n)])
+                node_visible = np.array([faults.sees(i, TargetKind.NODE, j, k) for j in range(m)])
+                estimate = self.estimators[i].estimate(k, true, node_future, uav_visible, node_visible)
                 instance = self.instance_for(i, k, estimate, schedule)
                 started = time.perf_counter()
-                result = self._plan_safely(i, instance, started)
-                elapsed = time.perf_counter() - started
-                commands[i] = result.controls[i, 0]
+                result = self._plan_safely(i, k, instance, started)
+                elapsed = time.perf_counter() - started + faults.extra_seconds(i, k)
+                result = self._enforce_budget(i, instance, result, elapsed)
+                commands[i] = result.controls[instance.planner, 0]
                 self._record(log, k, i, instance, result, elapsed)
+                self._previous[i] = (instance.meta["uav_ids"], result.controls)
                 if self.dump_dir is not None:
                     instance.save(self.dump_dir / f"slot{k:04d}_uav{i + 1}.json")
                 instances.append(instance)
                 results.append(result)
+                planners.append(int(i))
             log.commands[k] = commands
-            true = step(true, commands, p.tau, p.g)
+            moved = step(true, np.where(alive[:, None], commands, [p.V_max, 0.0, 0.0]), p.tau, p.g)
+            true = np.where(alive[:, None], moved, true)  # a UAV that left stays where it was (and is not judged)
             log.uav_states[k + 1] = true
+            log.alive[k + 1] = alive & np.array([not faults.dropped(h, k + 1) for h in range(n)])
             log.meta["slots_done"] = k + 1
             if on_slot is not None:
-                on_slot(SlotRecord(k, instances, results))
+                on_slot(SlotRecord(k, instances, results, planners))
         log.meta["partial"] = False
         return log
 
-    def _plan_safely(self, i: int, instance: PlanningInstance, started: float) -> PlanResult:
+    def _shifted_previous(self, i: int, instance: PlanningInstance) -> np.ndarray | None:
+        """UAV i's previous plan moved on by one slot (last command held), if it planned
+        for the same UAVs: the natural fallback when there is no time to plan."""
+        previous = self._previous.get(i)
+        if previous is None or previous[0] != instance.meta["uav_ids"]:
+            return None
+        controls = previous[1]
+        return np.concatenate([controls[:, 1:], controls[:, -1:]], axis=1)
+
+    def _enforce_budget(self, i: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> PlanResult:
+        budget = self.scenario.run.plan_time_budget
+        if budget is None or elapsed <= budget:
+            return result
+        fallback = finish_plan(
+            instance,
+            None,
+            PlanStatus.FAILED,
+            time.perf_counter(),
+            message=f"planning took {elapsed:.3g} s, over the budget of {budget:g} s",
+            fallback_start=self._shifted_previous(i, instance),
+            weights=self.scenario.planner.fallback,
+        )
+        return fallback
+
+    def _plan_safely(self, i: int, k: int, instance: PlanningInstance, started: float) -> PlanResult:
         """Call UAV i's backend; an exception inside it is caught here, at the backend
         boundary, and the UAV flies the shared fallback (status ``failed``)."""
         try:
+            if self.scenario.fault_schedule.solver_error(i, k):
+                raise RuntimeError("injected solver error (fault solver_error)")
             return self.planners[i].plan(instance)
         except Exception as err:  # a backend bug must not end the mission
             return finish_plan(
@@ -157,18 +206,20 @@ class Simulation:
                 PlanStatus.FAILED,
                 started,
                 message=f"backend raised {type(err).__name__}: {err}",
+                fallback_start=self._shifted_previous(i, instance),
                 weights=self.scenario.planner.fallback,
             )
 
     @staticmethod
     def _record(log: SimLog, k: int, i: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:
-        log.est_uav_states[k, i] = instance.uav_states
+        ids = instance.meta["uav_ids"]
+        log.est_uav_states[k, i, ids] = instance.uav_states
         log.est_node_trajectories[k, i] = instance.node_trajectories
-        log.uav_margins[k, i] = instance.uav_margins
+        log.uav_margins[k, i, ids] = instance.uav_margins
         log.node_margins[k, i] = instance.node_margins
-        log.plans[k, i] = result.controls
+        log.plans[k, i, ids] = result.controls
         if result.sequences is not None:
-            log.sequences[k, i] = result.sequences
+            log.sequences[k, i, ids] = result.sequences
         log.status[k, i] = result.status.code
         log.objective[k, i] = result.objective
         log.solve_time[k, i] = elapsed
