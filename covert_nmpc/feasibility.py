@@ -62,33 +62,34 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
         f"constraints: {s.planner.constraints.value}",
     ]
     if dn < p.Z_min:
-        refusals.append(f"C = {p.C_db:g} dB needs d <= {dn:.1f} m with {n} UAVs, but Z_min = {p.Z_min:g} m")
+        refusals.append(f"C = {p.C_db:g} dB needs d <= {dn:.1f} m with {n} UAVs, but Z_min = {p.Z_min:g} m (model.C_db, model.Z_min, model.P0_db)")
     else:
         for i in range(n):
             for j in range(m):
-                best = float(np.sum(snr(p.Z_min + 2 * D[i] + E[i, j], p)))
+                with np.errstate(over="ignore"):
+                    best = float(np.sum(snr(p.Z_min + 2 * D[i] + E[i, j], p)))
                 if best < p.C:
                     refusals.append(
                         f"UAV {i + 1} cannot plan node {j + 1}: even with every UAV at its lowest robust altitude the "
-                        f"robust combined SNR is {linear_to_db(best):.1f} dB < C = {p.C_db:g} dB"
+                        f"robust combined SNR is {linear_to_db(best):.1f} dB < C = {p.C_db:g} dB (model.C_db, estimation.uav_bounds, estimation.node_bounds)"
                     )
     for i in range(n):
         worst = float(np.max(D[i]))
         if p.Z_min + worst > p.Z_max - worst:
             refusals.append(
                 f"UAV {i + 1}: robust altitude band [{p.Z_min + worst:g}, {p.Z_max - worst:g}] m is empty "
-                f"(Z_min = {p.Z_min:g}, Z_max = {p.Z_max:g}, largest bound {worst:g} m)"
+                f"(model.Z_min = {p.Z_min:g}, model.Z_max = {p.Z_max:g}, largest estimation.uav_bounds {worst:g} m)"
             )
     states = np.array([u.state for u in s.uavs])
     for h, u in enumerate(s.uavs):
         z = u.state[2]
         if not p.Z_min <= z <= p.Z_max:
-            refusals.append(f"UAV {h + 1} starts at z = {z:g} m, outside [{p.Z_min:g}, {p.Z_max:g}] m")
+            refusals.append(f"UAV {h + 1} starts at z = {z:g} m (uavs[{h}].state), outside [{p.Z_min:g}, {p.Z_max:g}] m")
     for h in range(n):
         for g in range(h + 1, n):
             sep = float(np.linalg.norm(states[h, :3] - states[g, :3]))
             if sep < p.S0:
-                refusals.append(f"UAVs {h + 1} and {g + 1} start {sep:.1f} m apart, closer than S_0 = {p.S0:g} m")
+                refusals.append(f"UAVs {h + 1} and {g + 1} start {sep:.1f} m apart (uavs[].state), closer than S_0 = {p.S0:g} m (model.S0)")
     for h, u in enumerate(s.uavs):
         for i in range(n):
             need = u.S + float(np.max(D[i, h] + E[i]))

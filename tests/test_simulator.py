@@ -103,7 +103,7 @@ def test_feasibility_refuses_close_starts_and_empty_bands():
 
     text = preset_text("paper-case1").replace("state = [0.0, 200.0, 150.0", "state = [0.0, -150.0, 150.0")
     report = check_scenario(parse_scenario(text))
-    assert any("start 50.0 m apart, closer than S_0 = 100 m" in r for r in report.refusals)
+    assert any("start 50.0 m apart (uavs[].state), closer than S_0 = 100 m (model.S0)" in r for r in report.refusals)
     text = preset_text("paper-case1").replace("Z_max = 240.0", "Z_max = 90.0")
     report = check_scenario(parse_scenario(text))
     assert any("robust altitude band [80, 70] m is empty" in r for r in report.refusals), report.refusals

@@ -26,6 +26,12 @@ from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
 
 
+#: Largest position, length or error bound accepted in a scenario (m): a sanity bound.
+MAX_DISTANCE = 1e7
+#: Upper limit of [scenario] slots (a sanity bound: the log holds every slot in memory).
+MAX_SLOTS = 100_000
+
+
 class ConstraintMode(enum.Enum):
     ROBUST = "robust"  #: error-bound-tightened constraints (17)-(20)
     NOMINAL = "nominal"  #: the constraints (2), (7), (8), (12) on the estimates
@@ -54,8 +60,8 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.plan_time_budget is not None and self.plan_time_budget <= 0:
             raise InputError("plan_time_budget", f"must be > 0 s, got {self.plan_time_budget}")
-        if self.slots < 1:
-            raise InputError("slots", f"must be >= 1, got {self.slots}")
+        if not 1 <= self.slots <= MAX_SLOTS:
+            raise InputError("slots", f"must be in 1..{MAX_SLOTS}, got {self.slots}")
         if self.seed < 0:
             raise InputError("seed", f"must be >= 0, got {self.seed}")
 
@@ -70,8 +76,8 @@ class UavConfig:
     weight: float | None = None
 
     def __post_init__(self) -> None:
-        if self.S <= 0:
-            raise InputError("S", f"must be > 0 m, got {self.S}")
+        if not 0 < self.S <= MAX_DISTANCE:
+            raise InputError("S", f"must be in (0, {MAX_DISTANCE:g}] m, got {self.S}")
         if self.weight is not None and self.weight < 0:
             raise InputError("weight", f"must be >= 0, got {self.weight}")
 
@@ -281,16 +287,26 @@ def _cross_check(s: Scenario) -> None:
             if fault.index >= limit:
                 raise InputError(f"faults[{k}].index", f"must be in 0..{limit - 1}, got {fault.index}")
     est = s.estimation
-    if np.shape(est.uav_bounds) != (n, n):
-        raise InputError("estimation.uav_bounds", f"need an {n} x {n} matrix (N = {n} UAVs), got shape {np.shape(est.uav_bounds)}")
-    if np.shape(est.node_bounds) != (n, m):
-        raise InputError("estimation.node_bounds", f"need an {n} x {m} matrix (N = {n} UAVs, M = {m} nodes), got shape {np.shape(est.node_bounds)}")
-    if est.angle_bounds is not None and np.shape(est.angle_bounds) != (n, n):
-        raise InputError("estimation.angle_bounds", f"need an {n} x {n} matrix, got shape {np.shape(est.angle_bounds)}")
+    _check_matrix(est.uav_bounds, "estimation.uav_bounds", n, n, f"N = {n} [[uavs]] tables")
+    _check_matrix(est.node_bounds, "estimation.node_bounds", n, m, f"N = {n} [[uavs]], M = {m} [[nodes]] tables")
+    if est.angle_bounds is not None:
+        _check_matrix(est.angle_bounds, "estimation.angle_bounds", n, n, f"N = {n} [[uavs]] tables")
+    for k, u in enumerate(s.uavs):
+        if max(abs(v) for v in u.state[:3]) > MAX_DISTANCE:
+            raise InputError(f"uavs[{k}].state", f"positions beyond {MAX_DISTANCE:g} m are not supported, got {list(u.state)}")
     for name, matrix in (("uav_bounds", est.uav_bounds), ("node_bounds", est.node_bounds), ("angle_bounds", est.angle_bounds or ())):
         values = np.array(matrix, dtype=float)
         if values.size and np.any(values < 0):
             raise InputError(f"estimation.{name}", f"error bounds must be >= 0, got {values.tolist()}")
+        if values.size and np.any(values > MAX_DISTANCE):
+            raise InputError(f"estimation.{name}", f"error bounds beyond {MAX_DISTANCE:g} m are not supported, got {values.tolist()}")
+
+
+def _check_matrix(matrix: tuple, field: str, rows: int, cols: int, why: str) -> None:
+    """A rows x cols matrix given as a list of lists (rejects ragged lists)."""
+    if len(matrix) != rows or any(len(row) != cols for row in matrix):
+        got = [len(row) for row in matrix]
+        raise InputError(field, f"need a {rows} x {cols} matrix ({why}), got {len(matrix)} rows of lengths {got}")
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:

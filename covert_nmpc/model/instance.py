@@ -18,6 +18,8 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model.params import ModelParams
 
 FORMAT = "covert-instance/1"
+#: Largest coordinate, threshold or margin accepted (m): a sanity bound on input.
+MAX_DISTANCE = 1e7
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -127,6 +129,9 @@ class PlanningInstance:
         ):
             if not np.all(np.isfinite(arr)):
                 raise InputError(name, "must be finite (found NaN or infinity)")
+            values = arr[..., :3] if name == "uavs[].state" else arr
+            if values.size and np.max(np.abs(values)) > MAX_DISTANCE:
+                raise InputError(name, f"distances beyond {MAX_DISTANCE:g} m are not supported, got {np.max(np.abs(values)):g}")
         if np.any(self.uav_S < 0):
             raise InputError("uavs[].S", f"must be >= 0, got {self.uav_S.tolist()}")
         for name, arr in (("uavs", self.uav_margins), ("nodes", self.node_margins)):

@@ -15,6 +15,10 @@ import numpy as np
 from covert_nmpc.errors import InputError
 
 GRAVITY = 9.81
+#: Upper limit of L and of the grid sizes n_v, n_mu, n_phi (a sanity bound on input).
+MAX_GRID_LEVELS = 100
+#: Largest magnitude of a power level in dB or dBm (a sanity bound on input).
+MAX_DB = 300.0
 
 
 def db_to_linear(db: float) -> float:
@@ -76,8 +80,8 @@ class ModelParams:
                 raise InputError(f"{prefix}.{f.name}", f"must be finite, got {value!r}")
         for name in ("L", "n_v", "n_mu", "n_phi"):
             value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise InputError(f"{prefix}.{name}", f"must be an integer >= 1, got {value!r}")
+            if int(value) != value or not 1 <= value <= MAX_GRID_LEVELS:
+                raise InputError(f"{prefix}.{name}", f"must be an integer in 1..{MAX_GRID_LEVELS}, got {value!r}")
             object.__setattr__(self, name, int(value))
         for name in ("a", "kappa", "V_max", "tau", "g"):
             if getattr(self, name) <= 0:
@@ -85,6 +89,9 @@ class ModelParams:
         for name in ("S0", "U_max", "Phi_max"):
             if getattr(self, name) < 0:
                 raise InputError(f"{prefix}.{name}", f"must be >= 0, got {getattr(self, name)!r}")
+        for name in ("P_dbm", "noise_dbm", "P0_db", "C_db"):
+            if abs(getattr(self, name)) > MAX_DB:
+                raise InputError(f"{prefix}.{name}", f"must be within +-{MAX_DB:g} dB, got {getattr(self, name)!r}")
         if self.Phi_max >= math.pi / 2:
             raise InputError(f"{prefix}.Phi_max", f"must be < pi/2 rad, got {self.Phi_max!r}")
         if self.Z_min < 0:

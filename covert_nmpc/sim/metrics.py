@@ -160,7 +160,7 @@ def compute_metrics(log: SimLog) -> dict:
         "S0_m": params.S0,
         "min_snr_db": float(np.nanmin(min_db)) if np.any(np.isfinite(min_db)) else None,
         "slots_below_C": int(np.sum(below)),
-        "min_separation_m": float(np.min(sep)) if np.isfinite(np.min(sep)) else None,
+        "min_separation_m": float(np.min(sep)) if sep.size and np.isfinite(np.min(sep)) else None,
         "slots_below_S0": int(np.sum(sep < params.S0 - JUDGE_TOL)),
         "altitude_violations": int(np.sum(alt_bad)),
         "avg_distance_windows_violated": int(np.sum(np.any(windows < -JUDGE_TOL, axis=(-2, -1)))) if windows.size else 0,

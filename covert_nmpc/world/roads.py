@@ -16,6 +16,8 @@ import numpy as np
 
 from covert_nmpc.errors import InputError
 
+#: Largest road coordinate or size (m); roads are sampled every SAMPLE_SPACING metres.
+MAX_ROAD_SIZE = 1e5
 #: Spacing of the dense polyline that represents every road (m).
 SAMPLE_SPACING = 0.5
 
@@ -47,6 +49,17 @@ class RoadConfig:
     closed: bool = False
 
     def __post_init__(self) -> None:
+        sizes = {
+            "length": [self.length],
+            "amplitude": [self.amplitude],
+            "wavelength": [self.wavelength],
+            "semi_axes": list(self.semi_axes),
+            "origin": list(self.origin),
+            "points": [c for pt in self.points for c in pt],
+        }
+        for name, values in sizes.items():
+            if values and max(abs(v) for v in values) > MAX_ROAD_SIZE:
+                raise InputError(name, f"sizes and coordinates beyond {MAX_ROAD_SIZE:g} m are not supported, got {values}")
         if self.kind is RoadKind.SINE:
             if self.length <= 0:
                 raise InputError("length", f"must be > 0 m, got {self.length}")

@@ -1,0 +1,59 @@
+"""Bad input, fuzzed: every mutated scenario or instance is either rejected (exit 2,
+one line naming the field, nothing written) or accepted (exit 0, complete output)."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from comparisons.fuzz import KINDS, fuzz_instance, fuzz_scenario
+from covert_nmpc.config.scenario import preset_text
+from covert_nmpc.model import PlanningInstance
+from tests.factories import random_instance
+
+SCENARIO = tomllib.loads(preset_text("paper-case3"))
+INSTANCE = random_instance(np.random.default_rng(5), n_uavs=3, n_nodes=2).to_dict()
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(KINDS))
+def test_fuzzed_scenarios_never_crash(tmp_path, seed, kind):
+    outcome = fuzz_scenario(SCENARIO, np.random.default_rng(seed), tmp_path / str(seed), kind)
+    assert not outcome.crashed, f"{outcome.mutation.describe()}: exit {outcome.exit_code}\n{outcome.stderr}"
+    if outcome.rejected:
+        assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.stderr}"
+        assert "Traceback" not in outcome.stderr
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(KINDS))
+def test_fuzzed_instances_never_crash(tmp_path, seed, kind):
+    outcome = fuzz_instance(INSTANCE, np.random.default_rng(seed), tmp_path / str(seed), kind)
+    assert not outcome.crashed, f"{outcome.mutation.describe()}: exit {outcome.exit_code}\n{outcome.stderr}"
+    if outcome.rejected:
+        assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.stderr}"
+
+
+@pytest.mark.parametrize("kind", ["nan", "inf", "wrong_type", "wrong_length"])
+def test_each_kind_of_mutation_on_numeric_state_is_rejected(tmp_path, kind):
+    data = json.loads(json.dumps(INSTANCE))
+    value = data["uavs"][1]["state"]
+    if kind == "nan":
+        value[2] = float("nan")
+    elif kind == "inf":
+        value[2] = float("inf")
+    elif kind == "wrong_type":
+        value[2] = "high"
+    else:
+        value.pop()
+    path = tmp_path / "i.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(Exception) as err:
+        PlanningInstance.load(path)
+    assert "uavs[1].state" in str(err.value)
