@@ -9,6 +9,7 @@ from covert_nmpc.model import ControlGrid, constraint_margins, rollout
 from covert_nmpc.model.constraints import (
     altitude_margin,
     avg_distance_margin,
+    collision_clear,
     collision_margin,
     flight_path_margin,
     pair_list,
@@ -106,3 +107,20 @@ def test_prune_counts_are_consistent():
         c = u.counts
         assert c.sequences == 729
         assert c.sequences >= c.after_altitude >= c.after_avg_distance >= c.after_snr == u.size
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_collision_clear_equals_the_direct_check(seed):
+    rng = np.random.default_rng(seed)
+    inst = random_instance(rng, 3, 1, paper_params(), robust=True)
+    a = rng.uniform(-150, 150, size=(60, 3, 3)) + [0, 0, 150]
+    b = rng.uniform(-150, 150, size=(45, 3, 3)) + [40, 0, 150]
+    limit = inst.params.S0 + inst.uav_margins[1] + inst.uav_margins[2]
+    # put some pairs exactly on the boundary (and a hair inside/outside) at one slot
+    for k, offset in enumerate((0.0, 1e-12, -1e-12, 1e-9, -1e-9)):
+        direction = np.array([0.6, 0.8, 0.0])
+        b[k, 1] = a[k, 1] + (limit - 1e-9 + offset) * direction
+    ref = np.all(collision_margin(a[:, None], b[None, :], inst, 1, 2) >= -1e-9, axis=-1)
+    got = collision_clear(a, b, inst, 1, 2)
+    assert 0.0 < ref.mean() < 1.0
+    np.testing.assert_array_equal(got, ref)

@@ -152,7 +152,7 @@ def synthetic_problem(rng: np.random.Generator, n: int, sizes: list[int], q: int
         counts = PruneCounts(size, 0, size, size, size)
         uavs.append(UavCandidates(h, codes[order], positions[order], shares[order], snr[order], counts))
     active = np.zeros((q, 2), dtype=np.int64)
-    return SearchProblem(inst, grid, tuple(uavs), active, float(n), 1e-9)
+    return SearchProblem(inst, grid, tuple(uavs), active, np.full(q, float(n)), 1e-9)
 
 
 def reference_search(problem):

@@ -88,7 +88,7 @@ def solve_exact(
     """
     started = time.perf_counter()
     codes, note = _seed_codes(instance, incumbent_controls)
-    problem = build_problem(instance, prefilter=options.snr_prefilter)
+    problem = build_problem(instance, prefilter=options.snr_prefilter, aggregate=options.aggregate_bounds)
     built = time.perf_counter()
     outcome = branch_and_bound(problem, Budget(options.max_nodes, options.time_limit_s), codes)
     stats: dict[str, float] = {"build_s": built - started, "search_s": time.perf_counter() - built}

@@ -79,14 +79,16 @@ class SearchProblem:
     """Everything a joint search needs: one :class:`UavCandidates` per UAV.
 
     ``active (Q, 2)`` lists the (node j, slot l) pairs, l = 1..L, where node j
-    transmits; ``floor`` is the smallest combined SNR that passes the shared check.
+    transmits. The candidates' ``snr`` rows hold the Q terms of (18) and then the
+    aggregated rows of :func:`aggregate_terms`; ``floor`` has one threshold per column
+    (the smallest combined SNR that passes the shared check for the first Q).
     """
 
     instance: PlanningInstance
     grid: ControlGrid
     uavs: tuple[UavCandidates, ...]
     active: np.ndarray
-    floor: float
+    floor: np.ndarray
     tol: float
 
     @property
@@ -137,7 +139,7 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     parents, dists = [], []
     outside = np.zeros(n, dtype=np.int64)
     for l in range(1, p.L + 1):
-        states = step(np.repeat(levels[-1], K, axis=0), np.tile(grid.commands, (levels[-1].shape[0], 1)), p.tau, p.g)
+        states = step(levels[-1][:, None, :], grid.commands, p.tau, p.g).reshape(-1, 5)  # (P*K, 5)
         child_owner = np.repeat(owner, K)
         ok = altitude_margin(states[:, 2], instance, child_owner) >= -tol
         fp = flight_path_margin(states[:, 3], instance)
@@ -163,7 +165,39 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     return [_Leaves(codes[a:b], tracks[a:b], d_future[a:b], int(outside[h])) for h, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
 
 
-def snr_prefilter(terms: list[np.ndarray], floor: float) -> list[np.ndarray]:
+#: Relative slack of the aggregated SNR rows, far above their rounding (about 1e-15).
+AGGREGATE_SLACK = 1e-9
+
+
+def aggregate_groups(active: np.ndarray) -> list[np.ndarray]:
+    """Groups of active (node, slot) columns that :func:`aggregate_terms` sums: all of
+    them, each node's slots and each slot's nodes (groups of one column left out)."""
+    groups = [np.arange(active.shape[0])]
+    for axis in (0, 1):
+        for value in np.unique(active[:, axis]):
+            groups.append(np.nonzero(active[:, axis] == value)[0])
+    unique = {tuple(g) for g in groups if g.size > 1}
+    return [np.array(g) for g in sorted(unique, key=lambda g: (-len(g), g))]
+
+
+def aggregate_terms(terms: np.ndarray, groups: list[np.ndarray], floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Append implied rows to the SNR terms ``(C, Q)``: for each group G the sum over
+    G of min(term, floor), with threshold |G| * floor (less a relative slack).
+
+    For one column, sum_h min(t_h, floor) >= floor holds exactly when sum_h t_h >=
+    floor does (a capped term that reaches the floor alone suffices), so summing over G
+    gives a constraint that every feasible combination meets. Unlike the per-column
+    bound, it asks one candidate to serve every column of G at once, which is what makes
+    it prune when coverage is close to the link limit.
+    """
+    capped = np.minimum(terms, floor)
+    extra = [capped[:, g].sum(axis=1) for g in groups]
+    rows = np.column_stack([terms] + extra) if extra else terms
+    floors = np.array([floor] * terms.shape[1] + [g.size * floor * (1.0 - AGGREGATE_SLACK) for g in groups])
+    return np.ascontiguousarray(rows), floors
+
+
+def snr_prefilter(terms: list[np.ndarray], floor: np.ndarray) -> list[np.ndarray]:
     """Masks of the candidates that can still reach C with the other UAVs' best terms.
 
     Candidate c of UAV h is dropped when, at some active (node, slot), the sum over
@@ -193,23 +227,26 @@ def snr_prefilter(terms: list[np.ndarray], floor: float) -> list[np.ndarray]:
     return masks
 
 
-def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True) -> SearchProblem:
+def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True, aggregate: bool = True) -> SearchProblem:
     """Candidates of every UAV after the per-UAV pruning, with shares and SNR terms.
 
     ``prefilter`` adds :func:`snr_prefilter` (used by the exact search; the paper's
-    procedure does not have it). Shares are computed last, for the survivors only.
+    procedure does not have it); ``aggregate`` adds the implied rows of
+    :func:`aggregate_terms` to the SNR terms (bounds only: they never change an
+    answer). Shares are computed last, for the survivors only.
     """
     grid = ControlGrid(instance.params)
     active = active_pairs(instance)
+    groups = aggregate_groups(active) if aggregate else []
     floor = snr_floor(instance, tol)
     weights = instance.objective_weights
     total = grid.size**instance.L
     stage = []
     for h, leaves in enumerate(grow_trees(instance, grid, tol)):
         keep = np.all(avg_distance_margin(leaves.d_future, instance, h) >= -tol, axis=-1)
-        terms = snr_terms(leaves.d_future[keep], instance, h)[:, active[:, 0], active[:, 1]]
+        terms, floors = aggregate_terms(snr_terms(leaves.d_future[keep], instance, h)[:, active[:, 0], active[:, 1]], groups, floor)
         stage.append((leaves, keep, terms))
-    masks = snr_prefilter([t for _, _, t in stage], floor) if prefilter else [np.ones(t.shape[0], bool) for _, _, t in stage]
+    masks = snr_prefilter([t for _, _, t in stage], floors) if prefilter else [np.ones(t.shape[0], bool) for _, _, t in stage]
     uavs = []
     for h, ((leaves, keep, terms), mask) in enumerate(zip(stage, masks)):
         rows = np.nonzero(keep)[0][mask]
@@ -218,4 +255,4 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
         order = np.lexsort((codes, -shares))
         counts = PruneCounts(total, leaves.vertices_outside, int(keep.size), int(keep.sum()), int(rows.size))
         uavs.append(UavCandidates(h, codes[order], tracks[order, 1:, :3], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
-    return SearchProblem(instance, grid, tuple(uavs), active, floor, tol)
+    return SearchProblem(instance, grid, tuple(uavs), active, floors, tol)

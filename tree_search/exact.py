@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model.constraints import collision_margin
-from tree_search.candidates import SearchProblem, UavCandidates
+from covert_nmpc.model.constraints import collision_clear, collision_margin
+from tree_search.candidates import SearchProblem, UavCandidates, snr_prefilter
 
 #: Slack (m) of the broad-phase collision test, far above the rounding of distances.
 _BROAD_PHASE_SLACK = 1e-6
@@ -66,19 +66,24 @@ class SearchOutcome:
     leaves: int
 
 
-def pair_may_collide(a: UavCandidates, b: UavCandidates, problem: SearchProblem) -> bool:
+def boxes(u: UavCandidates) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box ``(lo, hi)``, each ``(L, 3)``, of a UAV's candidate positions per slot."""
+    return u.positions.min(axis=0), u.positions.max(axis=0)
+
+
+def pair_may_collide(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> bool:
     """Broad phase: can any candidate of ``a`` come within the (19) distance of one of ``b``?
 
-    Bounds each tree's positions at slot l by a ball around their mean; if the balls
-    stay further apart than S_0 + D_a + D_b at every slot, no pair can collide.
+    Bounds each tree's positions at slot l by their axis-aligned box (``box_a``,
+    ``box_b`` from :func:`boxes`, computed if not given); if the boxes stay further
+    apart than S_0 + D_a + D_b at every slot, no pair of candidates can collide.
     """
     if a.size == 0 or b.size == 0:
         return False
-    centre_a, centre_b = a.positions.mean(axis=0), b.positions.mean(axis=0)  # (L, 3)
-    rad_a = np.max(np.linalg.norm(a.positions - centre_a, axis=-1), axis=0)
-    rad_b = np.max(np.linalg.norm(b.positions - centre_b, axis=-1), axis=0)
-    gap = collision_margin(centre_a, centre_b, problem.instance, a.uav, b.uav) - rad_a - rad_b
-    return bool(np.any(gap <= _BROAD_PHASE_SLACK))
+    (lo_a, hi_a), (lo_b, hi_b) = box_a or boxes(a), box_b or boxes(b)
+    gap = np.maximum(0.0, np.maximum(lo_b - hi_a, lo_a - hi_b))  # shortest offset between the boxes
+    margin = collision_margin(gap, np.zeros(3), problem.instance, a.uav, b.uav)
+    return bool(np.any(margin <= _BROAD_PHASE_SLACK))
 
 
 def compatible(problem: SearchProblem, a: UavCandidates, row: int, b: UavCandidates, rows: np.ndarray) -> np.ndarray:
@@ -91,11 +96,22 @@ class BranchAndBound:
     """One run of the exact search on a :class:`SearchProblem`."""
 
     def __init__(self, problem: SearchProblem, budget: Budget = Budget()) -> None:
-        self.problem = problem
         self.budget = budget
-        self.uavs = problem.uavs
         n = problem.n_uavs
-        self.collide = [[g > h and pair_may_collide(self.uavs[h], self.uavs[g], problem) for g in range(n)] for h in range(n)]
+        us = problem.uavs
+        box = [boxes(u) if u.size else None for u in us]
+        flagged = [(h, g) for h in range(n) for g in range(h + 1, n) if pair_may_collide(us[h], us[g], problem, box[h], box[g])]
+        clear = {(h, g): collision_clear(us[h].positions, us[g].positions, problem.instance, h, g, problem.tol) for h, g in flagged}
+        self.problem, self.clear = propagate(problem, clear) if clear else (problem, clear)
+        self.uavs = self.problem.uavs
+        # pair bound: best share of g among the candidates clear of candidate c of h
+        self.pair_best = {}
+        for (h, g), table in self.clear.items():
+            if table.size == 0:
+                self.pair_best[h, g] = np.full(table.shape[0], -np.inf)
+                continue
+            first = np.argmax(table, axis=1)  # g's candidates are sorted by share descending
+            self.pair_best[h, g] = np.where(table[np.arange(first.size), first], self.uavs[g].shares[first], -np.inf)
         self.best_codes: tuple[int, ...] | None = None
         self.best_J = -math.inf
         self.nodes = 0
@@ -136,7 +152,7 @@ class BranchAndBound:
                 self.offer(tuple(int(c) for c in incumbent), J)
         if all(u.size > 0 for u in self.uavs):
             allowed = [np.arange(u.size) for u in self.uavs]
-            q = self.problem.active.shape[0]
+            q = self.problem.floor.shape[0]
             self._expand(0, 0.0, np.zeros(q), allowed, self._rest_bounds(allowed, 0), ())
         codes = None if self.best_codes is None else np.array(self.best_codes, dtype=np.int64)
         return SearchOutcome(codes, self.best_J, not self.exhausted, self.nodes, self.leaves)
@@ -168,13 +184,17 @@ class BranchAndBound:
     def _expand(self, d, partial_J, partial_F, allowed, rest, prefix) -> None:
         u = self.uavs[d]
         idx = allowed[d]
-        if d == len(self.uavs) - 1:
+        n = len(self.uavs)
+        if d == n - 1:
             self._leaf_level(d, partial_J, partial_F, idx, prefix)
             return
-        ub = partial_J + u.shares[idx]
+        ub = partial_J + u.shares[idx]  # non-increasing along idx: ends the loop
+        pair_ub = ub  # per candidate, with the pair bounds: skips it
         F = partial_F + u.snr[idx]
-        for best, top in rest[1:]:
+        for g, (best, top) in zip(range(d + 1, n), rest[1:]):
             ub = ub + best
+            pair = self.pair_best.get((d, g))
+            pair_ub = pair_ub + (best if pair is None else np.minimum(best, pair[idx]))
             F = F + top
         viable = np.nonzero(np.all(F >= self.problem.floor, axis=-1))[0]
         floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
@@ -183,7 +203,7 @@ class BranchAndBound:
                 break
             c = int(idx[pos])
             here = prefix + (int(u.codes[c]),)
-            if ub[pos] == self.best_J and here > floor_prefix:
+            if pair_ub[pos] < self.best_J or (pair_ub[pos] == self.best_J and here > floor_prefix):
                 continue
             self.nodes += 1
             if self._out_of_budget():
@@ -191,10 +211,11 @@ class BranchAndBound:
             child_allowed = list(allowed)
             child_rest = rest[1:]
             dead = False
-            for g in range(d + 1, len(self.uavs)):
-                if not self.collide[d][g]:
+            for g in range(d + 1, n):
+                table = self.clear.get((d, g))
+                if table is None:
                     continue
-                mask = compatible(self.problem, u, c, self.uavs[g], allowed[g])
+                mask = table[c, allowed[g]]
                 if mask.all():
                     continue
                 if not mask.any():
@@ -210,6 +231,37 @@ class BranchAndBound:
             if self.exhausted:
                 return
             floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
+
+
+def propagate(problem: SearchProblem, clear: dict[tuple[int, int], np.ndarray]) -> tuple[SearchProblem, dict[tuple[int, int], np.ndarray]]:
+    """Root propagation: drop candidates without a collision-free partner in some other
+    UAV's set (from the pair tables ``clear``), then those that cannot reach C with the
+    others' best terms (:func:`~tree_search.candidates.snr_prefilter`), until nothing
+    changes. Only candidates of no feasible combination are dropped.
+    """
+    alive = [np.ones(u.size, dtype=bool) for u in problem.uavs]
+    changed = True
+    while changed and all(a.any() for a in alive):
+        changed = False
+        for (h, g), table in clear.items():
+            keep_h = alive[h] & table[:, alive[g]].any(axis=1)
+            keep_g = alive[g] & table[keep_h].any(axis=0)
+            if keep_h.sum() < alive[h].sum() or keep_g.sum() < alive[g].sum():
+                alive[h], alive[g] = keep_h, keep_g
+                changed = True
+        if not all(a.any() for a in alive):
+            break
+        rows = [np.nonzero(a)[0] for a in alive]
+        masks = snr_prefilter([u.snr[r] for u, r in zip(problem.uavs, rows)], problem.floor)
+        for h, (r, m) in enumerate(zip(rows, masks)):
+            if not m.all():
+                alive[h][r[~m]] = False
+                changed = True
+    if not all(a.any() for a in alive):
+        alive = [np.zeros_like(a) for a in alive]
+    keep = [np.nonzero(a)[0] for a in alive]
+    uavs = tuple(u.take(k) for u, k in zip(problem.uavs, keep))
+    return problem.replace_uavs(uavs), {(h, g): t[np.ix_(keep[h], keep[g])] for (h, g), t in clear.items()}
 
 
 def branch_and_bound(problem: SearchProblem, budget: Budget = Budget(), incumbent: np.ndarray | None = None) -> SearchOutcome:

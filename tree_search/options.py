@@ -25,17 +25,21 @@ class TreeExactOptions:
     as ``infeasible`` when there is none. The node budget is deterministic (every UAV
     with the same information gets the same plan); a wall-time budget is not.
     ``snr_prefilter``: drop candidates that cannot reach C even with the other UAVs'
-    best terms before the search (exact either way; off only to measure its effect).
+    best terms before the search; ``aggregate_bounds``: add the aggregated SNR rows
+    (sums of capped terms over nodes and slots) to the bounds. Both are exact (they
+    never change the answer); switch them off only to measure their effect.
     """
 
-    max_nodes: int | None = 2_000_000
+    max_nodes: int | None = 500_000
     time_limit_s: float | None = None
     snr_prefilter: bool = True
+    aggregate_bounds: bool = True
 
     def __post_init__(self) -> None:
         _check_budget(self.max_nodes, self.time_limit_s)
-        if not isinstance(self.snr_prefilter, bool):
-            raise InputError("snr_prefilter", f"must be true or false, got {self.snr_prefilter!r}")
+        for name in ("snr_prefilter", "aggregate_bounds"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -48,7 +52,7 @@ class TreePaperOptions:
     """
 
     collision_tie: CollisionTie = CollisionTie.LATER
-    max_nodes: int | None = 2_000_000
+    max_nodes: int | None = 500_000
     time_limit_s: float | None = None
 
     def __post_init__(self) -> None:

@@ -249,3 +249,51 @@ def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance:
     sep = np.sqrt(np.sum(delta * delta, axis=-1))
     D = instance.uav_margins
     return sep - (instance.params.S0 + float(D[h]) + float(D[g]))
+
+
+def collision_clear(positions_h: np.ndarray, positions_g: np.ndarray, instance: PlanningInstance, h: int, g: int, tol: float = FEASIBILITY_TOL) -> np.ndarray:
+    """Pairwise check of (8)/(19) between two sets of UAV tracks, as a boolean matrix.
+
+    ``positions_h (A, L, 3)`` and ``positions_g (B, L, 3)`` are positions of UAVs ``h``
+    and ``g`` at l = 1..L; entry (a, b) is True when track a of h and track b of g keep
+    the distance at every l, that is ``np.all(collision_margin(...) >= -tol)``.
+
+    Tracks further from the other set's bounding box than the distance (at every l) are
+    clear of all of it. For the others the squared distances come from the Gram form
+    |p|^2 + |q|^2 - 2 p.q (one product of augmented vectors per slot); entries within a band of the
+    threshold far wider than that form's rounding error (relative 1e-8 against about
+    1e-15) are decided by :func:`collision_margin` itself, so the result equals the
+    direct check.
+    """
+    ph, pg = np.asarray(positions_h, dtype=float), np.asarray(positions_g, dtype=float)
+    D = instance.uav_margins
+    limit = instance.params.S0 + float(D[h]) + float(D[g]) - tol  # clear when distance >= limit
+    clear = np.ones((ph.shape[0], pg.shape[0]), dtype=bool)
+    if limit <= 0 or clear.size == 0:
+        return clear
+
+    def near(p: np.ndarray, other: np.ndarray) -> np.ndarray:
+        gap = np.maximum(0.0, np.maximum(other.min(axis=0) - p, p - other.max(axis=0)))  # to the box, (n, L, 3)
+        return np.any(np.sqrt(np.sum(gap * gap, axis=-1)) < limit + 1e-6, axis=-1)
+
+    rows, cols = np.nonzero(near(ph, pg))[0], np.nonzero(near(pg, ph))[0]
+    if rows.size == 0 or cols.size == 0:
+        return clear
+    sub = np.ones((rows.size, cols.size), dtype=bool)
+    T = limit * limit
+    for l in range(ph.shape[1]):
+        a, b = ph[rows, l], pg[cols, l]
+        na, nb = np.sum(a * a, axis=-1), np.sum(b * b, axis=-1)
+        # E = p.q - (|p|^2 + |q|^2 - T) / 2 = (T - |p - q|^2) / 2, as one product of
+        # augmented vectors [p, (T - |p|^2) / 2, 1] . [q, 1, -|q|^2 / 2]
+        # (einsum, not BLAS: no thread start-up, and steady on a loaded machine)
+        E = np.einsum("ik,jk->ij", np.column_stack([a, (T - na) / 2.0, np.ones(a.shape[0])]), np.column_stack([b, np.ones(b.shape[0]), -nb / 2.0]))
+        half_band = 0.5e-8 * (2.0 * max(na.max(), nb.max()) + T)
+        slot = E <= -half_band
+        unsure = (E < half_band) & ~slot
+        if unsure.any():
+            i, j = np.nonzero(unsure)
+            slot[i, j] = collision_margin(a[i], b[j], instance, h, g) >= -tol
+        sub &= slot
+    clear[np.ix_(rows, cols)] = sub
+    return clear
