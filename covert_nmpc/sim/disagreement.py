@@ -1,0 +1,82 @@
+"""The decentralised guarantee, measured (MODEL.md section 7).
+
+Each UAV plans for the whole team from its own estimates, so UAV h may fly another
+first command than UAV i planned for it. For every slot k this module replays, on the
+true state at t_k, the counterfactual "every UAV flies UAV i's plan" for each planner i,
+and compares the true constraints at t_{k+1}:
+
+* a violation that also happens in some planner's counterfactual comes (at least in
+  part) from estimation error: that planner's own plan breaks the truth even when
+  everyone follows it;
+* a violation that happens in the flown state but in no planner's counterfactual is
+  caused by the disagreement alone.
+
+Only the instantaneous constraints are judged this way: the SNR (7) and the
+separation (8) at t_{k+1}.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covert_nmpc.model import ModelParams, snr, step
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics import JUDGE_TOL
+
+
+def _judge(states: np.ndarray, nodes: np.ndarray, alive: np.ndarray, transmitting: np.ndarray, p: ModelParams) -> tuple[bool, bool]:
+    """(SNR violated, separation violated) of true ``states (N, 5)`` at one instant."""
+    live = np.flatnonzero(alive)
+    pos = states[live, :3]
+    d = np.linalg.norm(pos[:, None, :] - nodes[None, :, :], axis=-1)
+    F = np.sum(snr(d, p), axis=0)
+    with np.errstate(divide="ignore"):
+        F_db = 10 * np.log10(F)
+    snr_bad = bool(np.any((F_db < p.C_db - JUDGE_TOL) & (transmitting > 0)))
+    sep_bad = False
+    if len(live) > 1:
+        sep = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+        sep_bad = bool(np.min(sep[np.triu_indices(len(live), 1)]) < p.S0 - JUDGE_TOL)
+    return snr_bad, sep_bad
+
+
+def analyse_disagreement(log: SimLog) -> dict:
+    """Counts of constraint breaks at t_{k+1} by cause, and how often plans disagree."""
+    p = ModelParams(**log.meta["params"])
+    K = log.slots_done
+    n = log.uav_states.shape[1]
+    counts = {
+        f"{c}_{kind}": 0 for c in ("snr", "separation") for kind in ("violated", "with_estimation_error", "disagreement_only")
+    }
+    differing, compared = 0, 0
+    for k in range(K):
+        alive = log.alive[k]
+        if not np.any(alive):
+            continue
+        truth = log.uav_states[k]
+        nodes = log.node_positions[k + 1]
+        tx = log.transmitting[k + 1]
+        actual = _judge(log.uav_states[k + 1], nodes, log.alive[k + 1] & alive, tx, p)
+        planners = [i for i in np.flatnonzero(alive)]
+        cf = []
+        for i in planners:
+            planned = log.plans[k, i, :, 0]
+            cmd = np.where(np.isfinite(planned), planned, log.commands[k])
+            cmd = np.where(alive[:, None], cmd, [p.V_max, 0.0, 0.0])
+            moved = step(truth, cmd, p.tau, p.g)
+            cf.append(_judge(np.where(alive[:, None], moved, truth), nodes, log.alive[k + 1] & alive, tx, p))
+            for h in range(n):
+                if h != i and alive[h] and np.all(np.isfinite(planned[h])):
+                    compared += 1
+                    differing += int(not np.allclose(planned[h], log.commands[k, h], atol=1e-9, rtol=0))
+        for c, name in enumerate(("snr", "separation")):
+            if actual[c]:
+                counts[f"{name}_violated"] += 1
+                if any(v[c] for v in cf):
+                    counts[f"{name}_with_estimation_error"] += 1
+                else:
+                    counts[f"{name}_disagreement_only"] += 1
+    counts["first_commands_compared"] = compared
+    counts["first_commands_differing"] = differing
+    counts["disagreement_rate"] = differing / compared if compared else 0.0
+    return counts
