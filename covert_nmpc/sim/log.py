@@ -77,6 +77,22 @@ class SimLog:
             total_violation=np.zeros((slots, n)),
         )
 
+    def content_hash(self) -> str:
+        """SHA-256 of everything the run decided (all arrays and meta but the wall-clock
+        ``solve_time``): equal for the same scenario, backend and seed on any machine
+        and process that computes bit for bit alike."""
+        import hashlib
+
+        meta = {k: v for k, v in self.meta.items() if k != "format"}
+        digest = hashlib.sha256(json.dumps(meta, sort_keys=True).encode())
+        for f in fields(self):
+            if f.name in ("meta", "solve_time"):
+                continue
+            array = np.ascontiguousarray(getattr(self, f.name))
+            digest.update(f.name.encode() + str(array.dtype).encode() + str(array.shape).encode())
+            digest.update(array.tobytes())
+        return digest.hexdigest()
+
     def to_bytes(self) -> bytes:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
         meta = dict(self.meta, format=LOG_FORMAT)

@@ -1,0 +1,243 @@
+"""The reliability report (docs/reliability.md): faults in flight, the decentralised
+guarantee, fuzzed bad input, reproducibility and output safety, each measured.
+
+    python -m comparisons.reliability --out docs/reliability.md     # the full report
+    python -m comparisons.reliability --quick --out /tmp/rel.md     # what the tests run
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from comparisons.document import Document
+from comparisons.fuzz import KINDS, fuzz_instance, fuzz_scenario
+from covert_nmpc.cli import main as cli_main
+from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
+from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.planners.registry import backend_names
+from covert_nmpc.runs import run_scenario
+from covert_nmpc.sim.disagreement import analyse_disagreement
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics import compute_metrics
+from covert_nmpc.sim.simulator import Simulation
+
+FAULTS = {
+    "none (reference)": "",
+    "UAV 1 loses node 2 for 5 slots": '[[faults]]\nkind = "lost_measurements"\nuav = 0\ntarget = "node"\nindex = 1\nstart = 10\nduration = 5\n',
+    "UAV 1 loses UAV 3 for 5 slots": '[[faults]]\nkind = "lost_measurements"\nuav = 0\ntarget = "uav"\nindex = 2\nstart = 10\nduration = 5\n',
+    "UAV 3 drops out at slot 10": '[[faults]]\nkind = "dropout"\nuav = 2\nstart = 10\n',
+    "UAV 2 overruns its 1 s budget for 3 slots": '[[faults]]\nkind = "planner_overrun"\nuav = 1\nstart = 10\nduration = 3\nextra_seconds = 5.0\n',
+    "UAV 1's solver raises for 3 slots": '[[faults]]\nkind = "solver_error"\nuav = 0\nstart = 10\nduration = 3\n',
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    seeds: int
+    slots: int
+    fuzz_cases: int
+    backends: tuple[str, ...]
+
+
+def settings_for(quick: bool) -> Settings:
+    known = backend_names()
+    wanted = ("tree-exact", "tree-paper", "nmpc", "hybrid", "random")
+    backends = tuple(b for b in wanted if b in known)
+    if quick:
+        return Settings(seeds=1, slots=20, fuzz_cases=3, backends=tuple(b for b in backends if b in ("tree-exact", "random")))
+    return Settings(seeds=3, slots=60, fuzz_cases=40, backends=backends)
+
+
+def _faulty(fault: str, backend: str, mode: ConstraintMode, seed: int, slots: int):
+    text = preset_text("paper-case3").replace("seed = 3", "seed = 3\nplan_time_budget = 1.0")
+    s = parse_scenario(text + "\n" + fault)
+    return s.with_backend(backend, mode).with_run(seed=seed, slots=slots)
+
+
+def fault_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
+    rows = []
+    backends = [b for b in cfg.backends if b != "random"][:2] or ["random"]
+    for label, fault in FAULTS.items():
+        for backend in backends:
+            below, below_s0, lost, fallbacks, min_sep, cases = 0, 0, 0, 0, np.inf, 0
+            for seed in range(cfg.seeds):
+                s = _faulty(fault, backend, ConstraintMode.ROBUST, seed, cfg.slots)
+                out = workdir / f"fault-{abs(hash((label, backend, seed)))}"
+                outcome = run_scenario(s, out, force=True, plots=False)
+                back = SimLog.load(out / "log.npz")  # what a reader gets back
+                intact = back.complete and back.slots_done == cfg.slots and back.content_hash() == outcome.log.content_hash()
+                lost += 0 if intact else 1
+                m = compute_metrics(back)
+                below += m["slots_below_C"]
+                below_s0 += m["slots_below_S0"]
+                fallbacks += m["fallback_slots"]
+                if m["min_separation_m"] is not None:
+                    min_sep = min(min_sep, m["min_separation_m"])
+                cases += 1
+            rows.append([label, f"{backend} (robust)", str(cases), str(below), f"{min_sep:.1f}", str(below_s0), str(fallbacks), str(lost)])
+    return rows
+
+
+def disagreement_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
+    rows = []
+    for backend in cfg.backends:
+        modes = (ConstraintMode.ROBUST,) if backend == "random" else (ConstraintMode.ROBUST, ConstraintMode.NOMINAL)
+        for mode in modes:
+            total: dict[str, float] = {}
+            for name in ("paper-case1", "paper-case2", "paper-case3"):
+                for seed in range(cfg.seeds):
+                    s = load_scenario(name).with_backend(backend, mode).with_run(seed=seed, slots=cfg.slots)
+                    result = analyse_disagreement(Simulation(s).run())
+                    for key, value in result.items():
+                        total[key] = total.get(key, 0) + value
+            rate = total["first_commands_differing"] / max(total["first_commands_compared"], 1)
+            rows.append(
+                [
+                    backend,
+                    mode.value,
+                    str(3 * cfg.seeds),
+                    f"{int(total['snr_violated'])} / {int(total['snr_with_estimation_error'])} / {int(total['snr_disagreement_only'])}",
+                    f"{int(total['separation_violated'])} / {int(total['separation_with_estimation_error'])} / {int(total['separation_disagreement_only'])}",
+                    f"{100 * rate:.1f}",
+                ]
+            )
+    return rows
+
+
+def fuzz_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
+    scenario = tomllib.loads(preset_text("paper-case3"))
+    s = load_scenario("paper-case3").with_backend("random").with_run(slots=2)
+    dump = workdir / "fuzzbase"
+    run_scenario(s, dump, force=True, plots=False, dump_instances=True)
+    import json
+
+    instance = json.loads((dump / "instances" / "slot0001_uav2.json").read_text())
+    rows = []
+    rng = np.random.default_rng(2026)
+    for target, base, fuzz in (("scenario file (run)", scenario, fuzz_scenario), ("instance file (solve)", instance, fuzz_instance)):
+        for kind in KINDS:
+            outcomes = [fuzz(base, rng, workdir / "fuzz", kind) for _ in range(cfg.fuzz_cases)]
+            rejected = sum(o.rejected for o in outcomes)
+            unnamed = sum(o.rejected and not o.names_field for o in outcomes)
+            accepted = sum(o.exit_code == 0 and not o.crashed for o in outcomes)
+            crashed = sum(o.crashed for o in outcomes)
+            rows.append([target, kind, str(len(outcomes)), str(rejected), str(accepted), str(crashed), str(unnamed)])
+    return rows
+
+
+def _hash_of_run(args: tuple[str, str, int, int]) -> str:
+    name, backend, seed, slots = args
+    s = load_scenario(name).with_backend(backend).with_run(seed=seed, slots=slots)
+    return Simulation(s).run().content_hash()
+
+
+def reproducibility_rows(cfg: Settings) -> list[list[str]]:
+    rows = []
+    for backend in cfg.backends[:2]:
+        job = ("paper-case1", backend, 7, cfg.slots)
+        first, second = _hash_of_run(job), _hash_of_run(job)
+        with ProcessPoolExecutor(max_workers=1) as pool:
+            other = pool.submit(_hash_of_run, job).result()
+        rows.append([backend, first[:16], "yes" if first == second else "NO", "yes" if first == other else "NO"])
+    return rows
+
+
+def safety_rows(workdir: Path) -> list[list[str]]:
+    rows = []
+    s = load_scenario("paper-case2").with_backend("random").with_run(slots=10)
+
+    def interrupt(record):
+        if record.slot == 4:
+            raise KeyboardInterrupt
+
+    out = workdir / "interrupted"
+    outcome = run_scenario(s, out, force=True, plots=False, on_slot=interrupt)
+    back = SimLog.load(out / "log.npz")
+    ok = (not back.complete) and back.slots_done == 5 and isinstance(outcome.error, KeyboardInterrupt)
+    rows.append(["interrupted at slot 5 of 10 (Ctrl-C)", "complete directory, log marked partial with 5 slots" if ok else "NOT AS EXPECTED"])
+    leftovers = [p.name for p in workdir.iterdir() if p.name.startswith(".")]
+    rows.append(["temporary directories left behind", str(len(leftovers))])
+    scen_path = workdir / "s.toml"
+    scen_path.write_text(scenario_to_toml(s))
+    before = (out / "log.npz").read_bytes()
+    import contextlib
+    import io
+
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        code = cli_main(["run", str(scen_path), "--out", str(out), "--quiet"])
+    one_line = len(err.getvalue().strip().splitlines()) == 1
+    same = (out / "log.npz").read_bytes() == before
+    rows.append(
+        [
+            "run into an existing directory without --force",
+            f"exit {code}, {'one-line message' if one_line else 'UNEXPECTED OUTPUT'}, existing log {'untouched' if same else 'CHANGED'}",
+        ]
+    )
+    return rows
+
+
+def build_report(quick: bool) -> Document:
+    cfg = settings_for(quick)
+    workdir = Path(tempfile.mkdtemp(prefix="covert-reliability-"))
+    try:
+        doc = Document("Reliability")
+        doc.para(
+            f"Produced by `python -m comparisons.reliability{' --quick' if quick else ''}` "
+            f"({cfg.seeds} seed(s), {cfg.slots} slots per run, {cfg.fuzz_cases} fuzz cases per kind). "
+            "Every number below is measured by that script; the tests run it in its quick form."
+        )
+        doc.heading("Faults in flight (paper-case3, 3 UAVs, robust constraints)")
+        doc.para(
+            "Slots below C and below S_0 are judged on the true positions of the UAVs still flying. "
+            "'Lost data' counts runs whose saved log did not load back complete and identical."
+        )
+        doc.table(
+            ["fault", "backend", "runs", "slots below C", "min separation (m)", "slots below S0", "fallback UAV-slots", "lost data"],
+            fault_rows(cfg, workdir),
+        )
+        doc.heading("The decentralised guarantee")
+        doc.para(
+            "Breaks at t_k+1 on the true positions, over paper-case1..3: total / with estimation error (some planner's own "
+            "plan breaks the truth even if everyone follows it) / caused by disagreement alone (no planner's plan, followed "
+            "by all, would have broken it). The last column is the share of first commands that differ from what another "
+            "UAV planned for that UAV."
+        )
+        doc.table(["backend", "constraints", "runs", "SNR breaks", "separation breaks", "first commands differing (%)"], disagreement_rows(cfg, workdir))
+        doc.heading("Bad input, fuzzed")
+        doc.para(
+            "Each case mutates one place of a valid file. Expected: rejected (exit 2, one line naming the field, nothing "
+            "written) or accepted (exit 0, complete output when the mutation is still valid, e.g. a missing key with a "
+            "default); crashed and 'rejected without naming the field' should be 0."
+        )
+        doc.table(["input", "mutation", "cases", "rejected", "accepted", "crashed", "rejected without naming the field"], fuzz_rows(cfg, workdir))
+        doc.heading("Reproducibility")
+        doc.para("SHA-256 of the log (everything but the wall-clock solve times), paper-case1, seed 7.")
+        doc.table(["backend", "hash", "same in one process", "same in another process"], reproducibility_rows(cfg))
+        doc.heading("Output safety")
+        doc.table(["situation", "result"], safety_rows(workdir))
+        return doc
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", type=Path, default=Path("docs/reliability.md"))
+    args = parser.parse_args(argv)
+    doc = build_report(args.quick)
+    atomic_write_text(args.out, doc.markdown())
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
