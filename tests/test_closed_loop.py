@@ -1,0 +1,33 @@
+"""Closed loop on the paper's cases with the paper's bounded errors: the robust tree
+search keeps the surveillance requirement (7) on the true positions."""
+
+from __future__ import annotations
+
+import pytest
+
+from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+from covert_nmpc.sim.metrics import compute_metrics
+from covert_nmpc.sim.simulator import Simulation
+
+
+def _metrics(name: str, backend: str, mode: ConstraintMode, slots: int | None = None) -> dict:
+    s = load_scenario(name).with_backend(backend, mode)
+    if slots:
+        s = s.with_run(slots=slots)
+    return compute_metrics(Simulation(s).run())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-case1", "paper-case2", "paper-case3"])
+def test_robust_tree_search_keeps_snr_on_the_truth(name):
+    m = _metrics(name, "tree-exact", ConstraintMode.ROBUST)
+    assert m["slots"] == 90 and m["complete"]
+    assert m["slots_below_C"] == 0, m["min_snr_db"]
+    assert m["slots_below_S0"] == 0, m["min_separation_m"]
+
+
+def test_robust_tree_search_short_run_and_the_baseline_fails():
+    robust = _metrics("paper-case2", "tree-exact", ConstraintMode.ROBUST, slots=30)
+    assert robust["slots_below_C"] == 0
+    baseline = _metrics("paper-case2", "random", ConstraintMode.ROBUST)
+    assert baseline["slots_below_C"] > 0
