@@ -14,8 +14,16 @@ order of share descending. At a node with UAVs 0..d-1 fixed:
   below the incumbent ends the loop;
 * SNR bound, per (node, slot): partial sum + term of UAV d + largest remaining term
   of every unfixed UAV must reach C, else the candidate is skipped;
-* the remaining UAVs' candidates are filtered by collision with each UAV fixed, so the
-  best remaining shares and SNR terms above are taken over compatible candidates only.
+* the remaining UAVs' candidates are filtered by collision with each UAV fixed (from
+  pair tables computed once at the root), so the best remaining shares and SNR terms
+  above are taken over compatible candidates only;
+* pair bound: for a pair that can collide, the best share of the later UAV among the
+  partners clear of candidate c replaces its best share (skips c);
+* last-UAV and last-pair bounds (:class:`~tree_search.bounds.LastUavTable`): the best
+  share the last UAV (the last two UAVs) can have while bringing the SNR still missing.
+
+Before the search, :func:`~tree_search.bounds.propagate` drops candidates that no
+feasible combination uses.
 
 Sums are always taken in the order h = 0..N-1 (left to right), exactly as the
 reference enumeration does; floating-point addition is monotone, so the bounds are
@@ -33,12 +41,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model.constraints import collision_clear, collision_margin
-from tree_search.candidates import SearchProblem, UavCandidates, snr_prefilter
-
-#: Slack (m) of the broad-phase collision test, far above the rounding of distances.
-_BROAD_PHASE_SLACK = 1e-6
-
+from covert_nmpc.model.constraints import collision_clear
+from tree_search.bounds import BOUND_SLACK, LastUavTable, boxes, compatible, pair_may_collide, propagate
+from tree_search.candidates import SearchProblem
 
 @dataclass(frozen=True)
 class Budget:
@@ -64,32 +69,6 @@ class SearchOutcome:
     complete: bool
     nodes: int
     leaves: int
-
-
-def boxes(u: UavCandidates) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned box ``(lo, hi)``, each ``(L, 3)``, of a UAV's candidate positions per slot."""
-    return u.positions.min(axis=0), u.positions.max(axis=0)
-
-
-def pair_may_collide(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> bool:
-    """Broad phase: can any candidate of ``a`` come within the (19) distance of one of ``b``?
-
-    Bounds each tree's positions at slot l by their axis-aligned box (``box_a``,
-    ``box_b`` from :func:`boxes`, computed if not given); if the boxes stay further
-    apart than S_0 + D_a + D_b at every slot, no pair of candidates can collide.
-    """
-    if a.size == 0 or b.size == 0:
-        return False
-    (lo_a, hi_a), (lo_b, hi_b) = box_a or boxes(a), box_b or boxes(b)
-    gap = np.maximum(0.0, np.maximum(lo_b - hi_a, lo_a - hi_b))  # shortest offset between the boxes
-    margin = collision_margin(gap, np.zeros(3), problem.instance, a.uav, b.uav)
-    return bool(np.any(margin <= _BROAD_PHASE_SLACK))
-
-
-def compatible(problem: SearchProblem, a: UavCandidates, row: int, b: UavCandidates, rows: np.ndarray) -> np.ndarray:
-    """Mask over ``rows`` of ``b`` of the candidates that keep (19) with candidate ``row`` of ``a``."""
-    margin = collision_margin(a.positions[row], b.positions[rows], problem.instance, a.uav, b.uav)  # (n, L)
-    return np.all(margin >= -problem.tol, axis=-1)
 
 
 class BranchAndBound:
@@ -118,6 +97,8 @@ class BranchAndBound:
         self.leaves = 0
         self.exhausted = False
         self._deadline = math.inf
+        self.last = LastUavTable(self.uavs[-1], self.problem.floor) if n >= 2 and all(u.size for u in self.uavs) else None
+        self.pruned_by_pair = 0
 
     # -- incumbent ------------------------------------------------------------
     def evaluate(self, codes: np.ndarray) -> float | None:
@@ -161,6 +142,21 @@ class BranchAndBound:
         """Best share and largest SNR terms of each UAV from ``start`` on, over ``allowed``."""
         return [(float(self.uavs[g].shares[allowed[g][0]]), self.uavs[g].snr[allowed[g]].max(axis=0)) for g in range(start, len(allowed))]
 
+    def _pair_prunes(self, d, c, partial_J, partial_F, allowed, rest) -> bool:
+        """Does the last-pair bound show that fixing candidate ``c`` of UAV ``d`` cannot
+        reach the incumbent? (UAVs between d and the last two count with their best
+        share and largest SNR terms.)"""
+        u = self.uavs[d]
+        residual = self.problem.floor - (partial_F + u.snr[c])
+        J = partial_J + u.shares[c]
+        for best, top in rest[:-2]:
+            J, residual = J + best, residual - top
+        bound = J + self.last.pair_value(self.uavs[-2], allowed[-2], residual)
+        if bound < self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J)):
+            self.pruned_by_pair += 1
+            return True
+        return False
+
     def _out_of_budget(self) -> bool:
         b = self.budget
         if b.max_nodes is not None and self.nodes + self.leaves >= b.max_nodes:
@@ -196,7 +192,12 @@ class BranchAndBound:
             pair = self.pair_best.get((d, g))
             pair_ub = pair_ub + (best if pair is None else np.minimum(best, pair[idx]))
             F = F + top
-        viable = np.nonzero(np.all(F >= self.problem.floor, axis=-1))[0]
+        viable = np.all(F >= self.problem.floor, axis=-1)
+        if d == n - 2 and self.last is not None and self.best_J > -math.inf:
+            need = self.problem.floor - (partial_F + u.snr[idx])
+            last_ub = partial_J + u.shares[idx] + self.last.best_share(need)
+            viable &= last_ub >= self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J))
+        viable = np.nonzero(viable)[0]
         floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
         for pos in viable:
             if ub[pos] < self.best_J:
@@ -227,41 +228,12 @@ class BranchAndBound:
                 continue
             if child_rest is None:
                 child_rest = self._rest_bounds(child_allowed, d + 1)
+            if self.last is not None and d <= n - 3 and self._pair_prunes(d, c, partial_J, partial_F, child_allowed, child_rest):
+                continue
             self._expand(d + 1, partial_J + u.shares[c], partial_F + u.snr[c], child_allowed, child_rest, here)
             if self.exhausted:
                 return
             floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
-
-
-def propagate(problem: SearchProblem, clear: dict[tuple[int, int], np.ndarray]) -> tuple[SearchProblem, dict[tuple[int, int], np.ndarray]]:
-    """Root propagation: drop candidates without a collision-free partner in some other
-    UAV's set (from the pair tables ``clear``), then those that cannot reach C with the
-    others' best terms (:func:`~tree_search.candidates.snr_prefilter`), until nothing
-    changes. Only candidates of no feasible combination are dropped.
-    """
-    alive = [np.ones(u.size, dtype=bool) for u in problem.uavs]
-    changed = True
-    while changed and all(a.any() for a in alive):
-        changed = False
-        for (h, g), table in clear.items():
-            keep_h = alive[h] & table[:, alive[g]].any(axis=1)
-            keep_g = alive[g] & table[keep_h].any(axis=0)
-            if keep_h.sum() < alive[h].sum() or keep_g.sum() < alive[g].sum():
-                alive[h], alive[g] = keep_h, keep_g
-                changed = True
-        if not all(a.any() for a in alive):
-            break
-        rows = [np.nonzero(a)[0] for a in alive]
-        masks = snr_prefilter([u.snr[r] for u, r in zip(problem.uavs, rows)], problem.floor)
-        for h, (r, m) in enumerate(zip(rows, masks)):
-            if not m.all():
-                alive[h][r[~m]] = False
-                changed = True
-    if not all(a.any() for a in alive):
-        alive = [np.zeros_like(a) for a in alive]
-    keep = [np.nonzero(a)[0] for a in alive]
-    uavs = tuple(u.take(k) for u, k in zip(problem.uavs, keep))
-    return problem.replace_uavs(uavs), {(h, g): t[np.ix_(keep[h], keep[g])] for (h, g), t in clear.items()}
 
 
 def branch_and_bound(problem: SearchProblem, budget: Budget = Budget(), incumbent: np.ndarray | None = None) -> SearchOutcome:

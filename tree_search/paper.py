@@ -32,7 +32,7 @@ import numpy as np
 
 from covert_nmpc.model.constraints import collision_margin, pair_list
 from tree_search.candidates import SearchProblem
-from tree_search.exact import pair_may_collide
+from tree_search.bounds import pair_may_collide
 
 
 class CollisionTie(enum.Enum):
