@@ -165,10 +165,12 @@ def test_options_accept_strings_for_enums_and_registry_builds_planners():
     assert make_planner("tree-exact", PlannerContext()).plan(inst).objective == ref.objective
 
 
-def test_prefilter_does_not_change_the_answer():
-    for k in (2, 12, 22, 152):
+@pytest.mark.parametrize("flag", ["snr_prefilter", "aggregate_bounds", "share_bounds"])
+def test_bound_switches_do_not_change_the_answer(flag):
+    off = TreeExactOptions(**{flag: False})
+    for k in (2, 12, 22, 152, 165, 172):
         inst = case(k)
         a = solve_exact(inst)
-        b = solve_exact(inst, options=TreeExactOptions(snr_prefilter=False))
+        b = solve_exact(inst, options=off)
         assert a.status == b.status and a.objective == b.objective
         np.testing.assert_array_equal(a.sequences, b.sequences)

@@ -90,7 +90,7 @@ def solve_exact(
     codes, note = _seed_codes(instance, incumbent_controls)
     problem = build_problem(instance, prefilter=options.snr_prefilter, aggregate=options.aggregate_bounds)
     built = time.perf_counter()
-    outcome = branch_and_bound(problem, Budget(options.max_nodes, options.time_limit_s), codes)
+    outcome = branch_and_bound(problem, Budget(options.max_nodes, options.time_limit_s), codes, options.share_bounds)
     stats: dict[str, float] = {"build_s": built - started, "search_s": time.perf_counter() - built}
     _stage_stats(problem, stats)
     return _finish(instance, problem, outcome, started, stats, PlanStatus.OPTIMAL, [note] if note else [], incumbent_controls)

@@ -74,7 +74,7 @@ class SearchOutcome:
 class BranchAndBound:
     """One run of the exact search on a :class:`SearchProblem`."""
 
-    def __init__(self, problem: SearchProblem, budget: Budget = Budget()) -> None:
+    def __init__(self, problem: SearchProblem, budget: Budget = Budget(), share_bounds: bool = True) -> None:
         self.budget = budget
         n = problem.n_uavs
         us = problem.uavs
@@ -97,7 +97,8 @@ class BranchAndBound:
         self.leaves = 0
         self.exhausted = False
         self._deadline = math.inf
-        self.last = LastUavTable(self.uavs[-1], self.problem.floor) if n >= 2 and all(u.size for u in self.uavs) else None
+        usable = share_bounds and n >= 2 and all(u.size for u in self.uavs)
+        self.last = LastUavTable(self.uavs[-1], self.problem.floor) if usable else None
         self.pruned_by_pair = 0
 
     # -- incumbent ------------------------------------------------------------
@@ -236,10 +237,11 @@ class BranchAndBound:
             floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
 
 
-def branch_and_bound(problem: SearchProblem, budget: Budget = Budget(), incumbent: np.ndarray | None = None) -> SearchOutcome:
+def branch_and_bound(problem: SearchProblem, budget: Budget = Budget(), incumbent: np.ndarray | None = None, share_bounds: bool = True) -> SearchOutcome:
     """Exact search: the optimum of full enumeration, first in order among ties.
 
     ``incumbent (N,)`` sequence codes, if feasible, start the search as its first
     incumbent; the answer is the same with or without it when the search completes.
+    ``share_bounds`` switches the last-UAV and last-pair bounds (for measurements).
     """
-    return BranchAndBound(problem, budget).run(incumbent)
+    return BranchAndBound(problem, budget, share_bounds).run(incumbent)

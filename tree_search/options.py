@@ -26,18 +26,20 @@ class TreeExactOptions:
     with the same information gets the same plan); a wall-time budget is not.
     ``snr_prefilter``: drop candidates that cannot reach C even with the other UAVs'
     best terms before the search; ``aggregate_bounds``: add the aggregated SNR rows
-    (sums of capped terms over nodes and slots) to the bounds. Both are exact (they
-    never change the answer); switch them off only to measure their effect.
+    (sums of capped terms over nodes and slots) to the bounds; ``share_bounds``: the
+    SNR-aware bounds on the last UAV's and the last two UAVs' shares. All three are
+    exact (they never change the answer); switch them off only to measure their effect.
     """
 
     max_nodes: int | None = 500_000
     time_limit_s: float | None = None
     snr_prefilter: bool = True
     aggregate_bounds: bool = True
+    share_bounds: bool = True
 
     def __post_init__(self) -> None:
         _check_budget(self.max_nodes, self.time_limit_s)
-        for name in ("snr_prefilter", "aggregate_bounds"):
+        for name in ("snr_prefilter", "aggregate_bounds", "share_bounds"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
 

@@ -1,0 +1,272 @@
+"""Benchmark of the tree-search backends (issue 3): ``python -m comparisons.bench_tree [--quick]``.
+
+Prints, as Markdown tables:
+
+1. plan time (median over instances and repeats) and search nodes of ``tree-exact`` for
+   N = 1..4 UAVs and M = 1..8 nodes, L = 3, the paper's grid (K = 9), the shape of the
+   paper's Fig. 8;
+2. ``tree-exact`` against ``tree-brute`` at N = 2, M = 3 on the same instances in the
+   same process (ratio of medians; the answers are checked equal);
+3. the candidates surviving each per-UAV pruning stage (and the paper's collision rule);
+4. the tight set kept under ``comparisons/data/tight/`` (coverage near the link limit,
+   UAVs close together): median and worst time and the statuses.
+
+Instances are generated from fixed seeds; the tight set is read from its JSON files
+(``--regenerate`` writes them again). Times are wall-clock medians over repeated runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from covert_nmpc.model import ModelParams, PlanningInstance
+from covert_nmpc.planners import PlanResult
+from tree_search import TreeExactOptions, solve_brute, solve_exact, solve_paper
+
+TIGHT_DIR = Path(__file__).resolve().parent / "data" / "tight"
+_S = (160.0, 140.0, 120.0, 130.0)  # S_1..S_3 of the paper, then one more
+
+
+def paper_like_instance(
+    rng: np.random.Generator,
+    n_uavs: int,
+    n_nodes: int,
+    params: ModelParams | None = None,
+    radius: tuple[float, float] = (200.0, 290.0),
+    arc: float = 2 * np.pi,
+    spread: float = 50.0,
+) -> PlanningInstance:
+    """One planning step like the paper's cases: nodes moving slowly near the origin,
+    UAVs inside the SNR band around them (over an ``arc`` of the circle), robust margins
+    of the size of the paper's bounds (D 10-20 m, E 10-30 m), UAV 0 planning."""
+    p = params or ModelParams()
+    t = np.arange(p.L + 1) * p.tau
+    heading = rng.uniform(-np.pi, np.pi)
+    vel = 5.0 * np.array([np.cos(heading), np.sin(heading)]) + rng.uniform(-1, 1, size=(n_nodes, 2))
+    traj = np.zeros((n_nodes, p.L + 1, 3))
+    traj[..., :2] = rng.uniform(-spread, spread, size=(n_nodes, 1, 2)) + vel[:, None, :] * t[None, :, None]
+    start = rng.uniform(-np.pi, np.pi)
+    angles = start + arc * (np.arange(n_uavs) + rng.uniform(-0.15, 0.15, n_uavs)) / max(n_uavs, 1)
+    r = rng.uniform(*radius, size=n_uavs)
+    states = np.zeros((n_uavs, 5))
+    states[:, 0], states[:, 1] = r * np.cos(angles), r * np.sin(angles)
+    states[:, 2] = rng.uniform(110.0, 190.0, n_uavs)
+    states[:, 3] = rng.uniform(-0.1, 0.1, n_uavs)
+    states[:, 4] = angles + np.pi / 2 + rng.uniform(-0.5, 0.5, n_uavs)  # roughly circling
+    umargin = rng.uniform(10.0, 20.0, n_uavs)
+    umargin[0] = 0.0
+    S = np.array([_S[h % len(_S)] for h in range(n_uavs)])
+    return PlanningInstance(p, 0, states, S, umargin, traj, rng.uniform(10.0, 30.0, n_nodes))
+
+
+def tight_instance(rng: np.random.Generator, n_uavs: int, n_nodes: int) -> PlanningInstance:
+    """Coverage close to the link limit and UAVs close together (many colliding pairs)."""
+    inst = paper_like_instance(rng, n_uavs, n_nodes, radius=(270.0, 330.0), arc=0.45 * n_uavs, spread=70.0)
+    return inst.replace(meta={"set": "tight", "n_uavs": n_uavs, "n_nodes": n_nodes})
+
+
+def tight_set(regenerate: bool = False) -> list[tuple[str, PlanningInstance]]:
+    """The kept tight instances (written on first use or with ``regenerate``)."""
+    files = sorted(TIGHT_DIR.glob("tight_*.json"))
+    if regenerate or not files:
+        TIGHT_DIR.mkdir(parents=True, exist_ok=True)
+        for old in files:
+            old.unlink()
+        k = 0
+        for n in (2, 3, 4):
+            for m in (2, 4, 6):
+                for rep in range(4):
+                    inst = tight_instance(np.random.default_rng([20240613, n, m, rep]), n, m)
+                    inst.save(TIGHT_DIR / f"tight_{k:02d}_N{n}_M{m}.json")
+                    k += 1
+        # the stream the bounds were tuned on (several needed over 1e6 nodes before)
+        rng = np.random.default_rng(20240613)
+        for n in (2, 3, 4):
+            for m in (2, 4, 6):
+                for _ in range(2):
+                    tight_instance(rng, n, m).save(TIGHT_DIR / f"tight_{k:02d}_N{n}_M{m}.json")
+                    k += 1
+        files = sorted(TIGHT_DIR.glob("tight_*.json"))
+    return [(f.stem, PlanningInstance.load(f)) for f in files]
+
+
+def timed(solve: Callable[[], PlanResult], repeats: int) -> tuple[float, PlanResult]:
+    """Median wall time of ``repeats`` runs, and the last result."""
+    times, result = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = solve()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), result
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _nodes(r: PlanResult) -> float:
+    return r.stats.get("nodes", 0.0) + r.stats.get("leaves", 0.0)
+
+
+def scaling_table(n_range, m_range, n_instances: int, repeats: int) -> str:
+    """Median plan time (ms) and median nodes of tree-exact, N x M (paper grid, L = 3)."""
+    rows = []
+    for n in n_range:
+        row = [str(n)]
+        for m in m_range:
+            times, nodes, infeasible = [], [], 0
+            for seed in range(n_instances):
+                inst = paper_like_instance(np.random.default_rng([n, m, seed]), n, m)
+                t, r = timed(lambda: solve_exact(inst), repeats)
+                times.append(t)
+                nodes.append(_nodes(r))
+                infeasible += not r.status.ok
+            cell = f"{statistics.median(times) * 1e3:.1f} ms / {statistics.median(nodes):.0f}"
+            row.append(cell + (f" ({infeasible} inf.)" if infeasible else ""))
+        rows.append(row)
+    return _table(["N \\ M"] + [str(m) for m in m_range], rows)
+
+
+def paper_setting(n_instances: int, repeats: int) -> str:
+    """The two targets of tree-exact: N = 3, M = 2 and N = 4, M = 2 (L = 3, K = 9)."""
+    rows = []
+    for n, target in ((3, 5.0), (4, 100.0)):
+        times, worst, statuses = [], 0.0, {}
+        for seed in range(n_instances):
+            inst = paper_like_instance(np.random.default_rng([n, 2, seed]), n, 2)
+            t, r = timed(lambda: solve_exact(inst), repeats)
+            times.append(t)
+            worst = max(worst, t)
+            statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
+        med = statistics.median(times) * 1e3
+        rows.append([f"N={n}, M=2", f"{med:.2f}", f"{worst * 1e3:.2f}", f"<= {target:g}", "met" if med <= target else "missed", str(statuses)])
+    return _table(["setting", "median ms", "worst ms", "target ms", "", "statuses"], rows)
+
+
+def exact_vs_brute(n_instances: int, repeats: int) -> str:
+    """tree-exact against tree-brute at N = 2, M = 3, L = 3, same instances, same process."""
+    t_exact, t_brute, rows = [], [], []
+    for seed in range(n_instances):
+        inst = paper_like_instance(np.random.default_rng([2, 3, seed]), 2, 3)
+        te, re = timed(lambda: solve_exact(inst), repeats)
+        tb, rb = timed(lambda: solve_brute(inst), max(1, repeats // 3))
+        same = re.status == rb.status and re.objective == rb.objective and np.array_equal(re.sequences, rb.sequences)
+        if not same:
+            raise AssertionError(f"seed {seed}: tree-exact {re.status.value} J={re.objective} != tree-brute {rb.status.value} J={rb.objective}")
+        t_exact.append(te)
+        t_brute.append(tb)
+    me, mb = statistics.median(t_exact), statistics.median(t_brute)
+    rows.append([str(n_instances), f"{me * 1e3:.2f}", f"{mb * 1e3:.1f}", f"{mb / me:.0f}x", "yes"])
+    return _table(["instances", "tree-exact median ms", "tree-brute median ms", "ratio", "same answers"], rows)
+
+
+def pruning_table(n_instances: int) -> str:
+    """Mean candidates per UAV after each stage, paper setting (N = 3, M = 2) and tight set."""
+    sets = {
+        "paper-like N=3, M=2": [paper_like_instance(np.random.default_rng([3, 2, s]), 3, 2) for s in range(n_instances)],
+        "tight set": [inst for _, inst in tight_set()],
+    }
+    rows = []
+    for label, instances in sets.items():
+        acc: dict[str, list[float]] = {}
+        for inst in instances:
+            for result in (solve_exact(inst), solve_paper(inst)):  # paper: no SNR prefilter
+                for key, value in result.stats.items():
+                    if key.startswith("uav"):
+                        acc.setdefault(key.split(".", 1)[1], []).append(value)
+        keys = ["after_altitude", "after_avg_distance", "after_snr", "after_collision", "vertices_outside", "collision_vertices_removed"]
+        rows.append([label] + [f"{np.mean(acc[k]):.0f}" if k in acc else "-" for k in keys])
+    return _table(
+        ["instances", "after (17)", "after (20)", "after SNR prefilter (exact)", "after collision rule (paper)", "vertices outside (17)", "vertices removed by the rule"],
+        rows,
+    )
+
+
+def tight_table(repeats: int, options: TreeExactOptions) -> str:
+    """tree-exact on the tight set: median and worst time, nodes, statuses; tree-paper beside it."""
+    rows = []
+    times, worst = [], (0.0, "")
+    statuses: dict[str, int] = {}
+    paper_statuses: dict[str, int] = {}
+    paper_worse = 0
+    for name, inst in tight_set():
+        t, r = timed(lambda: solve_exact(inst, options=options), repeats)
+        p = solve_paper(inst)
+        times.append(t)
+        worst = max(worst, (t, name))
+        statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
+        paper_statuses[p.status.value] = paper_statuses.get(p.status.value, 0) + 1
+        if r.status.ok and (not p.status.ok or p.objective < r.objective):
+            paper_worse += 1
+        rows.append([name, r.status.value, f"{t * 1e3:.1f}", f"{_nodes(r):.0f}", p.status.value, f"{r.objective:.4f}", f"{p.objective:.4f}"])
+    summary = _table(
+        ["instances", "median ms", "worst ms (instance)", "tree-exact statuses", "tree-paper statuses", "paper worse or infeasible"],
+        [[str(len(times)), f"{statistics.median(times) * 1e3:.1f}", f"{worst[0] * 1e3:.1f} ({worst[1]})", str(statuses), str(paper_statuses), str(paper_worse)]],
+    )
+    detail = _table(["instance", "exact status", "exact ms", "nodes", "paper status", "exact J", "paper J"], rows)
+    return summary + "\n\n" + detail
+
+
+def ablation_table(repeats: int) -> str:
+    """What each exact bound buys on the tight set: nodes, time, unproved instances."""
+    variants = {
+        "all bounds (default)": TreeExactOptions(),
+        "without SNR-aware share bounds": TreeExactOptions(share_bounds=False),
+        "without aggregated SNR rows": TreeExactOptions(aggregate_bounds=False),
+        "without SNR prefilter": TreeExactOptions(snr_prefilter=False),
+    }
+    instances = tight_set()
+    rows = []
+    reference = None
+    for label, options in variants.items():
+        times, nodes, unproved, answers = [], [], 0, []
+        for _, inst in instances:
+            t, r = timed(lambda: solve_exact(inst, options=options), repeats)
+            times.append(t)
+            nodes.append(_nodes(r))
+            unproved += r.stats.get("complete", 1.0) == 0.0
+            answers.append((r.status.value, r.objective) if r.stats.get("complete", 1.0) else None)
+        if reference is None:
+            reference = answers
+        same = all(a is None or b is None or a == b for a, b in zip(answers, reference))
+        rows.append([label, f"{statistics.median(times) * 1e3:.1f}", f"{max(times) * 1e3:.0f}", f"{statistics.median(nodes):.0f}", f"{max(nodes):.0f}", str(unproved), "yes" if same else "NO"])
+    return _table(["tree-exact variant", "median ms", "worst ms", "median nodes", "max nodes", "budget hit", "same answers"], rows)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer instances and repeats, N <= 3, M in 1, 2, 4, 8")
+    parser.add_argument("--regenerate", action="store_true", help="write the tight instance set again")
+    args = parser.parse_args(argv)
+    if args.regenerate:
+        tight_set(regenerate=True)
+    n_inst, reps = (3, 3) if args.quick else (8, 7)
+    n_range = range(1, 4) if args.quick else range(1, 5)
+    m_range = (1, 2, 4, 8) if args.quick else range(1, 9)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"# tree-search benchmark (load average at start {load:.2f}, {os.cpu_count()} CPUs)\n")
+    print("## Paper setting targets (tree-exact, L = 3, K = 9)\n")
+    print(paper_setting(n_inst * 2, reps) + "\n")
+    print("## Plan time / nodes of tree-exact (median; L = 3, K = 9)\n")
+    print(scaling_table(n_range, m_range, n_inst, reps) + "\n")
+    print("## tree-exact vs tree-brute, N = 2, M = 3, L = 3 (same process)\n")
+    print(exact_vs_brute(n_inst, reps) + "\n")
+    print("## Candidates per UAV after each pruning stage (mean)\n")
+    print(pruning_table(n_inst) + "\n")
+    print("## Tight set (tree-exact with default options)\n")
+    print(tight_table(reps, TreeExactOptions()) + "\n")
+    print("## Bounds on the tight set (ablation)\n")
+    print(ablation_table(max(1, reps // 3)) + "\n")
+
+
+if __name__ == "__main__":
+    main()
