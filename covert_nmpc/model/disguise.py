@@ -66,18 +66,3 @@ def objective(
     """J of (13) for ``uav_tracks (N, L+1, 3+)`` with per-UAV ``weights (N,)``."""
     shares = [uav_objective(uav_tracks[h], node_track, params, float(weights[h])) for h in range(len(weights))]
     return float(np.sum(shares))
-
-
-def bearing_change_casadi(rel_prev, rel_next):
-    """wrap(gamma(l) - gamma(l-1)) of (13) for CasADi expressions (the NMPC's form).
-
-    ``rel_prev`` and ``rel_next`` are the horizontal node-minus-UAV vectors
-    [q_x - x, q_y - y] at l-1 and l. The signed angle between them,
-    atan2(cross, dot), equals the wrapped difference of :func:`bearings` but is
-    smooth where a bearing crosses +-pi (it jumps only at a half turn per slot).
-    """
-    import casadi as ca
-
-    cross = rel_prev[0] * rel_next[1] - rel_prev[1] * rel_next[0]
-    dot = rel_prev[0] * rel_next[0] + rel_prev[1] * rel_next[1]
-    return ca.atan2(cross, dot)

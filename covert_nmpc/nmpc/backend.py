@@ -29,7 +29,7 @@ from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
 from covert_nmpc.nmpc.solver import BuiltSolver, SolveOutcome
-from covert_nmpc.nmpc.warm_start import Start, constant_grid_plans, initial_vector, into_box, shifted, sign_parameters, valid_plan
+from covert_nmpc.nmpc.warm_start import FALLBACK_START, Start, constant_grid_plans, fallback_start, initial_vector, into_box, shifted, sign_parameters, valid_plan
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 
 
@@ -70,11 +70,12 @@ class NmpcPlanner(Planner):
         return built, built.build_time_s
 
     def _wall_limit(self) -> float | None:
+        """IPOPT's max_wall_time per solve: the slot budget shared by every solve it may run."""
         o = self.options
         if o.time_budget_s is None:
             return None
         rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
-        return o.time_budget_s / (o.n_starts * rounds)
+        return o.time_budget_s / ((o.n_starts + int(o.retry)) * rounds)
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
         o = self.options
@@ -85,25 +86,36 @@ class NmpcPlanner(Planner):
         starts = self._starts(instance, seed_controls, notes)
         V = built.problem.variables
         lbx, ubx = V.bounds(instance, o.backoff)
-        empty = np.nonzero(lbx > ubx)[0]
         stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0}
-        if empty.size:
+        if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, started, infeasible=True)
         lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.backoff)
         values = instance_values(instance, with_signs=o.abs_mode is AbsMode.SIGN_FIX)
+        bounds = (lbx, ubx, lbg, ubg)
         outcomes: list[tuple[Start, SolveOutcome]] = []
-        for start in starts:
-            if outcomes and o.time_budget_s is not None and time.perf_counter() - clock > o.time_budget_s:
-                notes.append(f"time budget {o.time_budget_s:g} s spent before start {start.label}")
-                break
-            outcome = self._solve_from(built, instance, values, start.controls, (lbx, ubx, lbg, ubg), stats)
-            outcomes.append((start, outcome))
-            notes.append(f"start {start.label}: {outcome.status} ({outcome.iterations} it)")
+        self._run(built, instance, values, starts, bounds, stats, notes, clock, outcomes)
+        if o.retry and not any(out.converged for _, out in outcomes) and all(s.label != FALLBACK_START for s in starts):
+            extra = fallback_start(instance)
+            starts.append(extra)
+            self._run(built, instance, values, [extra], bounds, stats, notes, clock, outcomes)
         return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
 
+    def _run(self, built, instance, values, starts, bounds, stats, notes, clock, outcomes) -> None:
+        """Solve from each start in turn while the time budget lasts (at least one solve)."""
+        budget = self.options.time_budget_s
+        for start in starts:
+            if outcomes and budget is not None and time.perf_counter() - clock > budget:
+                notes.append(f"time budget {budget:g} s spent before start {start.label}")
+                return
+            rounds = self._solve_from(built, instance, values, start.controls, bounds, stats)
+            outcomes.extend((start, outcome) for outcome in rounds)
+            summary = ", ".join(f"{out.status} ({out.iterations} it)" for out in rounds)
+            notes.append(f"start {start.label}: {summary}")
+
     def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str]) -> list[Start]:
-        """Initial guesses in order: the seed, else the shifted previous plan, then grid plans."""
+        """Initial guesses in order: the seed, else the shifted previous plan, else the
+        fallback rule's grid plan (a cold start); then constant grid plans up to n_starts."""
         starts: list[Start] = []
         if seed_controls is not None:
             if valid_plan(instance, seed_controls):
@@ -112,6 +124,8 @@ class NmpcPlanner(Planner):
                 notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
         if not starts and self.options.warm_start and valid_plan(instance, self._previous):
             starts.append(Start("shift", into_box(instance, shifted(self._previous))))
+        if not starts:
+            starts.append(fallback_start(instance))
         grid = ControlGrid(instance.params)
         for extra in constant_grid_plans(grid, instance.n_uavs, instance.L, self.options.n_starts):
             if len(starts) >= self.options.n_starts:
@@ -119,31 +133,30 @@ class NmpcPlanner(Planner):
             starts.append(extra)
         return starts
 
-    def _solve_from(self, built: BuiltSolver, instance: PlanningInstance, values: dict, controls: np.ndarray, bounds: tuple, stats: dict) -> SolveOutcome:
-        """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX)."""
+    def _solve_from(self, built: BuiltSolver, instance: PlanningInstance, values: dict, controls: np.ndarray, bounds: tuple, stats: dict) -> list[SolveOutcome]:
+        """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX), each
+        round from the previous round's result with its signs; every round is returned."""
         o = self.options
         V, layout = built.problem.variables, built.problem.parameters
         rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
-        best: SolveOutcome | None = None
+        outcomes: list[SolveOutcome] = []
         guess = controls
         for _ in range(rounds):
             if o.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
             outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds)
+            outcomes.append(outcome)
             stats["nlp_solves"] += 1
             stats["nlp_iterations"] += outcome.iterations
             stats["nlp_time_s"] += outcome.time_s
-            if best is not None and not outcome.converged:
-                break  # keep the last converged round
-            best = outcome
+            stats["nlp_converged"] += float(outcome.converged)
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
             if o.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
                 break  # signs settled: the next round would solve the same problem
             guess = new_guess
-        stats["nlp_converged"] += float(best.converged)
-        return best
+        return outcomes
 
     def _finish(self, instance, outcomes, starts, stats, notes, started, infeasible: bool) -> PlanResult:
         o = self.options

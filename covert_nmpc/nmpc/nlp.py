@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from covert_nmpc.nmpc.constraints import RowGroup, RowKind, avg_distance_rows, flat_distances, gap_group, path_rows, positions_of, uav_node_distances
-from covert_nmpc.nmpc.cost import abs_surrogate, disguise_pieces, stage_objective
+from covert_nmpc.nmpc.cost import stage_objective
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import ParamLayout
 from covert_nmpc.nmpc.variables import VarLayout, shooting_gaps, stage_symbols, successor
@@ -42,7 +42,6 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
     layout = ParamLayout(shape, options.abs_mode is AbsMode.SIGN_FIX)
     P = layout.symbols()
     S = stage_symbols(V, P)
-    absfun = abs_surrogate(options.abs_mode, options.eps, P)
 
     L = shape.L
     path, path_groups, d = {}, {}, {0: uav_node_distances(positions_of(S.states[0]), P, 0)}
@@ -56,11 +55,10 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
             pred = positions_of(successor(S, P, l))
             d_pred = uav_node_distances(pred, P, l + 1)
             gap = shooting_gaps(S, P, l, flat_distances(d_pred))
-            pieces = disguise_pieces(positions_of(S.states[l]), pred, d[l], d_pred, P, l + 1)
+            objective = objective + stage_objective(positions_of(S.states[l]), pred, d[l], d_pred, P, l + 1, options)
         else:
             gap = shooting_gaps(S, P, l, None)
-            pieces = disguise_pieces(positions_of(S.states[l]), positions_of(S.states[l + 1]), d[l], d[l + 1], P, l + 1)
-        objective = objective + stage_objective(pieces, P, l + 1, absfun)
+            objective = objective + stage_objective(positions_of(S.states[l]), positions_of(S.states[l + 1]), d[l], d[l + 1], P, l + 1, options)
         rows.append(gap)
         groups.append(gap_group(gap.numel(), l))
         if l >= 1:  # the path rows of stage l follow its gap rows

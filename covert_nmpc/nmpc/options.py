@@ -32,20 +32,22 @@ class AbsMode(enum.Enum):
 class NmpcOptions:
     """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``).
 
-    Units: eps in metres (it smooths both |kappa dgamma| and |dd| of (10), which
-    are metres-like), times in seconds, check_tol in the shared checker's units
+    Units: eps in metres, eps_angle in radians, times in seconds, check_tol in the shared checker's units
     (m, dB, rad), backoff in the NLP's scaled constraint units (dimensionless).
     """
 
     solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver
     abs_mode: AbsMode = AbsMode.SMOOTH  #: treatment of |x| in (13)
-    eps: float = 1e-3  #: smoothing of |x| (m), AbsMode.SMOOTH only
+    eps: float = 1e-3  #: smoothing of |dd| (m), AbsMode.SMOOTH only
+    eps_angle: float = 0.03  #: smoothing of |dgamma| (rad), also at its ridge pi; AbsMode.SMOOTH only
+    softening: float = 1.0  #: softening length (m) of the bearing where a UAV is above a node
     sign_rounds: int = 3  #: most rounds of AbsMode.SIGN_FIX
     max_iter: int = 200  #: solver iteration limit per NLP solve (0 allowed: no iteration)
     tol: float = 1e-6  #: solver convergence tolerance (IPOPT ``tol``)
     time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
     n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
     warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
+    retry: bool = True  #: when no start converged, solve once more from the fallback rule's plan
     check_tol: float = 1e-6  #: tolerance of the shared checker on the returned plan
     backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
     accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check
@@ -64,6 +66,9 @@ class NmpcOptions:
             elif not isinstance(value, enum_type):
                 raise InputError(name, f"must be one of {[e.value for e in enum_type]}, got {value!r}")
         _positive(self, "eps")
+        _positive(self, "eps_angle")
+        if not _is_number(self.softening) or self.softening < 0:
+            raise InputError("softening", f"must be a number >= 0 (m), got {self.softening!r}")
         _positive(self, "tol")
         _positive(self, "check_tol")
         _integer(self, "sign_rounds", 1)
@@ -73,7 +78,7 @@ class NmpcOptions:
             raise InputError("backoff", f"must be in [0, 1), got {self.backoff!r}")
         if self.time_budget_s is not None:
             _positive(self, "time_budget_s")
-        for name in ("warm_start", "accept_unconverged", "exact_hessian"):
+        for name in ("warm_start", "retry", "accept_unconverged", "exact_hessian"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
 

@@ -16,7 +16,7 @@ constant baked into the expressions, so one NLP serves every slot of a shape:
     weight   (N, L)        w_h lambda^l of the objective (13)
     kappa    ()            angle weight of (10)
     tau, g   ()            slot length and gravity of the step (1)
-    sign     (N, M, L, 2)  signs of (kappa dgamma, dd) for AbsMode.SIGN_FIX only
+    sign     (N, M, L)     signs of dd for AbsMode.SIGN_FIX only
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int
         ("g", ()),
     ]
     if with_signs:
-        blocks.append(("sign", (N, M, L, 2)))
+        blocks.append(("sign", (N, M, L)))
     return tuple(blocks)
 
 
@@ -134,5 +134,5 @@ def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, n
         "g": np.array(p.g),
     }
     if with_signs:
-        values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L, 2))
+        values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L))
     return values

@@ -14,10 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance
-from covert_nmpc.model.disguise import bearings, track_distances, wrap_angle
+from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.nmpc.cost import signs_of
 from covert_nmpc.nmpc.variables import VarLayout
+from covert_nmpc.planners.fallback import fallback_plan
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,17 @@ class Start:
 
     label: str
     controls: np.ndarray
+
+
+#: label of the start from the shared fallback rule's grid plan
+FALLBACK_START = "fallback rule"
+
+
+def fallback_start(instance: PlanningInstance) -> Start:
+    """The shared fallback rule's grid plan (least violation, feasible when it finds one):
+    the cold start, and the retry when every other start failed."""
+    controls, _, _ = fallback_plan(instance)
+    return Start(FALLBACK_START, controls)
 
 
 def shifted(controls: np.ndarray) -> np.ndarray:
@@ -76,14 +88,7 @@ def initial_vector(layout: VarLayout, instance: PlanningInstance, controls: np.n
     return layout.pack(controls, tracks, sums)
 
 
-def disguise_arguments(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
-    """``(N, M, L, 2)``: kappa * wrapped dgamma and dd of (10) for a plan, by the shared model."""
-    tracks = plan_tracks(instance, controls)
-    dgamma = wrap_angle(np.diff(bearings(tracks, instance.node_trajectories), axis=-1))
-    dd = np.diff(track_distances(tracks, instance.node_trajectories), axis=-1)
-    return np.stack([instance.params.kappa * dgamma, dd], axis=-1)
-
-
 def sign_parameters(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
-    """Signs of the arguments of |.| at a plan, for AbsMode.SIGN_FIX."""
-    return signs_of(disguise_arguments(instance, controls))
+    """Signs ``(N, M, L)`` of dd_hj(l) of (10) at a plan (shared model), for AbsMode.SIGN_FIX."""
+    d = track_distances(plan_tracks(instance, controls), instance.node_trajectories)
+    return signs_of(np.diff(d, axis=-1))
