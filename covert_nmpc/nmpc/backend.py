@@ -48,6 +48,10 @@ class NmpcPlanner(Planner):
         """Forget the previous plan (the NLP cache is kept: it holds no slot data)."""
         self._previous = None
 
+    def remember(self, controls: np.ndarray) -> None:
+        """Warm-start the next slot from ``controls (N, L, 3)`` (a caller's final plan)."""
+        self._previous = np.asarray(controls, dtype=float)
+
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
         try:

@@ -36,6 +36,7 @@ BUILTIN_BACKENDS: dict[str, str] = {
     "tree-paper": "tree_search.backends:PAPER_SPEC",
     "tree-brute": "tree_search.backends:BRUTE_SPEC",
     "nmpc": "covert_nmpc.nmpc.backend:SPEC",
+    "hybrid": "covert_nmpc.nmpc.hybrid:SPEC",
 }
 
 

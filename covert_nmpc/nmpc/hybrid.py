@@ -1,0 +1,131 @@
+"""The ``hybrid`` backend: the exact tree search and the NMPC, each seeding the other.
+
+- ``tree-then-nmpc`` (default): tree-exact finds the best grid plan (14); the NMPC
+  starts from it. The NMPC never returns less than a feasible seed, so the hybrid's
+  exact J is at least tree-exact's on every instance.
+- ``nmpc-then-tree``: the NMPC plans first (warm-started as usual); its plan,
+  projected onto the grid, is tree-exact's first incumbent. The grid optimum is the
+  same with or without it; the incumbent can only shorten the search.
+- ``both``: NMPC, then tree-exact with its incumbent, then the NMPC seeded with the
+  grid optimum.
+
+The plan returned is the best by the exact J among the feasible results, re-scored
+by the shared model. Its status is ``feasible`` (the grid optimum is not an optimum
+over the continuous box), or ``infeasible`` / ``failed`` with the shared fallback
+when no part found a feasible plan.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import PlanningInstance
+from covert_nmpc.nmpc.backend import NmpcPlanner
+from covert_nmpc.nmpc.options import NmpcOptions
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+from tree_search import TreeExactOptions, solve_exact
+
+
+class HybridMode(enum.Enum):
+    TREE_THEN_NMPC = "tree-then-nmpc"
+    NMPC_THEN_TREE = "nmpc-then-tree"
+    BOTH = "both"
+
+
+@dataclass(frozen=True)
+class HybridOptions:
+    """Options of ``hybrid`` (TOML table ``[planner.hybrid]``); the NMPC part uses the
+    ``nmpc`` defaults except for the fields named ``nmpc_*``."""
+
+    mode: HybridMode = HybridMode.TREE_THEN_NMPC  #: which part seeds which
+    tree_max_nodes: int | None = 2_000_000  #: tree-exact node budget (None: none)
+    tree_time_limit_s: float | None = None  #: tree-exact wall-clock budget (s; None: none)
+    nmpc_time_budget_s: float | None = 1.0  #: NMPC wall-clock budget per call (s; None: none)
+    nmpc_n_starts: int = 1  #: NMPC initial guesses per call
+
+    def __post_init__(self) -> None:
+        if isinstance(self.mode, str):
+            try:
+                object.__setattr__(self, "mode", HybridMode(self.mode))
+            except ValueError:
+                raise InputError("mode", f"unknown value {self.mode!r} (known: {', '.join(m.value for m in HybridMode)})") from None
+        elif not isinstance(self.mode, HybridMode):
+            raise InputError("mode", f"must be one of {[m.value for m in HybridMode]}, got {self.mode!r}")
+        self.tree_options()  # validates the tree_* fields
+        self.nmpc_options()  # validates the nmpc_* fields
+
+    def tree_options(self) -> TreeExactOptions:
+        try:
+            return TreeExactOptions(max_nodes=self.tree_max_nodes, time_limit_s=self.tree_time_limit_s)
+        except InputError as err:
+            raise InputError(f"tree_{err.field}", err.message) from None
+
+    def nmpc_options(self) -> NmpcOptions:
+        try:
+            return NmpcOptions(time_budget_s=self.nmpc_time_budget_s, n_starts=self.nmpc_n_starts)
+        except InputError as err:
+            raise InputError(f"nmpc_{err.field}", err.message) from None
+
+
+class HybridPlanner(Planner):
+    name = "hybrid"
+
+    def __init__(self, context: PlannerContext, options: HybridOptions = HybridOptions()) -> None:
+        super().__init__(context)
+        self.options = options
+        self.nmpc = NmpcPlanner(context, options.nmpc_options())
+
+    def reset(self) -> None:
+        self.nmpc.reset()
+
+    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
+        started = time.perf_counter()
+        try:
+            result = self._plan(instance, seed_controls, started)
+        except Exception as err:  # the backend boundary: report, never raise mid-flight
+            result = finish_plan(instance, None, PlanStatus.FAILED, started, message=f"hybrid error: {type(err).__name__}: {err}")
+        self.nmpc.remember(result.controls)
+        return result
+
+    def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
+        controls = incumbent.controls if incumbent is not None and incumbent.status.ok else None
+        return solve_exact(instance, controls, self.options.tree_options())
+
+    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
+        mode = self.options.mode
+        parts: list[tuple[str, PlanResult]] = []
+        if mode in (HybridMode.NMPC_THEN_TREE, HybridMode.BOTH):
+            parts.append(("nmpc", self.nmpc.plan(instance, seed_controls)))
+            parts.append(("tree", self._tree(instance, parts[-1][1])))
+        else:
+            parts.append(("tree", self._tree(instance, None)))
+        if mode in (HybridMode.TREE_THEN_NMPC, HybridMode.BOTH):
+            tree = parts[-1][1]
+            parts.append(("nmpc seeded", self.nmpc.plan(instance, tree.controls if tree.status.ok else seed_controls)))
+        stats: dict[str, float] = {}
+        for label, r in parts:
+            key = label.replace(" ", "_")
+            stats[f"{key}.objective"] = r.objective if r.status.ok else float("nan")
+            stats[f"{key}.time_s"] = r.solve_time_s
+            stats.update({f"{key}.{k}": v for k, v in r.stats.items() if k in ("nodes", "leaves", "nlp_iterations", "nlp_converged")})
+        message = "; ".join(f"{label}: {r.status.value} J={r.objective:.6g}" for label, r in parts)
+        ok = [(label, r) for label, r in parts if r.status.ok]
+        if ok:
+            label, best = max(ok, key=lambda item: item[1].objective)  # first on ties: max keeps the first
+            return finish_plan(instance, best.controls, PlanStatus.FEASIBLE, started, sequences=best.sequences, stats=stats, message=f"{message}; returned {label}")
+        status = PlanStatus.INFEASIBLE if any(r.status is PlanStatus.INFEASIBLE for _, r in parts) else PlanStatus.FAILED
+        return finish_plan(instance, None, status, started, stats=stats, message=message, fallback_start=parts[-1][1].controls)
+
+
+def _make(context: PlannerContext, options: HybridOptions) -> HybridPlanner:
+    return HybridPlanner(context, options)
+
+
+from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
+
+SPEC = BackendSpec("hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J")
