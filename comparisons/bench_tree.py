@@ -31,6 +31,10 @@ from covert_nmpc.planners import PlanResult
 from tree_search import TreeExactOptions, solve_brute, solve_exact, solve_paper
 
 TIGHT_DIR = Path(__file__).resolve().parent / "data" / "tight"
+REFERENCE = TIGHT_DIR / "enumeration_reference.json"
+#: Tight N = 3, L = 3 instances whose full enumeration (3.9e8 combinations, minutes
+#: each) is kept as a reference for the tests (``--reference`` recomputes it).
+REFERENCE_NAMES = ("tight_42_N3_M2", "tight_43_N3_M2", "tight_44_N3_M4")
 _S = (160.0, 140.0, 120.0, 130.0)  # S_1..S_3 of the paper, then one more
 
 
@@ -95,6 +99,27 @@ def tight_set(regenerate: bool = False) -> list[tuple[str, PlanningInstance]]:
                     k += 1
         files = sorted(TIGHT_DIR.glob("tight_*.json"))
     return [(f.stem, PlanningInstance.load(f)) for f in files]
+
+
+def write_reference(names: tuple[str, ...] = REFERENCE_NAMES) -> None:
+    """Enumerate the named tight instances fully and keep the answers (JSON)."""
+    import json
+
+    from covert_nmpc.io_utils import atomic_write_text
+    from tree_search.brute import enumerate_all
+
+    out = {}
+    for name in names:
+        inst = PlanningInstance.load(TIGHT_DIR / f"{name}.json")
+        t0 = time.perf_counter()
+        ref = enumerate_all(inst, max_combinations=10**9, chunk_size=1 << 18)
+        out[name] = {
+            "codes": None if ref.codes is None else [int(c) for c in ref.codes],
+            "objective": ref.objective if ref.codes is not None else None,
+            "enumeration_s": round(time.perf_counter() - t0, 1),
+        }
+        print(name, out[name], flush=True)
+    atomic_write_text(REFERENCE, json.dumps(out, indent=1))
 
 
 def timed(solve: Callable[[], PlanResult], repeats: int) -> tuple[float, PlanResult]:
@@ -246,9 +271,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer instances and repeats, N <= 3, M in 1, 2, 4, 8")
     parser.add_argument("--regenerate", action="store_true", help="write the tight instance set again")
+    parser.add_argument("--reference", action="store_true", help="recompute the enumeration reference (minutes) and stop")
     args = parser.parse_args(argv)
     if args.regenerate:
         tight_set(regenerate=True)
+    if args.reference:
+        write_reference()
+        return
     n_inst, reps = (3, 3) if args.quick else (8, 7)
     n_range = range(1, 4) if args.quick else range(1, 5)
     m_range = (1, 2, 4, 8) if args.quick else range(1, 9)

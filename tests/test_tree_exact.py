@@ -16,7 +16,7 @@ from tests.factories import paper_params, random_instance
 from tree_search import solve_brute, solve_exact
 from tree_search.brute import enumerate_all
 from tree_search.candidates import PruneCounts, SearchProblem, UavCandidates, build_problem
-from tree_search.exact import branch_and_bound
+from tree_search.exact import BranchAndBound, branch_and_bound
 
 
 def mirror_instance(rng: np.random.Generator, n_uavs: int, params) -> PlanningInstance:
@@ -182,9 +182,68 @@ def test_ties_with_different_splits_on_synthetic_problems(seed, n, q, data):
     sizes = data.draw(st.lists(st.integers(1, 12), min_size=n, max_size=n))
     problem = synthetic_problem(np.random.default_rng(seed), n, sizes, q)
     J, codes = reference_search(problem)
-    got = branch_and_bound(problem)
+    got = BranchAndBound(problem, share_bounds_after=0).run()  # every bound from the first node
     assert got.complete
     if codes is None:
         assert got.codes is None
     else:
         assert got.objective == J and tuple(got.codes) == codes
+
+
+def tight_case(k: int) -> PlanningInstance:
+    """Coverage near the link limit, UAVs close together: instances where the bounds
+    decide (N = 2 with L = 3, N = 3 with L = 2, so enumeration stays affordable)."""
+    from comparisons.bench_tree import paper_like_instance
+
+    n, L = (2, 3) if k % 2 else (3, 2)
+    rng = np.random.default_rng([77, k])
+    return paper_like_instance(rng, n, 2 + k % 3, paper_params(L=L), radius=(270.0, 330.0), arc=0.45 * n, spread=70.0)
+
+
+@pytest.mark.parametrize("k", range(16))
+def test_exact_equals_enumeration_where_the_bounds_decide(k):
+    inst = tight_case(k)
+    ref = enumerate_all(inst)
+    search = BranchAndBound(build_problem(inst), share_bounds_after=0)
+    got = search.run()
+    assert got.complete
+    assert (got.codes is None) == (ref.codes is None)
+    if ref.codes is not None:
+        assert got.objective == ref.objective
+        np.testing.assert_array_equal(got.codes, ref.codes)
+
+
+def test_exact_equals_the_kept_full_enumeration_at_n3_l3():
+    """Tight N = 3, L = 3 steps (3.9e8 combinations): the answers of full enumeration are
+    kept in a file (``python -m comparisons.bench_tree --reference`` recomputes them,
+    minutes each); here the last-pair bound is what proves the optimum."""
+    import json
+
+    from comparisons.bench_tree import REFERENCE, REFERENCE_NAMES, TIGHT_DIR
+
+    kept = json.loads(REFERENCE.read_text())
+    assert set(kept) == set(REFERENCE_NAMES)
+    for name, ref in kept.items():
+        got = branch_and_bound(build_problem(PlanningInstance.load(TIGHT_DIR / f"{name}.json")))
+        assert got.complete, name
+        assert [int(c) for c in got.codes] == ref["codes"], name
+        assert got.objective == pytest.approx(ref["objective"], rel=1e-13), name
+
+
+@pytest.mark.parametrize("variant", ["one_uav", "all_silent", "partly_silent"])
+def test_edge_cases_equal_enumeration(variant):
+    rng = np.random.default_rng(9)
+    if variant == "one_uav":
+        inst = random_instance(rng, 1, 3, paper_params(), robust=False, radius=(250.0, 330.0))
+    else:
+        inst = random_instance(rng, 2, 2, paper_params(L=2), robust=True, radius=(300.0, 420.0))
+        schedule = np.zeros((2, 3)) if variant == "all_silent" else np.array([[1, 0, 1], [1, 1, 0]])
+        inst = inst.replace(schedule=schedule)
+    ref = enumerate_all(inst)
+    got = branch_and_bound(build_problem(inst))
+    assert got.complete and (got.codes is None) == (ref.codes is None)
+    if ref.codes is not None:
+        assert got.objective == ref.objective
+        np.testing.assert_array_equal(got.codes, ref.codes)
+    if variant == "all_silent":
+        assert ref.codes is not None  # no SNR constraint left

@@ -45,6 +45,10 @@ from covert_nmpc.model.constraints import collision_clear
 from tree_search.bounds import BOUND_SLACK, LastUavTable, boxes, compatible, pair_may_collide, propagate
 from tree_search.candidates import SearchProblem
 
+#: Nodes before the SNR-aware share bounds switch on (a deterministic warm-up).
+SHARE_BOUNDS_AFTER = 8
+
+
 @dataclass(frozen=True)
 class Budget:
     """Search limits: ``max_nodes`` tree nodes (prefixes and leaves), ``time_limit_s`` seconds."""
@@ -74,7 +78,7 @@ class SearchOutcome:
 class BranchAndBound:
     """One run of the exact search on a :class:`SearchProblem`."""
 
-    def __init__(self, problem: SearchProblem, budget: Budget = Budget(), share_bounds: bool = True) -> None:
+    def __init__(self, problem: SearchProblem, budget: Budget = Budget(), share_bounds: bool = True, share_bounds_after: int = SHARE_BOUNDS_AFTER) -> None:
         self.budget = budget
         n = problem.n_uavs
         us = problem.uavs
@@ -98,7 +102,9 @@ class BranchAndBound:
         self.exhausted = False
         self._deadline = math.inf
         usable = share_bounds and n >= 2 and all(u.size for u in self.uavs)
-        self.last = LastUavTable(self.uavs[-1], self.problem.floor) if usable else None
+        self._usable_last = usable
+        self._share_after = share_bounds_after
+        self._last: LastUavTable | None = None
         self.pruned_by_pair = 0
 
     # -- incumbent ------------------------------------------------------------
@@ -143,6 +149,16 @@ class BranchAndBound:
         """Best share and largest SNR terms of each UAV from ``start`` on, over ``allowed``."""
         return [(float(self.uavs[g].shares[allowed[g][0]]), self.uavs[g].snr[allowed[g]].max(axis=0)) for g in range(start, len(allowed))]
 
+    def _share_bounds_on(self) -> bool:
+        """The SNR-aware share bounds, once the search has passed its first nodes
+        (easy steps end before they would pay for their tables)."""
+        return self._usable_last and self.nodes >= self._share_after
+
+    def last(self) -> LastUavTable:
+        if self._last is None:
+            self._last = LastUavTable(self.uavs[-1], self.problem.floor)
+        return self._last
+
     def _pair_prunes(self, d, c, partial_J, partial_F, allowed, rest) -> bool:
         """Does the last-pair bound show that fixing candidate ``c`` of UAV ``d`` cannot
         reach the incumbent? (UAVs between d and the last two count with their best
@@ -152,7 +168,7 @@ class BranchAndBound:
         J = partial_J + u.shares[c]
         for best, top in rest[:-2]:
             J, residual = J + best, residual - top
-        bound = J + self.last.pair_value(self.uavs[-2], allowed[-2], residual)
+        bound = J + self.last().pair_value(self.uavs[-2], allowed[-2], residual)
         if bound < self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J)):
             self.pruned_by_pair += 1
             return True
@@ -193,12 +209,8 @@ class BranchAndBound:
             pair = self.pair_best.get((d, g))
             pair_ub = pair_ub + (best if pair is None else np.minimum(best, pair[idx]))
             F = F + top
-        viable = np.all(F >= self.problem.floor, axis=-1)
-        if d == n - 2 and self.last is not None and self.best_J > -math.inf:
-            need = self.problem.floor - (partial_F + u.snr[idx])
-            last_ub = partial_J + u.shares[idx] + self.last.best_share(need)
-            viable &= last_ub >= self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J))
-        viable = np.nonzero(viable)[0]
+        viable = np.nonzero(np.all(F >= self.problem.floor, axis=-1))[0]
+        last_ub = None  # last-UAV bound per candidate (penultimate level), made when first needed
         floor_prefix = None if self.best_codes is None else self.best_codes[: d + 1]
         for pos in viable:
             if ub[pos] < self.best_J:
@@ -207,6 +219,12 @@ class BranchAndBound:
             here = prefix + (int(u.codes[c]),)
             if pair_ub[pos] < self.best_J or (pair_ub[pos] == self.best_J and here > floor_prefix):
                 continue
+            if d == n - 2 and self.best_J > -math.inf and self._share_bounds_on():
+                if last_ub is None:
+                    need = self.problem.floor - (partial_F + u.snr[idx])
+                    last_ub = partial_J + u.shares[idx] + self.last().best_share(need)
+                if last_ub[pos] < self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J)):
+                    continue
             self.nodes += 1
             if self._out_of_budget():
                 return
@@ -229,7 +247,7 @@ class BranchAndBound:
                 continue
             if child_rest is None:
                 child_rest = self._rest_bounds(child_allowed, d + 1)
-            if self.last is not None and d <= n - 3 and self._pair_prunes(d, c, partial_J, partial_F, child_allowed, child_rest):
+            if d <= n - 3 and self._share_bounds_on() and self._pair_prunes(d, c, partial_J, partial_F, child_allowed, child_rest):
                 continue
             self._expand(d + 1, partial_J + u.shares[c], partial_F + u.snr[c], child_allowed, child_rest, here)
             if self.exhausted:
