@@ -182,3 +182,19 @@ def test_options_are_validated(field, value):
 
 def test_options_accept_enum_names_from_toml():
     assert NmpcOptions(solver="fatrop", abs_mode="sign-fix").abs_mode is AbsMode.SIGN_FIX
+
+
+def test_fatrop_gives_the_answers_of_ipopt():
+    """The stage-wise NLP solved by fatrop: same plans as IPOPT from the same seeds."""
+    from covert_nmpc.nmpc import NlpSolver
+
+    ipopt = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None))
+    fatrop = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None, solver=NlpSolver.FATROP))
+    compared = 0
+    for inst, seed in seeded_instances(np.random.default_rng(16), 8):
+        a, b = ipopt.plan(inst, seed), fatrop.plan(inst, seed)
+        assert_honest(inst, b)
+        assert a.status is b.status is PlanStatus.FEASIBLE
+        assert b.objective == pytest.approx(a.objective, rel=1e-6)
+        compared += 1
+    assert compared >= 3

@@ -5,6 +5,17 @@ solve it from one or more initial guesses, and return the best feasible plan amo
 the NLP results and the guesses themselves, re-scored by the shared model
 (:func:`covert_nmpc.planners.base.finish_plan`).
 
+Initial guesses, in order: the given seed; else the previous slot's plan shifted by
+one slot (warm start); else the shared fallback rule's grid plan (cold start); then
+constant grid plans up to ``n_starts``. With ``retry``, a slot where no solve
+converged is solved once more from the fallback rule's plan.
+
+Time budget: the clock starts after the one-off NLP build. Each solve stops at
+time_budget_s / ((n_starts + retry) x rounds) (IPOPT's max_wall_time; rounds =
+sign_rounds for AbsMode.SIGN_FIX, else 1) and no start begins once the budget is
+spent, so a slot's solves end within the budget. fatrop has no such limit inside a
+solve: with it the budget is only checked between starts.
+
 Statuses (always with a plan, never an exception):
 
 - ``feasible``: the returned plan passes the shared checker (tolerance check_tol).

@@ -39,7 +39,7 @@ class NmpcOptions:
     solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver
     abs_mode: AbsMode = AbsMode.SMOOTH  #: treatment of |x| in (13)
     eps: float = 1e-3  #: smoothing of |dd| (m), AbsMode.SMOOTH only
-    eps_angle: float = 0.03  #: smoothing of |dgamma| (rad), also at its ridge pi; AbsMode.SMOOTH only
+    eps_angle: float = 0.01  #: smoothing of |dgamma| (rad), also at its ridge pi; AbsMode.SMOOTH only
     softening: float = 1.0  #: softening length (m) of the bearing where a UAV is above a node
     sign_rounds: int = 3  #: most rounds of AbsMode.SIGN_FIX
     max_iter: int = 200  #: solver iteration limit per NLP solve (0 allowed: no iteration)
@@ -47,7 +47,7 @@ class NmpcOptions:
     time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
     n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
     warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
-    retry: bool = True  #: when no start converged, solve once more from the fallback rule's plan
+    retry: bool = False  #: when no start converged, solve once more from the fallback rule's plan (the budget is then shared)
     check_tol: float = 1e-6  #: tolerance of the shared checker on the returned plan
     backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
     accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check
