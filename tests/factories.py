@@ -4,55 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from comparisons.instances import random_instance
 from covert_nmpc.model import ModelParams, PlanningInstance
+
+__all__ = ["hand_instance", "paper_params", "random_instance", "stationary_nodes"]
 
 
 def paper_params(**changes) -> ModelParams:
     """The paper's parameters with the project's closing link budget (P0 = -20 dB)."""
     return ModelParams(**changes)
-
-
-def random_instance(
-    rng: np.random.Generator,
-    n_uavs: int = 2,
-    n_nodes: int = 2,
-    params: ModelParams | None = None,
-    robust: bool = True,
-    planner: int = 0,
-    radius: tuple[float, float] = (180.0, 300.0),
-    node_speed: float = 5.0,
-) -> PlanningInstance:
-    """A plausible planning step: nodes near the origin moving slowly, UAVs on a ring
-    around them at an altitude inside the band, headings random.
-
-    Not every such instance is feasible; tests that need both kinds draw many.
-    """
-    p = params or paper_params()
-    L = p.L
-    centre = rng.uniform(-30, 30, size=2)
-    node_xy0 = centre + rng.uniform(-40, 40, size=(n_nodes, 2))
-    heading = rng.uniform(-np.pi, np.pi)
-    vel = node_speed * np.array([np.cos(heading), np.sin(heading)]) + rng.uniform(-1, 1, size=(n_nodes, 2))
-    t = np.arange(L + 1) * p.tau
-    traj = np.zeros((n_nodes, L + 1, 3))
-    traj[..., :2] = node_xy0[:, None, :] + vel[:, None, :] * t[None, :, None]
-    angles = rng.uniform(-np.pi, np.pi) + 2 * np.pi * np.arange(n_uavs) / n_uavs + rng.uniform(-0.3, 0.3, n_uavs)
-    r = rng.uniform(*radius, size=n_uavs)
-    states = np.zeros((n_uavs, 5))
-    states[:, 0] = centre[0] + r * np.cos(angles)
-    states[:, 1] = centre[1] + r * np.sin(angles)
-    states[:, 2] = rng.uniform(p.Z_min + 40, p.Z_max - 40, n_uavs)
-    states[:, 3] = rng.uniform(-0.2, 0.2, n_uavs)
-    states[:, 4] = rng.uniform(-np.pi, np.pi, n_uavs)
-    S = np.array([160.0, 140.0, 120.0, 130.0, 150.0, 125.0, 135.0, 145.0] * 4)[:n_uavs]
-    if robust:
-        umargin = rng.uniform(5, 20, n_uavs)
-        umargin[planner] = 0.0
-        nmargin = rng.uniform(5, 25, n_nodes)
-    else:
-        umargin = np.zeros(n_uavs)
-        nmargin = np.zeros(n_nodes)
-    return PlanningInstance(p, planner, states, S, umargin, traj, nmargin)
 
 
 def stationary_nodes(params: ModelParams, xy) -> np.ndarray:
