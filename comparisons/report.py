@@ -1,5 +1,6 @@
 """The comparison report: tables, the paper's figures (Figs. 5-7) and the claims table,
-redrawn from the saved runs of a sweep (nothing is re-run)."""
+redrawn from the saved runs of a sweep (nothing is re-run); the tidy metrics tables
+(``tables/``) are written beside it."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from comparisons.claims import PAPER_METHOD, evaluate_claims  # noqa: E402
 from comparisons.document import Document  # noqa: E402
 from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_min_snr, plot_tracks  # noqa: E402
 from comparisons.stats import mean_ci  # noqa: E402
+from comparisons.tidy import metrics_tables, write_tables  # noqa: E402
 from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
 from covert_nmpc.sim.log import SimLog  # noqa: E402
 
@@ -121,7 +123,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
 
 
 def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str = PAPER_METHOD) -> Path:
-    """Write ``report.md``, ``report.html`` and ``figures/`` under ``root``."""
+    """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``."""
     root = Path(root)
     cells = load_cells(root)
     metrics = [m for _, m in cells]
@@ -139,6 +141,12 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
     doc.table(["claim (MODEL.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
     doc.heading("All runs")
     doc.table(SUMMARY_HEADER, summary_rows(metrics))
+    tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]), root / "tables")
+    doc.para(
+        "Tidy tables (docs/comparisons.md lists the columns): "
+        + ", ".join(f"tables/{p.name}" for p in tables if p.suffix == ".csv")
+        + (" and the same as Parquet." if parquet else "; Parquet skipped (pyarrow is not installed).")
+    )
     for scenario in sorted({m["scenario"] for m in metrics}):
         doc.heading(f"Figures: {scenario}")
         for name, caption in scenario_figures(cells, scenario, fig_dir, method):

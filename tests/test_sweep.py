@@ -93,3 +93,49 @@ def test_mean_ci():
     # t_{0.975, 2} = 4.303, s = 1, n = 3
     assert ci.high - ci.mean == pytest.approx(4.302652729911275 / np.sqrt(3))
     assert mean_ci([]).fmt() == "n/a"
+
+
+def test_tidy_tables_have_a_row_per_cell_and_per_uav(tmp_path):
+    import csv
+
+    from comparisons.tidy import parquet_available
+
+    results = run_sweep(SPEC, tmp_path)
+    path = write_report(tmp_path)
+    tables = tmp_path / "tables"
+
+    def rows(name):
+        with open(tables / f"{name}.csv", newline="") as handle:
+            return list(csv.DictReader(handle))
+
+    cells = rows("metrics")
+    assert len(cells) == len(SPEC.cells()) == 2
+    for row in cells:
+        m = results[row["cell"]]
+        assert (row["scenario"], row["backend"], row["constraints"], int(row["seed"])) == ("paper-case2", "random", "robust", m["seed"])
+        assert int(row["slots_below_C"]) == m["slots_below_C"] and row["complete"] == "True"
+        assert float(row["solve_time_median_s"]) == m["solve_time"]["median_s"]
+        assert float(row["disguise_cumulative_total"]) == m["disguise_cumulative_total"]
+    per_uav = rows("metrics_per_uav")
+    assert len(per_uav) == 2 * 2 and {r["uav_name"] for r in per_uav} == {"UAV1", "UAV2"}
+    first = results[per_uav[0]["cell"]]["per_uav"][0]
+    assert int(per_uav[0]["status_counts_infeasible"]) == first["status_counts"]["infeasible"]
+    assert float(per_uav[0]["disguise_cumulative"]) == pytest.approx(sum(first["disguise_cumulative_per_node"]))
+    per_node = rows("metrics_per_uav_node")
+    assert len(per_node) == 2 * 2 * 2
+    assert float(per_node[1]["disguise_cumulative"]) == first["disguise_cumulative_per_node"][1]
+    text = path.read_text()
+    assert "tables/metrics.csv" in text
+    assert ((tables / "metrics.parquet").exists() and "Parquet skipped" not in text) == parquet_available()
+
+
+def test_parquet_tables_match_the_csv(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow (the parquet extra) is not installed")
+    from comparisons.tidy import Table, write_tables
+
+    table = Table("t", ("a", "b", "c"), ({"a": 1, "b": 2.5, "c": "x"}, {"a": 2, "b": float("nan")}))
+    paths, parquet = write_tables([table], tmp_path)
+    assert parquet and [p.name for p in paths] == ["t.csv", "t.parquet"]
+    back = pq.read_table(tmp_path / "t.parquet").to_pydict()
+    assert back == {"a": [1, 2], "b": [2.5, None], "c": ["x", None]}
+    assert (tmp_path / "t.csv").read_text() == "a,b,c\n1,2.5,x\n2,,\n"
