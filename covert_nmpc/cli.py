@@ -74,8 +74,24 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--dask-scheduler", default=None, help="address of an existing Dask scheduler, tcp://host:port")
     comp.add_argument("--quiet", action="store_true")
 
-    rep = sub.add_parser("report", help="redraw the report of a compare directory, or the figures of a run directory")
+    rep = sub.add_parser("report", help="redraw the report of a compare, shadow or run directory")
     rep.add_argument("directory", type=Path)
+    rep.add_argument("--animate", action="store_true", help="also write animation.gif of a run directory")
+    rep.add_argument("--every", type=int, default=1, help="animate every k-th instant (default 1)")
+    rep.add_argument("--max-frames", type=int, default=120, help="at most this many frames (default 120)")
+    rep.add_argument("--fps", type=float, default=6.0, help="frames per second of the GIF (default 6)")
+
+    sh = sub.add_parser("shadow", help="fly one backend and run others on the same planning instances every slot")
+    sh.add_argument("scenario", help="preset name or scenario .toml file")
+    sh.add_argument("--fly", required=True, choices=backend_names(), help="the backend that flies")
+    sh.add_argument("--shadow", required=True, help="comma-separated backends run beside it on every instance")
+    sh.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
+    sh.add_argument("--out", type=Path, required=True, help="shadow directory to write")
+    sh.add_argument("--slots", type=int, help="override [scenario] slots")
+    sh.add_argument("--seed", type=int, help="override [scenario] seed")
+    sh.add_argument("--force", action="store_true", help="replace an existing directory")
+    sh.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    sh.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return parser
 
 
@@ -240,20 +256,80 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from comparisons.animation import AnimationOptions
     from comparisons.report import write_report
 
     directory = args.directory
-    if (directory / "log.npz").exists():
-        from comparisons.figures import save_run_figures
-        from covert_nmpc.sim.log import SimLog
+    options = None
+    if args.animate:
+        try:
+            options = AnimationOptions(every=args.every, max_frames=args.max_frames, fps=args.fps)
+        except InputError as err:
+            raise InputError(f"--{err.field.replace('_', '-')}", err.message) from None
+    if (directory / "shadow.npz").exists():
+        from comparisons.shadow import ShadowData
+        from comparisons.shadow_report import write_shadow_outputs
 
-        paths = save_run_figures(SimLog.load(directory / "log.npz"), directory / "plots")
-        print(f"redrew {len(paths)} figures in {directory / 'plots'}")
-        return EXIT_OK
+        write_shadow_outputs(ShadowData.load(directory / "shadow.npz"), directory)
+        print(f"shadow report: {directory / 'shadow.md'}")
+        return _report_run(directory / "run", options)
+    if (directory / "log.npz").exists():
+        return _report_run(directory, options)
     if (directory / "runs").is_dir():
+        if options is not None:
+            raise InputError("--animate", f"needs a run directory (log.npz), for example one of {directory / 'runs'}/*")
         print(f"report: {write_report(directory)}")
         return EXIT_OK
-    raise InputError(str(directory), "is neither a run directory (log.npz) nor a compare directory (runs/)")
+    raise InputError(str(directory), "is neither a run directory (log.npz), a shadow directory (shadow.npz) nor a compare directory (runs/)")
+
+
+def _report_run(directory: Path, options) -> int:
+    from comparisons.figures import save_run_figures
+    from covert_nmpc.sim.log import SimLog
+
+    log = SimLog.load(directory / "log.npz")
+    paths = save_run_figures(log, directory / "plots")
+    print(f"redrew {len(paths)} figures in {directory / 'plots'}")
+    if options is not None:
+        from comparisons.animation import animate_run
+
+        print(f"animation: {animate_run(log, directory / 'animation.gif', options)}")
+    return EXIT_OK
+
+
+def cmd_shadow(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from comparisons.shadow import run_shadow
+
+    shadows = _csv(args.shadow, "--shadow")
+    scenario = _load(args.scenario, args.fly, args.constraints)
+    changes = {k: v for k, v in (("slots", args.slots), ("seed", args.seed)) if v is not None}
+    if changes:
+        scenario = scenario.with_run(**changes)
+    bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=f"shadow {scenario.run.name}", file=sys.stderr)
+    try:
+        outcome = run_shadow(
+            scenario, args.fly, shadows, args.out, force=args.force, plots=not args.no_plots, on_slot=lambda record: bar.update(1)
+        )
+    finally:
+        bar.close()
+    data = outcome.data
+    if not args.quiet:
+        import numpy as np
+
+        print(f"shadow directory: {outcome.out_dir} ({data.slots_done} slots; tables in shadow.md)")
+        for i, name in enumerate(data.meta["uav_names"]):
+            parts = [
+                f"{label}: agrees {100 * np.mean(data.agrees[:, i, b]):.0f}%, mean J {np.mean(data.objective[:, i, b]):.3f}, "
+                f"median {1e3 * np.median(data.solve_time[:, i, b]):.1f} ms"
+                for b, label in enumerate(data.lanes)
+            ] if data.slots_done else ["no slot flown"]
+            print(f"{name}: " + "; ".join(parts))
+    if outcome.error is not None:
+        print(f"covert-nmpc: run stopped after {data.slots_done} slots: {outcome.error}; partial results kept", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 COMMANDS = {
@@ -263,6 +339,7 @@ COMMANDS = {
     "scenarios": cmd_scenarios,
     "compare": cmd_compare,
     "report": cmd_report,
+    "shadow": cmd_shadow,
 }
 
 

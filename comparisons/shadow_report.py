@@ -1,0 +1,175 @@
+"""Tables and figures of a shadow run, drawn only from its :class:`ShadowData`.
+
+``shadow.csv`` is tidy: one row per (slot, UAV, lane). ``shadow.md``/``.html`` hold a
+table per UAV (one row per lane), ``figures/shadow_objective.png`` and
+``figures/shadow_solve_time.png`` plot J and plan time over the run per lane.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from comparisons.document import Document  # noqa: E402
+from comparisons.shadow import ShadowData  # noqa: E402
+from comparisons.tidy import Table, write_tables  # noqa: E402
+from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
+
+#: Columns of ``shadow.csv`` before the worst margins (one ``worst_<constraint>_<unit>``
+#: column per constraint follows).
+ROW_COLUMNS = (
+    "slot", "t_s", "uav", "uav_name", "lane", "backend", "role", "status", "feasible", "fallback",
+    "objective", "objective_minus_flying", "total_violation", "solve_time_s",
+    "first_v", "first_mu", "first_phi", "command_distance", "agrees",
+)
+
+
+def _backend(label: str) -> str:
+    return label.removesuffix(" (flying)")
+
+
+def _worst_columns(data: ShadowData) -> list[str]:
+    return [f"worst_{c}_{u}" for c, u in zip(data.meta["constraint_names"], data.meta["constraint_units"])]
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return None if np.isnan(x) else x
+
+
+def shadow_table(data: ShadowData) -> Table:
+    """The tidy table of a shadow run (``shadow.csv``)."""
+    names = data.meta["status_names"]
+    worst_cols = _worst_columns(data)
+    tau = float(data.meta["tau"])
+    rows = []
+    K, N, B = data.objective.shape
+    for k in range(K):
+        for i in range(N):
+            for b, label in enumerate(data.lanes):
+                row = {
+                    "slot": k, "t_s": k * tau, "uav": i, "uav_name": data.meta["uav_names"][i], "lane": b,
+                    "backend": _backend(label), "role": "fly" if b == 0 else "shadow",
+                    "status": names[data.status[k, i, b]], "feasible": bool(data.feasible[k, i, b]),
+                    "fallback": bool(data.fallback[k, i, b]), "objective": _num(data.objective[k, i, b]),
+                    "objective_minus_flying": _num(data.objective[k, i, b] - data.objective[k, i, 0]),
+                    "total_violation": _num(data.total_violation[k, i, b]), "solve_time_s": _num(data.solve_time[k, i, b]),
+                    "first_v": _num(data.first_command[k, i, b, 0]), "first_mu": _num(data.first_command[k, i, b, 1]),
+                    "first_phi": _num(data.first_command[k, i, b, 2]),
+                    "command_distance": _num(data.command_distance[k, i, b]), "agrees": bool(data.agrees[k, i, b]),
+                }
+                row.update({col: _num(data.worst[k, i, b, c]) for c, col in enumerate(worst_cols)})
+                rows.append(row)
+    return Table("shadow", ROW_COLUMNS + tuple(worst_cols), tuple(rows))
+
+
+SUMMARY_HEADER = [
+    "lane", "slots", "first command agrees (%)", "mean J", "mean J - J(flying)", "J >= J(flying) (%)",
+    "feasible (%)", "optimal / feasible / infeasible / failed", "fallback slots", "min SNR margin (dB)",
+    "min collision margin (m)", "min avg-distance margin (m)", "min altitude margin (m)",
+    "median plan (ms)", "p95 plan (ms)", "max plan (ms)",
+]
+
+
+def _fmt(x: float, digits: int = 2) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _stat(fn, values: np.ndarray, *args) -> float:
+    """``fn(values)`` over the finite values, NaN when there are none."""
+    values = values[np.isfinite(values)]
+    return float(fn(values, *args)) if values.size else float("nan")
+
+
+def uav_summary(data: ShadowData, uav: int) -> list[list[str]]:
+    """One row per lane of UAV ``uav`` (the columns of :data:`SUMMARY_HEADER`)."""
+    names = data.meta["constraint_names"]
+    col = {c: names.index(c) for c in ("snr", "collision", "avg_distance", "altitude")}
+    rows = []
+    J0 = data.objective[:, uav, 0]
+    for b, label in enumerate(data.lanes):
+        J = data.objective[:, uav, b]
+        t = data.solve_time[:, uav, b] * 1e3
+        status = data.status[:, uav, b]
+        counts = " / ".join(str(int(np.sum(status == code))) for code in range(len(data.meta["status_names"])))
+        worst = data.worst[:, uav, b]
+
+        def wmin(name: str) -> float:
+            return _stat(np.min, worst[:, col[name]])
+
+        def pct(flags: np.ndarray) -> float:
+            return _stat(np.mean, 100.0 * flags.astype(float))
+
+        rows.append(
+            [
+                label, str(len(J)), _fmt(pct(data.agrees[:, uav, b]), 1), _fmt(_stat(np.mean, J), 3),
+                _fmt(_stat(np.mean, J - J0), 3), _fmt(pct(J >= J0 - 1e-9), 1),
+                _fmt(pct(data.feasible[:, uav, b]), 1), counts, str(int(np.sum(data.fallback[:, uav, b]))),
+                _fmt(wmin("snr")), _fmt(wmin("collision"), 1), _fmt(wmin("avg_distance"), 1), _fmt(wmin("altitude"), 1),
+                _fmt(_stat(np.median, t)), _fmt(_stat(np.percentile, t, 95)), _fmt(_stat(np.max, t)),
+            ]
+        )
+    return rows
+
+
+def plot_lanes(data: ShadowData, values: np.ndarray, ylabel: str, path: Path, log: bool = False) -> Path:
+    """One panel per UAV: ``values (K, N, B)`` over time, a line per lane."""
+    K, N, _ = values.shape
+    t = np.arange(K) * float(data.meta["tau"])
+    fig, axes = plt.subplots(N, 1, figsize=(9, 2.8 * N), squeeze=False, sharex=True)
+    for i in range(N):
+        ax = axes[i, 0]
+        for b, label in enumerate(data.lanes):
+            style = {"lw": 2.2, "color": "k", "alpha": 0.35} if b == 0 else {"lw": 1.1, "ls": "--" if b % 2 else "-"}
+            ax.plot(t, values[:, i, b], label=label, **style)
+        if log:
+            ax.set_yscale("log")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{data.meta['uav_names'][i]}: its own instance each slot", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(f"{data.meta['scenario']}: {data.meta['fly']} flies ({data.meta['constraints']})", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) -> list[Path]:
+    """``shadow.csv`` (and ``.parquet``), ``shadow.md``, ``shadow.html`` and, with
+    ``figures``, the two figures."""
+    out_dir = Path(out_dir)
+    paths, parquet = write_tables([shadow_table(data)], out_dir)
+    fig_dir = out_dir / "figures"
+    if figures:
+        paths.append(plot_lanes(data, data.objective, "exact J (13)", fig_dir / "shadow_objective.png"))
+        paths.append(plot_lanes(data, np.maximum(data.solve_time, 1e-6), "plan time (s)", fig_dir / "shadow_solve_time.png", log=True))
+    m = data.meta
+    doc = Document(f"Shadow run: {m['scenario']}, {m['fly']} flies")
+    doc.para(
+        f"{data.slots_done} slots{' (partial: ' + m.get('error', 'interrupted') + ')' if m.get('partial') else ''}, "
+        f"constraints {m['constraints']}, seed {m['seed']}. At every slot each UAV's own planning instance was also "
+        f"given to {', '.join(m['shadows'])}; every plan is re-scored by the shared model. A first command agrees "
+        f"when each component is within {m['agree_tol']:g} of its bound of the flying backend's. Margins are the "
+        "smallest over the run (negative: violated on the UAV's estimates). Plan times are wall-clock per call."
+    )
+    doc.para(
+        "Data: shadow.csv (one row per slot, UAV and lane)" + (", shadow.parquet" if parquet else " (Parquet skipped: pyarrow not installed)")
+        + ", shadow.npz (the arrays). Flight: run/ (an ordinary run directory)."
+    )
+    for i, name in enumerate(m["uav_names"]):
+        doc.heading(name)
+        doc.table(SUMMARY_HEADER, uav_summary(data, i))
+    if figures:
+        doc.heading("Over the run")
+        doc.image("figures/shadow_objective.png", "exact J of each lane's plan on the same instance, per UAV")
+        doc.image("figures/shadow_solve_time.png", "plan time per call, per UAV (log scale)")
+    atomic_write_text(out_dir / "shadow.md", doc.markdown())
+    atomic_write_text(out_dir / "shadow.html", doc.html())
+    return paths + [out_dir / "shadow.md", out_dir / "shadow.html"]

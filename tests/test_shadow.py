@@ -1,0 +1,127 @@
+"""Shadow mode: every backend on the very instances of one closed-loop run."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from comparisons.shadow import ShadowData, ShadowRecorder, run_shadow
+from covert_nmpc.cli import main
+from covert_nmpc.config.scenario import load_scenario
+from covert_nmpc.planners import PlanStatus
+from covert_nmpc.sim.log import SimLog
+
+SLOTS = 4
+
+
+@pytest.fixture(scope="module")
+def exact_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("shadow") / "exact"
+    scenario = load_scenario("paper-case2").with_run(slots=SLOTS)
+    return run_shadow(scenario, "tree-exact", ["tree-exact", "tree-paper", "random"], out)
+
+
+def test_a_backend_shadowing_itself_agrees_everywhere(exact_run):
+    d = exact_run.data
+    assert d.lanes == ["tree-exact (flying)", "tree-exact", "tree-paper", "random"]
+    assert d.objective.shape == (SLOTS, 2, 4)
+    assert np.all(d.agrees[:, :, 1]) and np.all(d.command_distance[:, :, 1] == 0.0)
+    np.testing.assert_array_equal(d.objective[:, :, 1], d.objective[:, :, 0])
+    np.testing.assert_array_equal(d.status[:, :, 1], d.status[:, :, 0])
+    np.testing.assert_array_equal(d.worst[:, :, 1], d.worst[:, :, 0])
+
+
+def test_flying_lane_is_what_was_flown(exact_run):
+    d = exact_run.data
+    log = SimLog.load(exact_run.out_dir / "run" / "log.npz")
+    np.testing.assert_allclose(d.objective[:, :, 0], log.objective[:SLOTS], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(d.status[:, :, 0], log.status[:SLOTS])
+    np.testing.assert_array_equal(d.solve_time[:, :, 0], log.solve_time[:SLOTS])
+    for i in range(2):
+        np.testing.assert_array_equal(d.first_command[:, i, 0], log.commands[:SLOTS, i])
+
+
+def test_exact_search_is_never_below_the_papers_on_the_same_instance(exact_run):
+    d = exact_run.data
+    both = d.feasible[:, :, 1] & d.feasible[:, :, 2]
+    assert both.any()
+    assert np.all(d.objective[:, :, 1][both] >= d.objective[:, :, 2][both] - 1e-9)
+    optimal = d.status[:, :, 1] == PlanStatus.OPTIMAL.code
+    assert np.all(d.feasible[:, :, 1][optimal])
+
+
+def test_outputs_are_tidy_and_redrawn(exact_run, capsys):
+    out = exact_run.out_dir
+    with open(out / "shadow.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == SLOTS * 2 * 4
+    first = rows[0]
+    assert (first["slot"], first["uav"], first["backend"], first["role"], first["agrees"]) == ("0", "0", "tree-exact", "fly", "True")
+    assert {r["role"] for r in rows if r["lane"] == "1"} == {"shadow"}
+    assert float(first["objective"]) == pytest.approx(exact_run.data.objective[0, 0, 0], rel=1e-15)
+    assert "worst_snr_dB" in first and "worst_collision_m" in first
+    md = (out / "shadow.md").read_text()
+    assert md.count("| lane | slots | first command agrees (%)") == 2
+    assert f"| tree-exact | {SLOTS} | 100.0 |" in md
+    for name in ("shadow_objective.png", "shadow_solve_time.png"):
+        assert (out / "figures" / name).stat().st_size > 1000
+    again = ShadowData.load(out / "shadow.npz")
+    np.testing.assert_array_equal(again.objective, exact_run.data.objective)
+    (out / "shadow.md").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "shadow.md").read_text() == md
+
+
+def test_one_planner_per_uav_and_backend_kept_across_slots():
+    scenario = load_scenario("paper-case3").with_run(slots=2)
+    recorder = ShadowRecorder(scenario, ["random", "tree-exact"])
+    planners = [p for row in recorder.planners for p in row]
+    assert len(planners) == 6 and len({id(p) for p in planners}) == 6
+    assert [p.context.uav for p in planners] == [0, 0, 1, 1, 2, 2]
+
+
+def test_random_shadowing_random_draws_the_same_commands(tmp_path):
+    scenario = load_scenario("paper-case1").with_run(slots=5)
+    outcome = run_shadow(scenario, "random", ["random"], tmp_path / "r", plots=False)
+    assert np.all(outcome.data.agrees)
+    np.testing.assert_array_equal(outcome.data.first_command[..., 1, :], outcome.data.first_command[..., 0, :])
+
+
+def test_nmpc_shadowing_nmpc_follows_the_same_warm_starts(tmp_path):
+    # each lane warm-starts from its own previous plan; equal inputs give equal plans
+    scenario = load_scenario("paper-case2").with_run(slots=4)
+    d = run_shadow(scenario, "nmpc", ["nmpc"], tmp_path / "n", plots=False).data
+    assert np.all(d.agrees[:, :, 1])
+    np.testing.assert_array_equal(d.objective[:, :, 1], d.objective[:, :, 0])
+
+
+def test_interrupted_flight_keeps_the_shadowed_slots(tmp_path):
+    def stop(record):
+        if record.slot == 2:
+            raise KeyboardInterrupt
+
+    scenario = load_scenario("paper-case2").with_run(slots=8)
+    outcome = run_shadow(scenario, "random", ["tree-exact"], tmp_path / "cut", plots=False, on_slot=stop)
+    assert outcome.data.slots_done == 3 and outcome.data.meta["partial"]
+    assert "KeyboardInterrupt" in outcome.error
+    assert ShadowData.load(tmp_path / "cut" / "shadow.npz").objective.shape == (3, 2, 2)
+    assert "partial" in (tmp_path / "cut" / "shadow.md").read_text()
+
+
+def test_shadow_cli(tmp_path, capsys):
+    out = tmp_path / "s"
+    args = ["shadow", "paper-case2", "--fly", "random", "--shadow", "tree-paper", "--slots", "3", "--out", str(out), "--no-plots"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "UAV1: random (flying): agrees 100%" in text and "tree-paper: agrees" in text
+    assert main(args + ["--quiet"]) == 2
+    assert "pass --force" in capsys.readouterr().err
+    assert main(args + ["--quiet", "--force"]) == 0
+    assert not (out / "figures").exists() and not (out / "run" / "plots").exists()
+    bad = tmp_path / "bad"
+    assert main(["shadow", "paper-case2", "--fly", "random", "--shadow", "tree-paper,simplex", "--out", str(bad)]) == 2
+    assert "--shadow: unknown backend 'simplex'" in capsys.readouterr().err
+    assert main(["shadow", "paper-case2", "--fly", "random", "--shadow", "random,random", "--out", str(bad)]) == 2
+    assert not bad.exists()
