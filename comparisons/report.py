@@ -1,6 +1,6 @@
-"""The comparison report: tables, the paper's figures (Figs. 5-7) and the claims table,
-redrawn from the saved runs of a sweep (nothing is re-run); the tidy metrics tables
-(``tables/``) are written beside it."""
+"""The comparison report: tables, the paper's figures (Figs. 5-8) and the claims table,
+redrawn from the saved runs of a sweep and its saved scaling study (nothing is re-run);
+the tidy metrics tables (``tables/``) are written beside it."""
 
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from comparisons.claims import PAPER_METHOD, evaluate_claims  # noqa: E402
 from comparisons.document import Document  # noqa: E402
 from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_min_snr, plot_tracks  # noqa: E402
+from comparisons.scaling import ScalingResult  # noqa: E402
+from comparisons.scaling_report import scaling_section  # noqa: E402
 from comparisons.stats import mean_ci  # noqa: E402
 from comparisons.tidy import metrics_tables, write_tables  # noqa: E402
 from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
@@ -123,7 +125,8 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
 
 
 def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str = PAPER_METHOD) -> Path:
-    """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``."""
+    """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``
+    (with the scaling section when ``root/scaling/scaling.json`` exists)."""
     root = Path(root)
     cells = load_cells(root)
     metrics = [m for _, m in cells]
@@ -151,6 +154,9 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         doc.heading(f"Figures: {scenario}")
         for name, caption in scenario_figures(cells, scenario, fig_dir, method):
             doc.image(f"figures/{name}", caption)
+    scaling_path = root / "scaling" / "scaling.json"
+    if scaling_path.exists():
+        scaling_section(doc, ScalingResult.load(scaling_path), root)
     atomic_write_text(root / "report.md", doc.markdown())
     atomic_write_text(root / "report.html", doc.html())
     return root / "report.md"

@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--out", type=Path, default=Path("report"), help="report directory (resumed if it exists)")
     comp.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     comp.add_argument("--dask-scheduler", default=None, help="address of an existing Dask scheduler, tcp://host:port")
+    comp.add_argument(
+        "--scaling", action=argparse.BooleanOptionalAction, default=True,
+        help="plan-time study against N and M (Fig. 8); reduced grid with --quick (default: on)",
+    )
+    comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and tree-brute)")
     comp.add_argument("--quiet", action="store_true")
 
     rep = sub.add_parser("report", help="redraw the report of a compare, shadow or run directory")
@@ -239,6 +244,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise InputError("--slots", f"must be >= 1, got {slots}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     spec = SweepSpec(scenarios, backends, modes, tuple(range(n_seeds)), slots)
+    scaling = _scaling_spec(args, backends, known) if args.scaling else None  # bad names fail before any work
     cells = spec.cells()
     bar = tqdm(total=len(cells), unit="run", disable=args.quiet, desc="compare", file=sys.stderr)
     try:
@@ -249,10 +255,40 @@ def cmd_compare(args: argparse.Namespace) -> int:
         [f"--scenarios {','.join(scenarios)}", f"--backends {','.join(backends)}", f"--constraints {','.join(m.value for m in modes)}",
          f"--seeds {n_seeds}"] + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
     )
-    path = write_report(args.out, command=command)
+    if scaling is not None:
+        command += f" --scaling-backends {','.join(scaling.backends)}"
+        _compare_scaling(args, scaling)
+    else:
+        command += " --no-scaling"
+    path = write_report(args.out, command=command + (" --quick" if args.quick else ""))
     if not args.quiet:
         print(f"report: {path}")
     return EXIT_OK
+
+
+def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: list[str]):
+    """The scaling grid of ``compare``: reduced with --quick; backends: --scaling-backends,
+    else the compared ones and tree-brute (the enumeration reference)."""
+    from comparisons.scaling import full_spec, quick_spec
+
+    if args.scaling_backends:
+        chosen = _csv(args.scaling_backends, "--scaling-backends", known)
+    else:
+        chosen = backends + (("tree-brute",) if "tree-brute" in known and "tree-brute" not in backends else ())
+    return quick_spec(chosen) if args.quick else full_spec(chosen)
+
+
+def _compare_scaling(args: argparse.Namespace, spec) -> None:
+    """The scaling study of ``compare`` (kept in <out>/scaling/, reused when unchanged)."""
+    from tqdm import tqdm
+
+    from comparisons.scaling import ensure_scaling, total_cells
+
+    bar = tqdm(total=total_cells(spec), unit="cell", disable=args.quiet, desc="scaling", file=sys.stderr)
+    try:
+        ensure_scaling(args.out / "scaling", spec, on_cell=lambda cell: bar.update(1))
+    finally:
+        bar.close()
 
 
 def cmd_report(args: argparse.Namespace) -> int:

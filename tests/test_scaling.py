@@ -1,0 +1,106 @@
+"""Scaling study: operation counts, cells and their states, the largest team within tau."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from comparisons.scaling import (
+    MEASURED,
+    REFUSED,
+    SKIPPED,
+    TIMEOUT,
+    CellResult,
+    ScalingResult,
+    ScalingSpec,
+    ensure_scaling,
+    operation_count,
+    run_scaling,
+)
+from comparisons.scaling_report import largest_team_rows, scaling_table
+from comparisons.tidy import csv_text
+from covert_nmpc.cli import main
+from covert_nmpc.model import ModelParams
+
+
+def test_operation_count_of_section_iv_a():
+    p = ModelParams()  # K = 9, L = 3
+    assert operation_count(p, 2, 3) == (2 + 3 * 3) + 3 * 9**6
+    assert operation_count(ModelParams(n_phi=2), 1, 1) == (1 + 3) + 15**3
+    counts = [[operation_count(p, n, m) for m in range(1, 6)] for n in range(1, 6)]
+    for n in range(5):
+        assert all(a < b for a, b in zip(counts[n], counts[n][1:]))  # about linear in M
+    for m in range(5):
+        column = [counts[n][m] for n in range(5)]
+        assert all(b > 700 * a for a, b in zip(column, column[1:]))  # a factor K^L = 729 per UAV
+
+
+def test_brute_force_is_refused_where_it_refuses():
+    spec = ScalingSpec(("tree-brute",), (1, 3), (1,), repeats=1, team_nodes=1, team_max_uavs=3)
+    result = run_scaling(spec)
+    small, large = result.cell("tree-brute", 1, 1), result.cell("tree-brute", 3, 1)
+    assert small.state == MEASURED and len(small.times_s) == 1 and small.statuses[0] in ("optimal", "infeasible")
+    assert large.state == REFUSED and "refused" in large.note and large.median_s != large.median_s  # NaN
+    assert result.largest_team("tree-brute", 1, 1e9) == 1
+    rows = {(r["n_uavs"], r["n_nodes"]): r for r in scaling_table(result).rows}
+    assert rows[3, 1]["median_s"] is None and rows[3, 1]["failed"] == 1 and rows[3, 1]["within_tau"] is None
+
+
+def test_a_plan_over_the_timeout_is_abandoned_and_bigger_cells_skipped():
+    spec = ScalingSpec(("random",), (1, 2), (1, 2), repeats=1, setup_timeout_s=1e-4, team_nodes=1, team_max_uavs=2)
+    result = run_scaling(spec)
+    assert result.cell("random", 1, 1).state == TIMEOUT
+    for n, m in ((1, 2), (2, 1), (2, 2)):
+        cell = result.cell("random", n, m)
+        assert cell.state == SKIPPED and "N = 1, M = 1 was timeout" in cell.note
+
+
+def _result(times: dict[tuple[int, int], float], states: dict | None = None) -> ScalingResult:
+    spec = ScalingSpec(("x",), (1, 2, 3), (1, 2), repeats=1, team_nodes=2, team_max_uavs=5)
+    cells = [CellResult("x", n, m, (states or {}).get((n, m), MEASURED), [t], ["optimal"]) for (n, m), t in times.items()]
+    return ScalingResult(spec, ModelParams(), cells)
+
+
+def test_largest_team_within_tau():
+    r = _result({(1, 1): 0.1, (2, 1): 0.5, (3, 1): 2.0, (1, 2): 0.1, (2, 2): 0.2, (3, 2): 0.3, (4, 2): 0.9, (5, 2): 1.5})
+    assert r.largest_team("x", 1, 1.0) == 2
+    assert r.largest_team("x", 2, 1.0) == 4
+    header, rows = largest_team_rows(r)
+    assert rows == [["x", "2", "4", "900", "1.5e+03"]]
+    r = _result({(1, 1): 2.0, (2, 1): 0.1, (1, 2): 0.1, (2, 2): 0.1, (3, 2): 0.1}, {(2, 2): REFUSED})
+    assert r.largest_team("x", 1, 1.0) is None  # a faster larger team does not count
+    assert r.largest_team("x", 2, 1.0) == 1
+    r = _result({(1, 1): 0.1, (1, 2): 0.1, (2, 2): 0.1, (3, 2): 0.1})
+    assert largest_team_rows(r)[1][0][2] == ">= 3 (largest tried)"
+
+
+def test_scaling_table_and_reuse(tmp_path):
+    spec = ScalingSpec(("random",), (1, 2), (1, 3), repeats=2, team_nodes=1, team_max_uavs=2)
+    result, ran = ensure_scaling(tmp_path, spec)
+    assert ran and (tmp_path / "scaling.json").exists()
+    again, ran = ensure_scaling(tmp_path, spec)
+    assert not ran and [c.times_s for c in again.cells] == [c.times_s for c in result.cells]
+    rows = list(csv.DictReader(csv_text(scaling_table(again)).splitlines()))
+    assert len(rows) == 4
+    counts = {(int(r["n_uavs"]), int(r["n_nodes"])): int(r["operation_count"]) for r in rows}
+    assert counts[1, 1] < counts[1, 3] < counts[2, 1] < counts[2, 3]
+    assert all(int(r["repeats"]) == 2 for r in rows)
+    with pytest.raises(ValueError, match="team_nodes"):
+        ScalingSpec(("random",), (1,), (1, 3), team_nodes=2)
+
+
+def test_compare_quick_runs_the_reduced_study_into_the_report(tmp_path):
+    out = tmp_path / "cmp"
+    args = ["compare", "--quick", "--scenarios", "paper-case2", "--backends", "random", "--seeds", "1", "--slots", "3"]
+    assert main(args + ["--scaling-backends", "random", "--out", str(out), "--quiet"]) == 0
+    text = (out / "report.md").read_text()
+    assert "## Plan time against N and M (Fig. 8)" in text and "fig8_scaling.png" in text
+    assert (out / "figures" / "fig8_scaling.png").exists()
+    with open(out / "tables" / "scaling.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    grid = [r for r in rows if int(r["n_uavs"]) <= 3]
+    assert len(grid) == 9 and {r["backend"] for r in rows} == {"random"}
+    assert "--scaling-backends random" in text and "--quick" in text
+    assert main(args + ["--scaling-backends", "simplex", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
+    assert not (tmp_path / "bad").exists()
