@@ -246,7 +246,7 @@ def ablation_table(repeats: int) -> str:
     variants = {
         "all bounds (default)": TreeExactOptions(),
         "without SNR-aware share bounds": TreeExactOptions(share_bounds=False),
-        "without aggregated SNR rows": TreeExactOptions(aggregate_bounds=False),
+        "with aggregated SNR rows": TreeExactOptions(aggregate_bounds=True),
         "without SNR prefilter": TreeExactOptions(snr_prefilter=False),
     }
     instances = tight_set()

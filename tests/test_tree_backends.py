@@ -165,9 +165,9 @@ def test_options_accept_strings_for_enums_and_registry_builds_planners():
     assert make_planner("tree-exact", PlannerContext()).plan(inst).objective == ref.objective
 
 
-@pytest.mark.parametrize("flag", ["snr_prefilter", "aggregate_bounds", "share_bounds"])
-def test_bound_switches_do_not_change_the_answer(flag):
-    off = TreeExactOptions(**{flag: False})
+@pytest.mark.parametrize("flag, value", [("snr_prefilter", False), ("aggregate_bounds", True), ("share_bounds", False)])
+def test_bound_switches_do_not_change_the_answer(flag, value):
+    off = TreeExactOptions(**{flag: value})
     for k in (2, 12, 22, 152, 165, 172):
         inst = case(k)
         a = solve_exact(inst)

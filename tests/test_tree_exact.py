@@ -200,11 +200,12 @@ def tight_case(k: int) -> PlanningInstance:
     return paper_like_instance(rng, n, 2 + k % 3, paper_params(L=L), radius=(270.0, 330.0), arc=0.45 * n, spread=70.0)
 
 
+@pytest.mark.parametrize("aggregate", [False, True])
 @pytest.mark.parametrize("k", range(16))
-def test_exact_equals_enumeration_where_the_bounds_decide(k):
+def test_exact_equals_enumeration_where_the_bounds_decide(k, aggregate):
     inst = tight_case(k)
     ref = enumerate_all(inst)
-    search = BranchAndBound(build_problem(inst), share_bounds_after=0)
+    search = BranchAndBound(build_problem(inst, aggregate=aggregate), share_bounds_after=0)
     got = search.run()
     assert got.complete
     assert (got.codes is None) == (ref.codes is None)

@@ -227,7 +227,7 @@ def snr_prefilter(terms: list[np.ndarray], floor: np.ndarray) -> list[np.ndarray
     return masks
 
 
-def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True, aggregate: bool = True) -> SearchProblem:
+def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True, aggregate: bool = False) -> SearchProblem:
     """Candidates of every UAV after the per-UAV pruning, with shares and SNR terms.
 
     ``prefilter`` adds :func:`snr_prefilter` (used by the exact search; the paper's

@@ -26,7 +26,8 @@ class TreeExactOptions:
     with the same information gets the same plan); a wall-time budget is not.
     ``snr_prefilter``: drop candidates that cannot reach C even with the other UAVs'
     best terms before the search; ``aggregate_bounds``: add the aggregated SNR rows
-    (sums of capped terms over nodes and slots) to the bounds; ``share_bounds``: the
+    (sums of capped terms over nodes and slots) to the bounds (off by default: on the
+    tight set they removed no node and cost time); ``share_bounds``: the
     SNR-aware bounds on the last UAV's and the last two UAVs' shares. All three are
     exact (they never change the answer); switch them off only to measure their effect.
     """
@@ -34,7 +35,7 @@ class TreeExactOptions:
     max_nodes: int | None = 500_000
     time_limit_s: float | None = None
     snr_prefilter: bool = True
-    aggregate_bounds: bool = True
+    aggregate_bounds: bool = False
     share_bounds: bool = True
 
     def __post_init__(self) -> None:
