@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from comparisons.document import Document  # noqa: E402
-from comparisons.scaling import MEASURED, ScalingResult, operation_count  # noqa: E402
+from comparisons.scaling import MEASURED, TIMEOUT, ScalingResult, operation_count  # noqa: E402
 from comparisons.tidy import Table, write_tables  # noqa: E402
 
 CELL_COLUMNS = (
@@ -113,13 +113,15 @@ def plot_scaling(result: ScalingResult, path: Path) -> Path:
                 cells = sorted((c for c in result.cells if c.backend == b and c.n_nodes == spec.team_nodes), key=lambda c: c.n_uavs)
                 y = [c.median_s if c.state == MEASURED else np.nan for c in cells]
                 if np.any(np.isfinite(y)):
-                    ax.plot([c.n_uavs for c in cells], y, "o-", ms=3, lw=1.2, label=b)
-            ax.axhline(tau, color="r", ls=":", lw=1, label=f"tau = {tau:g} s")
+                    line = ax.plot([c.n_uavs for c in cells], y, "o-", ms=3, lw=1.2, label=b)[0]
+                    late = [c.n_uavs for c in cells if c.state == TIMEOUT]
+                    ax.plot(late, [spec.plan_timeout_s] * len(late), "x", ms=7, color=line.get_color())
+            ax.axhline(tau, color="r", ls=":", lw=1, label=f"tau = {tau:g} s (x: a plan over {spec.plan_timeout_s:g} s)")
             ax.set_yscale("log")
             ax.set_xlabel("N (UAVs)")
             ax.set_ylabel("median plan time (s)")
             ax.set_title(name, fontsize=10)
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=6, loc="best")
             continue
         for n in spec.n_uavs:
             if name == "operation count":
