@@ -122,13 +122,17 @@ def write_reference(names: tuple[str, ...] = REFERENCE_NAMES) -> None:
     atomic_write_text(REFERENCE, json.dumps(out, indent=1))
 
 
-def timed(solve: Callable[[], PlanResult], repeats: int) -> tuple[float, PlanResult]:
-    """Median wall time of ``repeats`` runs, and the last result."""
-    times, result = [], None
+def timed(solve: Callable[[], PlanResult], repeats: int, cpu: list[float] | None = None) -> tuple[float, PlanResult]:
+    """Median wall time of ``repeats`` runs, and the last result; the median CPU time of
+    the process is appended to ``cpu`` if given (less sensitive to other load)."""
+    times, cpu_times, result = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = solve()
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
+    if cpu is not None:
+        cpu.append(statistics.median(cpu_times))
     return statistics.median(times), result
 
 
@@ -165,33 +169,35 @@ def paper_setting(n_instances: int, repeats: int) -> str:
     """The two targets of tree-exact: N = 3, M = 2 and N = 4, M = 2 (L = 3, K = 9)."""
     rows = []
     for n, target in ((3, 5.0), (4, 100.0)):
-        times, worst, statuses = [], 0.0, {}
+        times, cpu, worst, statuses = [], [], 0.0, {}
         for seed in range(n_instances):
             inst = paper_like_instance(np.random.default_rng([n, 2, seed]), n, 2)
-            t, r = timed(lambda: solve_exact(inst), repeats)
+            t, r = timed(lambda: solve_exact(inst), repeats, cpu)
             times.append(t)
             worst = max(worst, t)
             statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
         med = statistics.median(times) * 1e3
-        rows.append([f"N={n}, M=2", f"{med:.2f}", f"{worst * 1e3:.2f}", f"<= {target:g}", "met" if med <= target else "missed", str(statuses)])
-    return _table(["setting", "median ms", "worst ms", "target ms", "", "statuses"], rows)
+        row = [f"N={n}, M=2", f"{med:.2f}", f"{statistics.median(cpu) * 1e3:.2f}", f"{worst * 1e3:.2f}", f"<= {target:g}"]
+        rows.append(row + ["met" if med <= target else "missed", str(statuses)])
+    return _table(["setting", "median ms", "median CPU ms", "worst ms", "target ms", "", "statuses"], rows)
 
 
 def exact_vs_brute(n_instances: int, repeats: int) -> str:
     """tree-exact against tree-brute at N = 2, M = 3, L = 3, same instances, same process."""
-    t_exact, t_brute, rows = [], [], []
+    t_exact, t_brute, c_exact, c_brute, rows = [], [], [], [], []
     for seed in range(n_instances):
         inst = paper_like_instance(np.random.default_rng([2, 3, seed]), 2, 3)
-        te, re = timed(lambda: solve_exact(inst), repeats)
-        tb, rb = timed(lambda: solve_brute(inst), max(1, repeats // 3))
+        te, re = timed(lambda: solve_exact(inst), repeats, c_exact)
+        tb, rb = timed(lambda: solve_brute(inst), max(1, repeats // 3), c_brute)
         same = re.status == rb.status and re.objective == rb.objective and np.array_equal(re.sequences, rb.sequences)
         if not same:
             raise AssertionError(f"seed {seed}: tree-exact {re.status.value} J={re.objective} != tree-brute {rb.status.value} J={rb.objective}")
         t_exact.append(te)
         t_brute.append(tb)
     me, mb = statistics.median(t_exact), statistics.median(t_brute)
-    rows.append([str(n_instances), f"{me * 1e3:.2f}", f"{mb * 1e3:.1f}", f"{mb / me:.0f}x", "yes"])
-    return _table(["instances", "tree-exact median ms", "tree-brute median ms", "ratio", "same answers"], rows)
+    ce, cb = statistics.median(c_exact), statistics.median(c_brute)
+    rows.append([str(n_instances), f"{me * 1e3:.2f}", f"{mb * 1e3:.1f}", f"{mb / me:.0f}x", f"{cb / ce:.0f}x", "yes"])
+    return _table(["instances", "tree-exact median ms", "tree-brute median ms", "ratio (wall)", "ratio (CPU)", "same answers"], rows)
 
 
 def pruning_table(n_instances: int) -> str:

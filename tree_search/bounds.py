@@ -42,19 +42,36 @@ class LastUavTable:
         self.best_s = np.maximum.accumulate(b.shares[order], axis=0)
         self.slack = BOUND_SLACK * np.abs(floor)
 
-    def best_share(self, need: np.ndarray) -> np.ndarray:
-        """Bound on s_b for each row of ``need (n, Q)`` (-inf when no candidate suffices)."""
-        out = np.full(need.shape[0], np.inf)
-        for q in range(need.shape[1]):
-            k = np.searchsorted(self.neg_t[:, q], self.slack[q] - need[:, q], side="right")  # b's with t >= need
-            out = np.minimum(out, np.where(k > 0, self.best_s[np.maximum(k - 1, 0), q], -np.inf))
+    def best_share(self, need: np.ndarray, base: np.ndarray | None = None, target: float = -np.inf) -> np.ndarray:
+        """Bound on s_b for each row of ``need (n, Q)`` (-inf when no candidate suffices).
+
+        With ``base (n,)`` and ``target``, a row whose ``base + bound`` falls below
+        ``target`` is set to -inf and skipped in the remaining columns (its exact bound
+        is not needed: it is below the target either way). Columns with the largest
+        need come first, so that such rows drop out early.
+        """
+        n = need.shape[0]
+        out = np.full(n, np.inf)
+        rows = np.arange(n)
+        for q in np.argsort(-need.max(axis=0), kind="stable") if n else ():
+            k = np.searchsorted(self.neg_t[:, q], self.slack[q] - need[rows, q], side="right")  # b's with t >= need
+            out[rows] = np.minimum(out[rows], np.where(k > 0, self.best_s[np.maximum(k - 1, 0), q], -np.inf))
+            if base is not None:
+                low = base[rows] + out[rows] < target
+                if low.any():
+                    out[rows[low]] = -np.inf
+                    rows = rows[~low]
+                    if rows.size == 0:
+                        break
         return out
 
-    def pair_value(self, a: UavCandidates, rows: np.ndarray, residual: np.ndarray) -> float:
-        """Bound on s_a + s_b when UAVs a (one of ``rows``) and b must bring ``residual (Q,)``."""
+    def pair_value(self, a: UavCandidates, rows: np.ndarray, residual: np.ndarray, target: float = -np.inf) -> float:
+        """Bound on s_a + s_b when UAVs a (one of ``rows``) and b must bring ``residual (Q,)``
+        (-inf, or any value below ``target``, once it is sure to be below ``target``)."""
         if rows.size == 0:
             return -np.inf
-        return float(np.max(a.shares[rows] + self.best_share(residual[None, :] - a.snr[rows])))
+        s_a = a.shares[rows]
+        return float(np.max(s_a + self.best_share(residual[None, :] - a.snr[rows], s_a, target)))
 
 
 def boxes(u: UavCandidates) -> tuple[np.ndarray, np.ndarray]:

@@ -47,6 +47,8 @@ from tree_search.candidates import SearchProblem
 
 #: Nodes before the SNR-aware share bounds switch on (a deterministic warm-up).
 SHARE_BOUNDS_AFTER = 8
+#: Tries of the last-pair bound at a depth before it is dropped there if it never pruned.
+PAIR_TRIALS = 24
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,7 @@ class BranchAndBound:
         self._share_after = share_bounds_after
         self._last: LastUavTable | None = None
         self.pruned_by_pair = 0
+        self._pair_stats: dict[int, list[int]] = {}  # depth -> [tries, prunes] of the last-pair bound
 
     # -- incumbent ------------------------------------------------------------
     def evaluate(self, codes: np.ndarray) -> float | None:
@@ -159,6 +162,13 @@ class BranchAndBound:
             self._last = LastUavTable(self.uavs[-1], self.problem.floor)
         return self._last
 
+    def _pair_worth_trying(self, d: int) -> bool:
+        """The last-pair bound costs a bisection per candidate of the next UAV and column;
+        at a depth where it pruned nothing in its first PAIR_TRIALS tries it is dropped
+        (a deterministic rule: the answer does not depend on it)."""
+        tries, hits = self._pair_stats.setdefault(d, [0, 0])
+        return hits > 0 or tries < PAIR_TRIALS
+
     def _pair_prunes(self, d, c, partial_J, partial_F, allowed, rest) -> bool:
         """Does the last-pair bound show that fixing candidate ``c`` of UAV ``d`` cannot
         reach the incumbent? (UAVs between d and the last two count with their best
@@ -168,8 +178,13 @@ class BranchAndBound:
         J = partial_J + u.shares[c]
         for best, top in rest[:-2]:
             J, residual = J + best, residual - top
-        bound = J + self.last().pair_value(self.uavs[-2], allowed[-2], residual)
-        if bound < self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J)):
+        threshold = self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J))
+        target = threshold - J - BOUND_SLACK * max(1.0, abs(threshold))  # rows below it cannot help
+        bound = J + self.last().pair_value(self.uavs[-2], allowed[-2], residual, target)
+        stats = self._pair_stats.setdefault(d, [0, 0])
+        stats[0] += 1
+        if bound < threshold:
+            stats[1] += 1
             self.pruned_by_pair += 1
             return True
         return False
@@ -220,10 +235,12 @@ class BranchAndBound:
             if pair_ub[pos] < self.best_J or (pair_ub[pos] == self.best_J and here > floor_prefix):
                 continue
             if d == n - 2 and self.best_J > -math.inf and self._share_bounds_on():
-                if last_ub is None:
+                threshold = self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J))
+                if last_ub is None:  # rows set to -inf lie below today's threshold, so below later ones
                     need = self.problem.floor - (partial_F + u.snr[idx])
-                    last_ub = partial_J + u.shares[idx] + self.last().best_share(need)
-                if last_ub[pos] < self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J)):
+                    base = partial_J + u.shares[idx]
+                    last_ub = base + self.last().best_share(need, base, threshold - BOUND_SLACK * max(1.0, abs(threshold)))
+                if last_ub[pos] < threshold:
                     continue
             self.nodes += 1
             if self._out_of_budget():
@@ -247,7 +264,7 @@ class BranchAndBound:
                 continue
             if child_rest is None:
                 child_rest = self._rest_bounds(child_allowed, d + 1)
-            if d <= n - 3 and self._share_bounds_on() and self._pair_prunes(d, c, partial_J, partial_F, child_allowed, child_rest):
+            if d <= n - 3 and self._share_bounds_on() and self._pair_worth_trying(d) and self._pair_prunes(d, c, partial_J, partial_F, child_allowed, child_rest):
                 continue
             self._expand(d + 1, partial_J + u.shares[c], partial_F + u.snr[c], child_allowed, child_rest, here)
             if self.exhausted:
