@@ -13,9 +13,9 @@ count of section IV-A,
 taken with unit constants (:func:`operation_count`).
 
 Each backend runs in its own worker process. A plan that takes longer than
-``plan_timeout_s`` is abandoned (the worker is killed, the cell is ``timeout``); a cell
-whose median exceeds ``slow_limit_s``, or that timed out, stops every cell with at least
-as many UAVs and nodes (``skipped``). A cell where every plan failed (``tree-brute``
+``plan_timeout_s`` is abandoned (the worker is killed, the cell is ``timeout``; a worker
+that dies is ``crashed``); a cell whose median exceeds ``slow_limit_s``, or that timed
+out or crashed, stops every cell with at least as many UAVs and nodes (``skipped``). A cell where every plan failed (``tree-brute``
 refuses large enumerations) is ``refused``: no time is reported for it.
 """
 
@@ -35,7 +35,7 @@ from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.model import ControlGrid, ModelParams
 
 SCALING_FORMAT = "covert-scaling/1"
-MEASURED, REFUSED, TIMEOUT, SKIPPED = "measured", "refused", "timeout", "skipped"
+MEASURED, REFUSED, TIMEOUT, CRASHED, SKIPPED = "measured", "refused", "timeout", "crashed", "skipped"
 
 
 @dataclass(frozen=True)
@@ -197,6 +197,10 @@ def _worker_main(backend: str, spec: ScalingSpec, params: ModelParams, conn) -> 
             conn.send((time.perf_counter() - started, status, message[:300]))
 
 
+#: What :meth:`_Worker.receive` returns when the worker process has gone.
+EOF = object()
+
+
 class _Worker:
     def __init__(self, backend: str, spec: ScalingSpec, params: ModelParams) -> None:
         ctx = multiprocessing.get_context("spawn")
@@ -206,12 +210,13 @@ class _Worker:
         child.close()
 
     def receive(self, timeout: float):
-        """The next report, or None after ``timeout`` seconds or if the worker died."""
+        """The next report; None after ``timeout`` seconds; EOF if the worker died."""
         if self.conn.poll(timeout):
             try:
                 return self.conn.recv()
             except EOFError:
-                return None
+                self.process.join(5.0)
+                return EOF
         return None
 
     def close(self, kill: bool = False) -> None:
@@ -233,9 +238,12 @@ def _measure(worker: _Worker, cell: CellResult, spec: ScalingSpec) -> bool:
     for r in range(spec.repeats + 1):
         timeout = spec.setup_timeout_s if r == 0 else spec.plan_timeout_s
         report = worker.receive(timeout)
-        if report is None:
-            cell.state = TIMEOUT
-            cell.note = f"{'warm-up' if r == 0 else f'plan {r}'} took more than {timeout:g} s (abandoned)"
+        if report is None or report is EOF:
+            what = "warm-up" if r == 0 else f"plan {r}"
+            if report is None:
+                cell.state, cell.note = TIMEOUT, f"{what} took more than {timeout:g} s (abandoned)"
+            else:
+                cell.state, cell.note = CRASHED, f"the worker process died during the {what} (exit code {worker.process.exitcode})"
             return False
         elapsed, status, message = report
         if r == 0:
@@ -256,7 +264,7 @@ def _measure(worker: _Worker, cell: CellResult, spec: ScalingSpec) -> bool:
 def _blocked(done: list[CellResult], n: int, m: int, spec: ScalingSpec) -> CellResult | None:
     for c in done:
         if c.n_uavs <= n and c.n_nodes <= m and (c.n_uavs, c.n_nodes) != (n, m):
-            if c.state == TIMEOUT or (c.state == MEASURED and c.median_s > spec.slow_limit_s):
+            if c.state in (TIMEOUT, CRASHED) or (c.state == MEASURED and c.median_s > spec.slow_limit_s):
                 return c
     return None
 
@@ -294,7 +302,7 @@ def run_scaling(
             blocker = _blocked(done, n, m, spec)
             if blocker is not None:
                 cell.state = SKIPPED
-                why = blocker.state if blocker.state == TIMEOUT else f"slower than {spec.slow_limit_s:g} s"
+                why = blocker.state if blocker.state != MEASURED else f"slower than {spec.slow_limit_s:g} s"
                 cell.note = f"not run: N = {blocker.n_uavs}, M = {blocker.n_nodes} was {why}"
             else:
                 worker = worker or _Worker(backend, spec, params)

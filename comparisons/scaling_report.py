@@ -161,7 +161,8 @@ def scaling_section(doc: Document, result: ScalingResult, root: Path) -> None:
         f"({'robust' if spec.robust else 'nominal'}, UAV 0 planning, each backend's default options, one warm-up plan "
         f"not timed), beside the operation count of section IV-A with unit constants. Cells: 'refused' (every plan "
         f"failed, e.g. tree-brute above its enumeration limit), 'timeout' (a plan took over {spec.plan_timeout_s:g} s), "
-        f"'skipped' (a smaller cell was slower than {spec.slow_limit_s:g} s or timed out). "
+        f"'crashed' (the worker process died), 'skipped' (a smaller cell was slower than {spec.slow_limit_s:g} s, "
+        "timed out or crashed). "
         f"Study wall time {meta.get('wall_time_s', float('nan')):.0f} s on {meta.get('cpu_count', '?')} cores"
         + (f", load average at the end {load}" if load else "") + "."
     )

@@ -7,6 +7,7 @@ import csv
 import pytest
 
 from comparisons.scaling import (
+    CRASHED,
     MEASURED,
     REFUSED,
     SKIPPED,
@@ -54,6 +55,14 @@ def test_a_plan_over_the_timeout_is_abandoned_and_bigger_cells_skipped():
     for n, m in ((1, 2), (2, 1), (2, 2)):
         cell = result.cell("random", n, m)
         assert cell.state == SKIPPED and "N = 1, M = 1 was timeout" in cell.note
+
+
+def test_a_worker_that_dies_is_reported_and_stops_bigger_cells():
+    spec = ScalingSpec(("no-such-backend",), (1, 2), (1,), repeats=1, team_nodes=1, team_max_uavs=2)
+    result = run_scaling(spec)  # the worker's make_planner raises: the process exits
+    first = result.cell("no-such-backend", 1, 1)
+    assert first.state == CRASHED and "died during the warm-up" in first.note
+    assert result.cell("no-such-backend", 2, 1).state == SKIPPED
 
 
 def _result(times: dict[tuple[int, int], float], states: dict | None = None) -> ScalingResult:
