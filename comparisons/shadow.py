@@ -17,10 +17,6 @@ It is assembled under a temporary name and renamed into place at the end.
 
 from __future__ import annotations
 
-import io
-import json
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -30,7 +26,7 @@ import numpy as np
 
 from covert_nmpc.config.scenario import Scenario
 from covert_nmpc.errors import InputError
-from covert_nmpc.io_utils import atomic_write_bytes
+from covert_nmpc.io_utils import load_npz, save_npz, staged_directory
 from covert_nmpc.model import Constraint, PlanningInstance, score_plan
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.registry import backend_names
@@ -97,22 +93,11 @@ class ShadowData:
 
     def save(self, path: Path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
-        buffer = io.BytesIO()
-        np.savez_compressed(buffer, meta=np.array(json.dumps(dict(self.meta, format=SHADOW_FORMAT))), **arrays)
-        atomic_write_bytes(Path(path), buffer.getvalue())
+        save_npz(Path(path), SHADOW_FORMAT, self.meta, arrays)
 
     @classmethod
     def load(cls, path: Path) -> "ShadowData":
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                if meta.get("format") != SHADOW_FORMAT:
-                    raise InputError(str(path), f"not a {SHADOW_FORMAT} file (format {meta.get('format')!r})")
-                arrays = {f.name: data[f.name] for f in fields(cls) if f.name != "meta"}
-        except (OSError, KeyError, ValueError) as err:
-            if isinstance(err, InputError):
-                raise
-            raise InputError(str(path), f"cannot read shadow data: {err}") from None
+        meta, arrays = load_npz(Path(path), SHADOW_FORMAT, [f.name for f in fields(cls) if f.name != "meta"])
         return cls(meta=meta, **arrays)
 
 
@@ -239,9 +224,7 @@ def run_shadow(
         if on_slot is not None:
             on_slot(record)
 
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
-    try:
+    with staged_directory(out_dir) as tmp:
         outcome = run_scenario(scenario, tmp / "run", force=True, plots=plots, on_slot=callback)
         # a slot interrupted inside the callback is flown but not fully shadowed: drop it
         data = recorder.data.truncated(min(outcome.log.slots_done, recorder.data.slots_done))
@@ -253,10 +236,4 @@ def run_shadow(
             data.meta["error"] = error
         data.save(tmp / "shadow.npz")
         write_shadow_outputs(data, tmp, figures=plots)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return ShadowOutcome(out_dir, data, outcome.metrics, error)

@@ -11,8 +11,6 @@ with ``force``.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -20,7 +18,7 @@ from typing import Callable
 from covert_nmpc.config.scenario import Scenario, scenario_to_toml
 from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
-from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.io_utils import atomic_write_text, staged_directory
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation, SlotRecord
@@ -64,9 +62,7 @@ def run_scenario(
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     check_scenario(scenario).raise_if_refused(scenario.run.name)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
-    try:
+    with staged_directory(out_dir) as tmp:
         sim = Simulation(scenario, dump_dir=tmp / "instances" if dump_instances else None)
         error: BaseException | None = None
         try:
@@ -84,12 +80,6 @@ def run_scenario(
             from comparisons.figures import save_run_figures
 
             save_run_figures(log, tmp / "plots")
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return RunOutcome(out_dir, log, metrics, error)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.config.scenario import ConstraintMode, parse_scenario, preset_text
+from covert_nmpc.config.scenario import parse_scenario, preset_text
 from covert_nmpc.model import ModelParams
 from covert_nmpc.sim.disagreement import analyse_disagreement
 from covert_nmpc.sim.log import SimLog

@@ -25,7 +25,6 @@ from covert_nmpc.model import (
     constraint_margins,
     pair_list,
     score_plan,
-    snr,
 )
 from covert_nmpc.model.plan import plan_tracks
 from tests.factories import hand_instance, random_instance, stationary_nodes

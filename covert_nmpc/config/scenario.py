@@ -134,6 +134,7 @@ class PlannerConfig:
     options: Any = None  #: the backend's options dataclass (from ``[planner.<backend>]``)
     other_options: dict[str, Any] = field(default_factory=dict)  #: raw option tables of every backend named
     fallback: ViolationWeights = field(default_factory=ViolationWeights)
+    first_step_safe: bool = False  #: own first command safe against every grid command of the others
 
 
 @dataclass(frozen=True)
@@ -257,18 +258,19 @@ def _planner(table: Any) -> PlannerConfig:
     backend = convert(table.get("backend", PlannerConfig.backend), str, "planner.backend")
     get_backend(backend)  # unknown names rejected here
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
+    first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe"):
             continue
         if not isinstance(value, dict):
-            raise InputError(f"planner.{key}", f"unknown key (known: backend, constraints, fallback, or a [planner.<backend>] table)")
+            raise InputError(f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, fallback, or a [planner.<backend>] table)")
         _backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = _backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -315,6 +317,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "backend": s.planner.backend,
         "constraints": s.planner.constraints.value,
         "fallback": table_of(s.planner.fallback),
+        "first_step_safe": s.planner.first_step_safe,
     }
     planner.update(s.planner.other_options)
     return {

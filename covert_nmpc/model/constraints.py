@@ -35,10 +35,12 @@ class Constraint(enum.Enum):
     COLLISION = "collision"
     AVG_DISTANCE = "avg_distance"
     FLIGHT_PATH = "flight_path"
+    FIRST_STEP_COLLISION = "first_step_collision"  #: own slot-1 position vs the others' reachable set
+    FIRST_STEP_SNR = "first_step_snr"  #: own slot-1 SNR with the others' worst reachable contributions
 
     @property
     def unit(self) -> str:
-        return {"snr": "dB", "flight_path": "rad"}.get(self.value, "m")
+        return {"snr": "dB", "flight_path": "rad", "first_step_snr": "dB"}.get(self.value, "m")
 
 
 @dataclass(frozen=True)
@@ -78,7 +80,9 @@ class ConstraintMargins:
 
     altitude ``(B, N, L)``, snr_db ``(B, M, L)`` (+inf where a node is silent),
     collision ``(B, P, L)`` over :func:`pair_list`, avg_distance ``(B, N, M)``,
-    flight_path ``(B, N, L)`` or None.
+    flight_path ``(B, N, L)`` or None; with first-step safety
+    (:mod:`covert_nmpc.model.first_step`) first_step_collision ``(B, (N-1) K, 1)`` and
+    first_step_snr ``(B, M, 1)``, else None.
     """
 
     altitude: np.ndarray
@@ -87,6 +91,8 @@ class ConstraintMargins:
     avg_distance: np.ndarray
     flight_path: np.ndarray | None
     pairs: tuple[tuple[int, int], ...]
+    first_step_collision: np.ndarray | None = None
+    first_step_snr: np.ndarray | None = None
 
     def _items(self):
         yield Constraint.ALTITUDE, self.altitude
@@ -95,6 +101,9 @@ class ConstraintMargins:
         yield Constraint.AVG_DISTANCE, self.avg_distance
         if self.flight_path is not None:
             yield Constraint.FLIGHT_PATH, self.flight_path
+        if self.first_step_collision is not None:
+            yield Constraint.FIRST_STEP_COLLISION, self.first_step_collision
+            yield Constraint.FIRST_STEP_SNR, self.first_step_snr
 
     def feasible(self, tol: float = FEASIBILITY_TOL) -> np.ndarray | bool:
         """True where every margin is >= -tol (an array over the batch dimensions)."""
@@ -119,6 +128,8 @@ class ConstraintMargins:
             Constraint.COLLISION: weights.collision_per_m,
             Constraint.AVG_DISTANCE: weights.avg_distance_per_m,
             Constraint.FLIGHT_PATH: weights.flight_path_per_rad,
+            Constraint.FIRST_STEP_COLLISION: weights.collision_per_m,
+            Constraint.FIRST_STEP_SNR: weights.snr_per_db,
         }
         total = 0.0
         for c, arr in self._items():
@@ -135,6 +146,8 @@ class ConstraintMargins:
                 index = tuple(int(i) for i in idx)
                 if c is Constraint.COLLISION:
                     index = self.pairs[index[0]] + (index[1] + 1,)
+                elif c in (Constraint.FIRST_STEP_COLLISION, Constraint.FIRST_STEP_SNR):
+                    index = (index[0],)  # (other UAV, its command) flattened, or the node
                 elif c is not Constraint.AVG_DISTANCE:
                     index = (index[0], index[1] + 1)  # horizon step l = 1..L
                 out.append(Violation(c, index, float(-arr[idx])))
@@ -190,7 +203,13 @@ def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> Constr
     flight_path = None
     if p.theta_max is not None:
         flight_path = p.theta_max - np.abs(future[..., 3])
-    return ConstraintMargins(altitude, snr_margin, collision, avg, flight_path, pairs)
+    first_collision = first_snr = None
+    if instance.first_step_safe:
+        from covert_nmpc.model.first_step import first_step_margins
+
+        first_collision, first_snr = first_step_margins(instance, tracks[..., instance.planner, 1, :3])
+        first_collision, first_snr = first_collision[..., None], first_snr[..., None]
+    return ConstraintMargins(altitude, snr_margin, collision, avg, flight_path, pairs, first_collision, first_snr)
 
 
 # -- per-UAV and per-pair pieces ----------------------------------------------

@@ -44,6 +44,8 @@ class PlanningInstance:
     schedule: ``(M, L+1)`` transmission indicator s_j at l = 0..L, or None (always).
     weights: ``(N,)`` objective weights, or None for 1/S_h.
     meta: free-form provenance (scenario, slot, seed), kept on round trips.
+    first_step_safe: also require the planner's own first command to be safe against
+        every grid command of the others (:mod:`covert_nmpc.model.first_step`).
     """
 
     params: ModelParams
@@ -56,6 +58,7 @@ class PlanningInstance:
     schedule: np.ndarray | None = None
     weights: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    first_step_safe: bool = False
 
     def __post_init__(self) -> None:
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
@@ -176,6 +179,8 @@ class PlanningInstance:
             "uavs": uavs,
             "nodes": nodes,
         }
+        if self.first_step_safe:
+            out["first_step_safe"] = True
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -184,7 +189,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -212,6 +217,9 @@ class PlanningInstance:
                 _numbers(nd.get("schedule", [1] * (params.L + 1)), f"nodes[{j}].schedule", (params.L + 1,))
                 for j, nd in enumerate(nodes)
             ]
+        first_step_safe = data.get("first_step_safe", False)
+        if not isinstance(first_step_safe, bool):
+            raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
@@ -226,6 +234,7 @@ class PlanningInstance:
             schedule=None if schedule is None else np.array(schedule),
             weights=None if weights is None else np.array(weights),
             meta=meta,
+            first_step_safe=first_step_safe,
         )
 
     def save(self, path: str | Path) -> None:

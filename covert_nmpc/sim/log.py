@@ -6,7 +6,6 @@ metrics derived from it), so figures can be redrawn without re-running.
 
 from __future__ import annotations
 
-import io
 import json
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -14,8 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from covert_nmpc.errors import InputError
-from covert_nmpc.io_utils import atomic_write_bytes
+from covert_nmpc.io_utils import load_npz, save_npz
 
 LOG_FORMAT = "covert-log/1"
 
@@ -93,27 +91,11 @@ class SimLog:
             digest.update(array.tobytes())
         return digest.hexdigest()
 
-    def to_bytes(self) -> bytes:
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
-        meta = dict(self.meta, format=LOG_FORMAT)
-        buffer = io.BytesIO()
-        np.savez_compressed(buffer, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-        return buffer.getvalue()
-
     def save(self, path: str | Path) -> None:
-        atomic_write_bytes(Path(path), self.to_bytes())
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
+        save_npz(Path(path), LOG_FORMAT, self.meta, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> "SimLog":
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                if meta.get("format") != LOG_FORMAT:
-                    raise InputError(str(path), f"not a {LOG_FORMAT} log (format {meta.get('format')!r})")
-                arrays = {f.name: data[f.name] for f in fields(cls) if f.name != "meta"}
-        except (OSError, KeyError, ValueError) as err:
-            if isinstance(err, InputError):
-                raise
-            raise InputError(str(path), f"cannot read log: {err}") from None
+        meta, arrays = load_npz(Path(path), LOG_FORMAT, [f.name for f in fields(cls) if f.name != "meta"])
         return cls(meta=meta, **arrays)

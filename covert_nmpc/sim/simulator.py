@@ -110,6 +110,7 @@ class Simulation:
                 "backend": s.planner.backend,
                 "uav_ids": [int(h) for h in ids],
             },
+            first_step_safe=s.planner.first_step_safe,
         )
 
     def run(self, on_slot: Callable[[SlotRecord], None] | None = None, log: SimLog | None = None) -> SimLog:

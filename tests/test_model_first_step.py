@@ -1,0 +1,86 @@
+"""First-step safety: the own first command is safe against every grid command of the
+others, checked against brute-force enumeration of the others' first commands."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from covert_nmpc.model import ControlGrid, score_plan, snr, step
+from covert_nmpc.model.first_step import first_step_margins, safe_first_commands
+from tests.factories import random_instance
+
+
+def brute_safe(instance) -> np.ndarray:
+    p = instance.params
+    grid = ControlGrid(p)
+    i = instance.planner
+    others = [h for h in range(instance.n_uavs) if h != i]
+    node = instance.node_trajectories[:, 1, :]
+    D, E = instance.uav_margins, instance.node_margins
+    safe = np.ones(grid.size, dtype=bool)
+    for k in range(grid.size):
+        own = step(instance.uav_states[i], grid.commands[k], p.tau, p.g)[:3]
+        for combo in itertools.product(range(grid.size), repeat=len(others)):
+            pos = {h: step(instance.uav_states[h], grid.commands[c], p.tau, p.g)[:3] for h, c in zip(others, combo)}
+            if any(np.linalg.norm(own - pos[h]) < p.S0 + D[h] - 1e-9 for h in others):
+                safe[k] = False
+                break
+            F = snr(np.linalg.norm(own - node, axis=1) + E, p)
+            for h in others:
+                F = F + snr(np.linalg.norm(pos[h] - node, axis=1) + D[h] + E, p)
+            if np.any(10 * np.log10(F) < p.C_db - 1e-9):
+                safe[k] = False
+                break
+    return safe
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_safe_first_commands_match_enumeration(seed):
+    rng = np.random.default_rng(seed)
+    inst = random_instance(rng, n_uavs=2 + seed % 2, n_nodes=1 + seed % 3, radius=(120.0, 330.0))
+    np.testing.assert_array_equal(safe_first_commands(inst), brute_safe(inst))
+
+
+def head_on():
+    """Two UAVs 157 m apart flying at each other near a node: some own first commands
+    are unsafe (the other may come straight on), some are safe (climbing away)."""
+    from covert_nmpc.model import ModelParams, PlanningInstance
+
+    states = np.array([[0.0, 0.0, 150.0, 0.0, 0.0], [157.0, 0.0, 150.0, 0.0, np.pi]])
+    traj = np.zeros((1, 4, 3))
+    traj[0, :, 0] = 78.5
+    traj[0, :, 1] = 150.0
+    return PlanningInstance(ModelParams(), 0, states, np.array([160.0, 140.0]), np.zeros(2), traj, np.zeros(1))
+
+
+def test_head_on_mask():
+    inst = head_on()
+    mask = safe_first_commands(inst)
+    np.testing.assert_array_equal(mask, brute_safe(inst))
+    assert mask.any() and not mask.all(), mask
+
+
+def test_the_shared_checker_enforces_it_only_when_asked():
+    inst = head_on()
+    mask = safe_first_commands(inst)
+    grid = ControlGrid(inst.params)
+    unsafe = int(np.flatnonzero(~mask)[0])
+    controls = grid.controls(np.array([[unsafe] * 3, [4] * 3]))
+    plain = score_plan(inst, controls)
+    strict = score_plan(inst.replace(first_step_safe=True), controls)
+    assert not strict.feasible
+    assert any(v.constraint.value.startswith("first_step") for v in strict.violations)
+    assert all(not v.constraint.value.startswith("first_step") for v in plain.violations)
+    collision, snr_db = first_step_margins(inst, step(inst.uav_states[0], grid.commands[unsafe], 1.0)[:3])
+    assert min(collision.min(initial=np.inf), snr_db.min()) < 0
+
+
+def test_instance_round_trip_keeps_the_flag(tmp_path):
+    inst = random_instance(np.random.default_rng(1)).replace(first_step_safe=True)
+    inst.save(tmp_path / "i.json")
+    from covert_nmpc.model import PlanningInstance
+
+    assert PlanningInstance.load(tmp_path / "i.json").first_step_safe
