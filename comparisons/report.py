@@ -126,8 +126,14 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
 
 def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str = PAPER_METHOD) -> Path:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``
-    (with the scaling section when ``root/scaling/scaling.json`` exists)."""
+    (with the scaling section when ``root/scaling/scaling.json`` exists). ``command``,
+    the line that regenerates the report, is kept in ``command.txt`` for redraws."""
     root = Path(root)
+    command_file = root / "command.txt"
+    if command:
+        atomic_write_text(command_file, command + "\n")
+    elif command_file.exists():
+        command = command_file.read_text().strip()
     cells = load_cells(root)
     metrics = [m for _, m in cells]
     fig_dir = root / "figures"
