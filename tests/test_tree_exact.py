@@ -248,3 +248,20 @@ def test_edge_cases_equal_enumeration(variant):
         np.testing.assert_array_equal(got.codes, ref.codes)
     if variant == "all_silent":
         assert ref.codes is not None  # no SNR constraint left
+
+
+@pytest.mark.parametrize("k", [1, 15, 32, 146, 170, 190, "tight6", "tight13"])
+def test_first_step_safety_is_respected_exactly(k):
+    """The shared checker's optional first-step safety (the planner's first command safe
+    against every grid command of the others); in these steps it changes the answer."""
+    base = tight_case(int(k[5:])) if isinstance(k, str) else case(k)
+    inst = base.replace(first_step_safe=True)
+    ref = enumerate_all(inst)
+    got = branch_and_bound(build_problem(inst))
+    assert (got.codes is None) == (ref.codes is None)
+    if ref.codes is not None:
+        assert got.objective == ref.objective
+        np.testing.assert_array_equal(got.codes, ref.codes)
+    result = solve_exact(inst)
+    if result.status.ok:
+        assert score_plan(inst, result.controls).feasible

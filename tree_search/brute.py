@@ -5,7 +5,7 @@ sequence code most significant), in vectorised chunks. Each UAV's K^L tracks com
 from the shared :func:`~covert_nmpc.model.rollout` of every sequence (not from the
 tree growth of :mod:`tree_search.candidates`), and every constraint is checked for
 every combination: altitude (17), flight path, average distance (20), collision
-(19), SNR (18). J and F are summed over UAVs in the order h = 0..N-1, the same sums
+(19), SNR (18), and first-step safety when the instance asks for it. J and F are summed over UAVs in the order h = 0..N-1, the same sums
 as the branch and bound, so both report the same J bit for bit; the first
 combination of largest J wins.
 
@@ -24,6 +24,7 @@ import numpy as np
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, rollout, uav_objective
 from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, collision_margin, flight_path_margin, pair_list, snr_floor, snr_terms
 from covert_nmpc.model.disguise import track_distances
+from covert_nmpc.model.first_step import safe_first_commands
 from tree_search.candidates import active_pairs
 from tree_search.exact import SearchOutcome
 
@@ -59,6 +60,8 @@ def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Table
         fp = flight_path_margin(future[..., 3], instance)
         if fp is not None:
             ok &= np.all(fp >= -tol, axis=-1)
+        if instance.first_step_safe and h == instance.planner:
+            ok &= safe_first_commands(instance, tol)[grid.sequences()[:, 0]]
         d_future = track_distances(tracks, instance.node_trajectories)[..., 1:]
         ok &= np.all(avg_distance_margin(d_future, instance, h) >= -tol, axis=-1)
         share = np.full(ok.shape, -np.inf)

@@ -6,8 +6,10 @@ K^L sequences. The tree is grown depth by depth with the shared slot step, so ev
 state is computed once per prefix (vectorised over all UAVs and prefixes). Pruning
 that concerns one UAV alone happens here, before any joint work:
 
-1. altitude band (2)/(17), and the optional flight-path bound |theta| <= theta_max: a
-   vertex outside removes itself and its subtree;
+1. altitude band (2)/(17), the optional flight-path bound |theta| <= theta_max, and,
+   when the instance asks for first-step safety, the planner's own unsafe first commands
+   (:func:`~covert_nmpc.model.first_step.safe_first_commands`): a vertex outside removes
+   itself and its subtree;
 2. average distance (12)/(20): a leaf whose mean distance to a node is too small.
 
 For the surviving sequences the per-UAV share of the objective (13) and the
@@ -25,14 +27,16 @@ import numpy as np
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, step, uav_objective
 from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, flight_path_margin, snr_floor, snr_terms
 from covert_nmpc.model.disguise import track_distances
+from covert_nmpc.model.first_step import safe_first_commands
 
 
 @dataclass(frozen=True)
 class PruneCounts:
     """How many of one UAV's sequences survive each pruning stage.
 
-    ``vertices_outside``: vertices outside the altitude band or flight-path bound whose
-    parent was inside (each removes itself and its subtree); ``sequences``: K^L;
+    ``vertices_outside``: vertices outside the altitude band or flight-path bound (or
+    unsafe first commands of the planner, with first-step safety) whose parent was
+    inside (each removes itself and its subtree); ``sequences``: K^L;
     ``after_altitude``, ``after_avg_distance`` and ``after_snr``: sequences left after
     each stage (``after_snr`` equals ``after_avg_distance`` without the SNR prefilter).
     """
@@ -145,6 +149,9 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
         fp = flight_path_margin(states[:, 3], instance)
         if fp is not None:
             ok &= fp >= -tol
+        if l == 1 and instance.first_step_safe:  # the planner's own first command, against every grid command of the others
+            own = child_owner == instance.planner
+            ok[own] &= safe_first_commands(instance, tol)
         outside += np.bincount(child_owner[~ok], minlength=n)
         keep = np.nonzero(ok)[0]
         parents.append(keep // K)
