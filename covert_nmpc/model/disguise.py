@@ -21,30 +21,40 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
+def _relative(uav_track: np.ndarray, node_track: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Components q - p of the UAV-to-node vectors, each ``(..., M, T)``."""
+    u = np.asarray(uav_track)
+    q = np.asarray(node_track)
+    return (
+        q[..., 0] - u[..., None, :, 0],
+        q[..., 1] - u[..., None, :, 1],
+        q[..., 2] - u[..., None, :, 2],
+    )
+
+
 def bearings(uav_track: np.ndarray, node_track: np.ndarray) -> np.ndarray:
     """Bearings gamma from UAVs to nodes over time.
 
     ``uav_track (..., T, 3+)`` (positions first) and ``node_track (M, T, 3)`` give
     ``(..., M, T)``.
     """
-    uav_xy = np.asarray(uav_track)[..., None, :, :2]
-    node_xy = np.asarray(node_track)[..., :2]
-    rel = node_xy - uav_xy
-    return np.arctan2(rel[..., 1], rel[..., 0])
+    dx, dy, _ = _relative(uav_track, node_track)
+    return np.arctan2(dy, dx)
 
 
 def track_distances(uav_track: np.ndarray, node_track: np.ndarray) -> np.ndarray:
     """3-D UAV-node distances over time: ``(..., T, 3+)`` x ``(M, T, 3)`` -> ``(..., M, T)``."""
-    rel = np.asarray(node_track)[..., :3] - np.asarray(uav_track)[..., None, :, :3]
-    return np.sqrt(np.sum(rel * rel, axis=-1))
+    dx, dy, dz = _relative(uav_track, node_track)
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 def disguise_terms(uav_track: np.ndarray, node_track: np.ndarray, kappa: float) -> np.ndarray:
     """Per-slot disguise g_hj(l), l = 1..T-1, of (10)/(13): shape ``(..., M, T-1)``."""
-    gamma = bearings(uav_track, node_track)
-    d = track_distances(uav_track, node_track)
-    dgamma = wrap_angle(np.diff(gamma, axis=-1))
-    return kappa * np.abs(dgamma) + np.abs(np.diff(d, axis=-1))
+    dx, dy, dz = _relative(uav_track, node_track)
+    gamma = np.arctan2(dy, dx)
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    dgamma = wrap_angle(gamma[..., 1:] - gamma[..., :-1])
+    return kappa * np.abs(dgamma) + np.abs(d[..., 1:] - d[..., :-1])
 
 
 def uav_objective(

@@ -28,7 +28,10 @@ _SINC_SERIES_BELOW = 1e-3
 
 
 def _np_sinc(x):
-    return np.sinc(np.asarray(x) / np.pi)
+    """sin(x)/x, 1 at 0. For x != 0 the quotient is accurate in floating point down to
+    the smallest x (sin(x) rounds to x there), so no series is needed."""
+    x = np.asarray(x, dtype=float)
+    return np.divide(np.sin(x), x, out=np.ones_like(x), where=x != 0)
 
 
 def _casadi_ops():
@@ -53,13 +56,14 @@ def _increments(ops, theta, psi, v, mu, phi, tau, g):
     # phases theta - psi and theta + psi evolve at rates mu - omega and mu + omega
     rate_m = mu - omega
     rate_p = mu + omega
-    int_cos_m = tau * ops.cos(theta - psi + rate_m * half) * ops.sinc(rate_m * half)
-    int_cos_p = tau * ops.cos(theta + psi + rate_p * half) * ops.sinc(rate_p * half)
-    # sin(psi - theta) has phase -(theta - psi), rate -(mu - omega)
-    int_sin_m = -tau * ops.sin(theta - psi + rate_m * half) * ops.sinc(rate_m * half)
-    int_sin_p = tau * ops.sin(theta + psi + rate_p * half) * ops.sinc(rate_p * half)
-    dx = v / 2 * (int_cos_m + int_cos_p)
-    dy = v / 2 * (int_sin_p + int_sin_m)
+    phase_m = theta - psi + rate_m * half
+    phase_p = theta + psi + rate_p * half
+    weight_m = tau * ops.sinc(rate_m * half)
+    weight_p = tau * ops.sinc(rate_p * half)
+    # cos(theta) cos(psi) = (cos(theta - psi) + cos(theta + psi)) / 2,
+    # cos(theta) sin(psi) = (sin(theta + psi) - sin(theta - psi)) / 2
+    dx = v / 2 * (weight_m * ops.cos(phase_m) + weight_p * ops.cos(phase_p))
+    dy = v / 2 * (weight_p * ops.sin(phase_p) - weight_m * ops.sin(phase_m))
     dz = v * tau * ops.sin(theta + mu * half) * ops.sinc(mu * half)
     return dx, dy, dz, mu * tau, omega * tau
 
