@@ -32,7 +32,8 @@ from comparisons.bench_tree import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance, step
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext, PlanResult
-from tree_search import TreeExactOptions, solve_exact
+from tree_search.backends import solve_exact
+from tree_search.options import TreeExactOptions
 
 #: tree-exact budget per slot instance in the comparison (nodes of branch and bound)
 TREE_OPTIONS = TreeExactOptions(max_nodes=2_000_000, time_limit_s=20.0)

@@ -11,7 +11,7 @@ from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions, HybridPlanner
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from tests.factories import random_instance
 from tests.test_nmpc_backend import assert_honest, far_instance
-from tree_search import solve_exact
+from tree_search.backends import solve_exact
 
 
 @pytest.mark.parametrize("mode", list(HybridMode))

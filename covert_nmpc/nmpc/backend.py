@@ -8,7 +8,9 @@ the NLP results and the guesses themselves, re-scored by the shared model
 Initial guesses, in order: the given seed; else the previous slot's plan shifted by
 one slot (warm start); else the shared fallback rule's grid plan (cold start); then
 constant grid plans up to ``n_starts``. With ``retry``, a slot where no solve
-converged is solved once more from the fallback rule's plan.
+converged is solved once more from the fallback rule's plan. When no NLP result and
+no guess is feasible, the fallback rule's plan is checked too before giving up (it is
+returned as ``feasible`` when it passes).
 
 Time budget: the clock starts after the one-off NLP build. Each solve stops at
 time_budget_s / ((n_starts + retry) x rounds) (IPOPT's max_wall_time; rounds =
@@ -116,7 +118,18 @@ class NmpcPlanner(Planner):
             self._run(built, instance, values, [extra], bounds, stats, notes, clock, outcomes)
         return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
 
-    def _run(self, built, instance, values, starts, bounds, stats, notes, clock, outcomes) -> None:
+    def _run(
+        self,
+        built: BuiltSolver,
+        instance: PlanningInstance,
+        values: dict[str, np.ndarray],
+        starts: list[Start],
+        bounds: tuple[np.ndarray, ...],
+        stats: dict[str, float],
+        notes: list[str],
+        clock: float,
+        outcomes: list[tuple[Start, SolveOutcome]],
+    ) -> None:
         """Solve from each start in turn while the time budget lasts (at least one solve)."""
         budget = self.options.time_budget_s
         for start in starts:
@@ -148,7 +161,9 @@ class NmpcPlanner(Planner):
             starts.append(extra)
         return starts
 
-    def _solve_from(self, built: BuiltSolver, instance: PlanningInstance, values: dict, controls: np.ndarray, bounds: tuple, stats: dict) -> list[SolveOutcome]:
+    def _solve_from(
+        self, built: BuiltSolver, instance: PlanningInstance, values: dict[str, np.ndarray], controls: np.ndarray, bounds: tuple[np.ndarray, ...], stats: dict[str, float]
+    ) -> list[SolveOutcome]:
         """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX), each
         round from the previous round's result with its signs; every round is returned."""
         o = self.options
@@ -173,7 +188,16 @@ class NmpcPlanner(Planner):
             guess = new_guess
         return outcomes
 
-    def _finish(self, instance, outcomes, starts, stats, notes, started, infeasible: bool) -> PlanResult:
+    def _finish(
+        self,
+        instance: PlanningInstance,
+        outcomes: list[tuple[Start, SolveOutcome]],
+        starts: list[Start],
+        stats: dict[str, float],
+        notes: list[str],
+        started: float,
+        infeasible: bool,
+    ) -> PlanResult:
         o = self.options
         candidates: list[Candidate] = []
         for start, outcome in outcomes:
@@ -184,6 +208,12 @@ class NmpcPlanner(Planner):
         message = "; ".join(notes)
         scored = score_candidates(instance, candidates, o.check_tol) if candidates else None
         best = scored.best_feasible() if scored is not None else None
+        if best is None and all(s.label != FALLBACK_START for s in starts):
+            # last resort before the fallback: the fallback rule's grid plan may be feasible
+            extra = fallback_start(instance)
+            candidates.append(Candidate(extra.label, extra.controls, False))
+            scored = score_candidates(instance, candidates, o.check_tol)
+            best = scored.best_feasible()
         if best is not None:
             winner = scored.candidates[best]
             stats["winner_from_nlp"] = float(winner.from_nlp)

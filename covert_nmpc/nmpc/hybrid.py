@@ -28,7 +28,8 @@ from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.options import NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
-from tree_search import TreeExactOptions, solve_exact
+from tree_search.backends import solve_exact
+from tree_search.options import TreeExactOptions
 
 
 class HybridMode(enum.Enum):
