@@ -112,6 +112,40 @@ def disagreement_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
     return rows
 
 
+def first_step_rows(cfg: Settings) -> list[list[str]]:
+    """The cost of first-step safety: the same runs with and without it (tree-exact, robust)."""
+    from dataclasses import replace
+
+    backend = "tree-exact" if "tree-exact" in cfg.backends else cfg.backends[0]
+    rows = []
+    for name in ("paper-case1", "paper-case2", "paper-case3"):
+        for safe in (False, True):
+            disguise, infeasible, uav_slots, breaks, differing = [], 0, 0, 0, 0.0
+            for seed in range(cfg.seeds):
+                s = load_scenario(name).with_backend(backend, ConstraintMode.ROBUST).with_run(seed=seed, slots=cfg.slots)
+                s = replace(s, planner=replace(s.planner, first_step_safe=safe))
+                log = Simulation(s).run()
+                m = compute_metrics(log)
+                d = analyse_disagreement(log)
+                disguise.append(m["disguise_mean_per_uav_per_node_per_slot"])
+                infeasible += m["infeasible_slots"]
+                uav_slots += m["uav_slots"]
+                breaks += m["slots_below_C"] + m["slots_below_S0"]
+                differing += d["disagreement_rate"]
+            rows.append(
+                [
+                    name,
+                    "on" if safe else "off",
+                    str(cfg.seeds),
+                    f"{np.mean(disguise):.2f}",
+                    f"{100 * infeasible / uav_slots:.1f}",
+                    str(breaks),
+                    f"{100 * differing / cfg.seeds:.1f}",
+                ]
+            )
+    return rows
+
+
 def fuzz_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
     scenario = tomllib.loads(preset_text("paper-case3"))
     s = load_scenario("paper-case3").with_backend("random").with_run(slots=2)
@@ -211,6 +245,14 @@ def build_report(quick: bool) -> Document:
             "UAV planned for that UAV."
         )
         doc.table(["backend", "constraints", "runs", "SNR breaks", "separation breaks", "first commands differing (%)"], disagreement_rows(cfg, workdir))
+        doc.para(
+            "First-step safety ([planner] first_step_safe = true) makes each UAV's own first command keep (7) and (8) at "
+            "t_k+1 whatever grid command each other UAV takes. Its cost, tree-exact with robust constraints:"
+        )
+        doc.table(
+            ["scenario", "first-step safety", "runs", "disguise / UAV / node / slot", "infeasible UAV-slots (%)", "slots below C or S0", "first commands differing (%)"],
+            first_step_rows(cfg),
+        )
         doc.heading("Bad input, fuzzed")
         doc.para(
             "Each case mutates one place of a valid file. Expected: rejected (exit 2, one line naming the field, nothing "
