@@ -1,7 +1,8 @@
 """Continuous NMPC backend (CasADi multiple shooting) and the hybrid with the tree search.
 
-The NLP of (13) subject to the robust (17)-(20) over the hull of the grid (14) is
-built once per problem shape and solved every slot with new parameters.
+The NLP of (13) subject to the robust (17)-(20) (and, when the instance asks for it,
+first-step safety) over the hull of the grid (14) is built once per problem shape and
+solved every slot with new parameters.
 """
 
 from covert_nmpc.nmpc.backend import SPEC, NmpcPlanner

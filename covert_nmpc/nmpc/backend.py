@@ -96,8 +96,7 @@ class NmpcPlanner(Planner):
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
         o = self.options
-        shape = ProblemShape(instance.n_uavs, instance.n_nodes, instance.L)
-        built, build_time = self.solver_for(shape)
+        built, build_time = self.solver_for(ProblemShape.of(instance))
         clock = time.perf_counter()  # the time budget covers the solves, not the one-off build
         notes: list[str] = []
         starts = self._starts(instance, seed_controls, notes)
@@ -228,8 +227,7 @@ class NmpcPlanner(Planner):
         return finish_plan(instance, start, status, started, stats=stats, message=message or "no start", tol=o.check_tol)
 
     def _controls(self, instance: PlanningInstance, outcome: SolveOutcome) -> np.ndarray:
-        shape = ProblemShape(instance.n_uavs, instance.n_nodes, instance.L)
-        return self._solvers[shape].problem.variables.controls(outcome.w)
+        return self._solvers[ProblemShape.of(instance)].problem.variables.controls(outcome.w)
 
 
 def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:

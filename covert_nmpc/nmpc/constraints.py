@@ -7,6 +7,13 @@ At every l = 1..L, as solved by UAV i with D_h = Delta^u_ih and E_j = Delta^n_ij
 and once per horizon
     avg distance (20)  (mean_l d_hj - (S_h + D_h + E_j)) / max(., 1 m) >= 0.
 
+With first-step safety (:mod:`covert_nmpc.model.first_step`), at l = 1 on the
+planner i's own position only, against the others' reachable positions p_h^k and
+their worst SNR contributions W_j (parameters):
+
+    collision   (|p_i(1) - p_h^k|^2 - (S_0 + D_h)^2) / max(., 1 m^2) >= 0   (every h != i, k)
+    SNR         log(f(d_ij(1) + E_j) + W_j) - log C                    >= 0   (if s_j(1) = 1)
+
 The altitude band (17) and |theta| <= theta_max are variable bounds
 (:meth:`VarLayout.bounds`). A silent node-slot (s_j(l) = 0, Remark II.1) keeps its
 row with lower bound -inf, so the schedule is a parameter of the solve, not of
@@ -32,6 +39,8 @@ class RowKind(enum.Enum):
     SNR = "snr"  #: (18), one row per node
     COLLISION = "collision"  #: (19), one row per pair
     AVG_DISTANCE = "avg_distance"  #: (20), one row per UAV-node pair
+    FIRST_STEP_COLLISION = "first_step_collision"  #: own slot-1 position vs p_h^k, (N-1) K rows
+    FIRST_STEP_SNR = "first_step_snr"  #: own slot-1 SNR with the others' worst terms, one row per node
 
 
 @dataclass(frozen=True)
@@ -94,6 +103,32 @@ def path_rows(states: list[ca.SX], P: ParamSymbols, l: int) -> tuple[ca.SX, list
     return ca.vertcat(*rows), groups, d
 
 
+def first_step_rows(states: list[ca.SX], d: list[list[ca.SX]], P: ParamSymbols) -> tuple[ca.SX, list[RowGroup]]:
+    """Scaled first-step collision and SNR rows on the planner's position at l = 1.
+
+    ``states`` and ``d`` are the UAV states and distances d_hj(1) at l = 1. Collision
+    rows run over the others h (index order) and their grid commands k (grid order),
+    as :func:`covert_nmpc.model.first_step.first_step_margins` orders its margins.
+    """
+    shape = P.layout.shape
+    i = shape.first_step_owner
+    own = positions_of(states)[i]
+    rows, groups = [], []
+    if shape.n_first_step_collision:
+        coll = []
+        for a in range(shape.n_uavs - 1):
+            r2, inv = P.get("fs_r2", a), P.get("fs_inv", a)
+            coll += [(ca.sumsqr(own - P.get("fs_pos", a, k)) - r2) * inv for k in range(shape.n_commands)]
+        rows.append(ca.vertcat(*coll))
+        groups.append(RowGroup(RowKind.FIRST_STEP_COLLISION, 1, shape.n_first_step_collision))
+    gain, a_exp, log_C = P.get("gain"), P.get("a"), P.get("log_C")
+    # snr_shift[i, j] = D_i + E_j = E_j: the planner's own margin is 0
+    snr = [ca.log(snr_casadi(d[i][j] + P.get("snr_shift", i, j), gain, a_exp) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)]
+    rows.append(ca.vertcat(*snr))
+    groups.append(RowGroup(RowKind.FIRST_STEP_SNR, 1, shape.n_nodes))
+    return ca.vertcat(*rows), groups
+
+
 def flat_distances(d: list[list[ca.SX]]) -> ca.SX:
     return ca.vertcat(*[d[h][j] for h in range(len(d)) for j in range(len(d[h]))])
 
@@ -114,6 +149,13 @@ def constraint_bounds(groups: list[RowGroup], instance: PlanningInstance, backof
             hi = np.full(grp.size, np.inf)
         elif grp.kind is RowKind.COLLISION:
             lo = np.where(radius > 0, backoff, -np.inf)
+            hi = np.full(grp.size, np.inf)
+        elif grp.kind is RowKind.FIRST_STEP_SNR:
+            lo = np.where(transmitting[:, 1] > 0, backoff, -np.inf)
+            hi = np.full(grp.size, np.inf)
+        elif grp.kind is RowKind.FIRST_STEP_COLLISION:
+            others = [h for h in range(instance.n_uavs) if h != instance.planner]
+            lo = np.repeat(np.where(p.S0 + D[others] > 0, backoff, -np.inf), grp.size // len(others))
             hi = np.full(grp.size, np.inf)
         else:
             lo = np.full(grp.size, backoff)

@@ -3,7 +3,9 @@
 Rows are ordered stage by stage, [gap_0, gap_1, path_1, gap_2, path_2, ...,
 gap_{L-1}, path_{L-1}, path_L, avg], the order fatrop's structure detection needs:
 the rows of stage l are its gap X[l+1] - F(X[l], U[l]) followed by its path rows on
-X[l] (none at l = 0, whose state is fixed), and no row spans two stages.
+X[l] (none at l = 0, whose state is fixed), and no row spans two stages. The
+first-step safety rows (shapes with ``first_step_safe``) are path rows of stage 1:
+they follow the SNR and collision rows of l = 1 and depend on X[1] only.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from covert_nmpc.nmpc.constraints import RowGroup, RowKind, avg_distance_rows, flat_distances, gap_group, path_rows, positions_of, uav_node_distances
+from covert_nmpc.nmpc.constraints import RowGroup, RowKind, avg_distance_rows, first_step_rows, flat_distances, gap_group, path_rows, positions_of, uav_node_distances
 from covert_nmpc.nmpc.cost import stage_objective
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import ParamLayout
@@ -47,6 +49,10 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
     path, path_groups, d = {}, {}, {0: uav_node_distances(positions_of(S.states[0]), P, 0)}
     for l in range(1, L + 1):
         path[l], path_groups[l], d[l] = path_rows(S.states[l], P, l)
+    if shape.first_step_safe:
+        first, first_groups = first_step_rows(S.states[1], d[1], P)
+        path[1] = ca.vertcat(path[1], first)
+        path_groups[1] = path_groups[1] + first_groups
     rows, groups = [], []
     objective = 0
     for l in range(L):

@@ -1,8 +1,9 @@
 """Options of the NMPC backend and the shape that keys its NLP cache.
 
-One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots) and per
-options of a planner, then reused every slot with new parameter values (states,
-node predictions, margins, weights, schedule and the model parameters).
+One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots, and with
+first-step safety the planner's index and the grid size) and per options of a
+planner, then reused every slot with new parameter values (states, node predictions,
+margins, weights, schedule and the model parameters).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 from covert_nmpc.errors import InputError
+from covert_nmpc.model import ControlGrid, PlanningInstance
 
 
 class NlpSolver(enum.Enum):
@@ -89,15 +91,41 @@ class ProblemShape:
 
     theta_max is a plain variable bound (MODEL.md section 2), so whether it is set
     does not change the NLP and is not part of the shape.
+
+    With first-step safety (:mod:`covert_nmpc.model.first_step`) the NLP has rows
+    on the planner's own slot-1 position only, so the planner's index
+    ``first_step_owner`` and the grid size K (``n_commands``, one collision row per
+    other UAV and grid command) are part of the shape; both are None / 0 without it.
+    A planner plans for one UAV, so this costs one NLP per planner, not per slot.
+    With one UAV there are no others: first-step safety is then the SNR rows (18) of
+    l = 1 themselves, and the plain NLP is used.
     """
 
     n_uavs: int
     n_nodes: int
     L: int
+    first_step_owner: int | None = None
+    n_commands: int = 0
+
+    @classmethod
+    def of(cls, instance: PlanningInstance) -> ProblemShape:
+        """The shape of an instance (its planner and grid size only with ``first_step_safe``)."""
+        if not instance.first_step_safe or instance.n_uavs == 1:
+            return cls(instance.n_uavs, instance.n_nodes, instance.L)
+        return cls(instance.n_uavs, instance.n_nodes, instance.L, int(instance.planner), ControlGrid(instance.params).size)
+
+    @property
+    def first_step_safe(self) -> bool:
+        return self.first_step_owner is not None
 
     @property
     def n_pairs(self) -> int:
         return self.n_uavs * (self.n_uavs - 1) // 2
+
+    @property
+    def n_first_step_collision(self) -> int:
+        """Rows of the first-step collision constraint: (N - 1) K, 0 without it."""
+        return (self.n_uavs - 1) * self.n_commands if self.first_step_safe else 0
 
 
 def _is_number(value: object) -> bool:

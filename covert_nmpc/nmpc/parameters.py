@@ -17,6 +17,16 @@ constant baked into the expressions, so one NLP serves every slot of a shape:
     kappa    ()            angle weight of (10)
     tau, g   ()            slot length and gravity of the step (1)
     sign     (N, M, L)     signs of dd for AbsMode.SIGN_FIX only
+
+and with first-step safety only (:attr:`ProblemShape.first_step_safe`; planner i,
+the N-1 others h in index order, the K grid commands in index order):
+
+    fs_pos   (N-1, K, 3)   p_h^k, the others' positions after slot 1 for each command
+                           (:func:`covert_nmpc.model.first_step.reachable_first_positions`)
+    fs_r2    (N-1,)        (S_0 + D_h)^2 of the first-step collision constraint
+    fs_inv   (N-1,)        1 / max(fs_r2, 1 m^2), its scale
+    fs_worst (M,)          W_j, the others' smallest SNR contribution to node j at l = 1
+                           (:func:`covert_nmpc.model.first_step.others_worst_snr`)
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from covert_nmpc.model import PlanningInstance, pair_list
+from covert_nmpc.model.first_step import others_worst_snr, reachable_first_positions
 from covert_nmpc.nmpc.options import ProblemShape
 
 #: the average-distance scale never drops below this (m), so S_h = 0 stays finite
@@ -54,6 +65,8 @@ def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int
     ]
     if with_signs:
         blocks.append(("sign", (N, M, L)))
+    if shape.first_step_safe:
+        blocks += [("fs_pos", (N - 1, shape.n_commands, 3)), ("fs_r2", (N - 1,)), ("fs_inv", (N - 1,)), ("fs_worst", (M,))]
     return tuple(blocks)
 
 
@@ -111,7 +124,8 @@ class ParamSymbols:
 
 
 def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, np.ndarray]:
-    """Parameter blocks of an instance (sign block: all +1, set later by the caller)."""
+    """Parameter blocks of an instance (sign block: all +1, set later by the caller;
+    first-step blocks when the instance asks for first-step safety)."""
     p = instance.params
     D, E = instance.uav_margins, instance.node_margins
     pairs = pair_list(instance.n_uavs)
@@ -135,4 +149,19 @@ def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, n
     }
     if with_signs:
         values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L))
+    if ProblemShape.of(instance).first_step_safe:
+        values.update(first_step_values(instance))
     return values
+
+
+def first_step_values(instance: PlanningInstance) -> dict[str, np.ndarray]:
+    """The first-step blocks: the others' reachable slot-1 positions, radii and W_j."""
+    reachable = reachable_first_positions(instance)  # (N, K, 3)
+    others = np.array([h for h in range(instance.n_uavs) if h != instance.planner], dtype=int)
+    radius = instance.params.S0 + instance.uav_margins[others]
+    return {
+        "fs_pos": reachable[others],
+        "fs_r2": radius**2,
+        "fs_inv": 1.0 / np.maximum(radius, MIN_DISTANCE_SCALE) ** 2,
+        "fs_worst": others_worst_snr(instance, reachable),
+    }
