@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from covert_nmpc.config.scenario import ConstraintMode, Scenario
+from covert_nmpc.config.scenario import MAX_DISTANCE, ConstraintMode, Scenario
 from covert_nmpc.errors import InfeasibleScenarioError
 from covert_nmpc.model import range_for_threshold, snr
 from covert_nmpc.model.params import linear_to_db
@@ -81,6 +81,12 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
                 f"(model.Z_min = {p.Z_min:g}, model.Z_max = {p.Z_max:g}, largest estimation.uav_bounds {worst:g} m)"
             )
     states = np.array([u.state for u in s.uavs])
+    reach = float(np.max(np.abs(states[:, :3]))) + p.V_max * p.tau * s.run.slots
+    if reach > MAX_DISTANCE:
+        refusals.append(
+            f"the UAVs could fly {reach:.3g} m from the origin in {s.run.slots} slots (model.V_max = {p.V_max:g} m/s, "
+            f"model.tau = {p.tau:g} s, scenario.slots), beyond the supported {MAX_DISTANCE:g} m"
+        )
     for h, u in enumerate(s.uavs):
         z = u.state[2]
         if not p.Z_min <= z <= p.Z_max:
