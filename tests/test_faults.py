@@ -12,8 +12,10 @@ from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 
 
-def scenario_with(faults: str, name: str = "paper-case3", backend: str = "tree-exact", slots: int = 12, extra: str = ""):
+def scenario_with(faults: str, name: str = "paper-case3", backend: str = "tree-exact", slots: int = 12, extra: str = "", extra_edit=None):
     text = preset_text(name).replace('backend = "random"', f'backend = "{backend}"')
+    if extra_edit is not None:
+        text = extra_edit(text)
     text = text.replace("seed = ", f"{extra}\nseed = ", 1) if extra else text
     return parse_scenario(text + "\n" + faults).with_run(slots=slots)
 
@@ -34,10 +36,15 @@ def test_lost_node_measurements_keep_predicting_with_growing_margins():
     assert compute_metrics(log)["complete"]
 
 
+def _coasting(text: str) -> str:
+    return text.replace('mode = "bounded"', 'mode = "bounded"\nlost_track_slots = 3')
+
+
 def test_lost_uav_measurements_coast_then_drop_the_track():
-    s = scenario_with('[[faults]]\nkind = "lost_measurements"\nuav = 0\ntarget = "uav"\nindex = 2\nstart = 3\nduration = 5\n')
+    s = scenario_with('[[faults]]\nkind = "lost_measurements"\nuav = 0\ntarget = "uav"\nindex = 2\nstart = 3\nduration = 5\n', extra_edit=_coasting)
     log = Simulation(s).run()
-    lost = s.estimation.lost_track_slots  # 3
+    lost = s.estimation.lost_track_slots
+    assert lost == 3
     growth = s.model.V_max * s.model.tau
     # coasting: margins grow for lost_track_slots - 1 slots, then the track is dropped
     np.testing.assert_allclose(log.uav_margins[3:3 + lost - 1, 0, 2], s.uav_bounds()[0, 2] + growth * np.arange(1, lost))
@@ -47,7 +54,7 @@ def test_lost_uav_measurements_coast_then_drop_the_track():
 
 
 def test_dropout_is_noticed_from_measurements_and_the_rest_replan():
-    s = scenario_with('[[faults]]\nkind = "dropout"\nuav = 2\nstart = 5\n', slots=14)
+    s = scenario_with('[[faults]]\nkind = "dropout"\nuav = 2\nstart = 5\n', slots=14, extra_edit=_coasting)
     log = Simulation(s).run()
     assert log.alive[4, 2] and not log.alive[5, 2] and not log.alive[-1, 2]
     assert np.all(np.isnan(log.commands[5:, 2])) and np.all(log.status[5:, 2] == -1)
@@ -98,3 +105,10 @@ def test_bad_faults_are_rejected(fault, field):
     with pytest.raises(InputError) as err:
         scenario_with("[[faults]]\n" + fault + "\n")
     assert str(err.value).startswith(field), str(err.value)
+
+
+def test_by_default_an_unmeasured_uav_is_left_out_at_once():
+    s = scenario_with('[[faults]]\nkind = "dropout"\nuav = 2\nstart = 5\n', slots=8)
+    assert s.estimation.lost_track_slots == 1
+    log = Simulation(s).run()
+    assert np.all(np.isfinite(log.plans[4, 0, 2])) and np.all(np.isnan(log.plans[5:, :2, 2]))

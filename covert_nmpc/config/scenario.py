@@ -114,7 +114,7 @@ class EstimationConfig:
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     node_margin_growth: float = 5.0  #: m added to a node's margin per slot without a measurement
     uav_margin_growth: float | None = None  #: m per slot for a UAV; None: V_max * tau
-    lost_track_slots: int = 3  #: slots without a measurement after which a UAV is taken as gone
+    lost_track_slots: int = 1  #: slots without a measurement after which a UAV is taken as gone
 
     def __post_init__(self) -> None:
         if self.node_margin_growth < 0:
