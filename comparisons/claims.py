@@ -65,20 +65,12 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
     d_nom = per_scenario(method, "nominal", key)
     d_rob = per_scenario(method, "robust", key)
     d_rand = {s: mean_ci(_values(_select(metrics, scenario=s, backend="random"), key)) for s in scenarios}
-    parts, checks = [], []
-    for s in scenarios:
-        if d_nom[s].n and d_rand[s].n:
-            ratio = d_nom[s].mean / d_rand[s].mean
-            parts.append(f"{s}: nominal {d_nom[s].fmt()} vs random {d_rand[s].fmt()} (ratio {ratio:.2f})")
-            checks.append(0.8 <= ratio <= 1.25)
-    add("Disguise of the nominal method is close to the random baseline's (within 20%)", "; ".join(parts) or "n/a", _bool_verdict(checks))
-    parts, checks = [], []
-    for s in scenarios:
-        if d_nom[s].n and d_rob[s].n:
-            ratio = d_rob[s].mean / d_nom[s].mean
-            parts.append(f"{s}: robust {d_rob[s].fmt()} vs nominal {d_nom[s].fmt()} (ratio {ratio:.2f})")
-            checks.append(0.8 <= ratio <= 1.0)
-    add("Robust disguise is slightly below nominal (ratio in [0.8, 1])", "; ".join(parts) or "n/a", _bool_verdict(checks))
+    for claim, num, den, names, lo, hi in (
+        ("Disguise of the nominal method is close to the random baseline's (within 20%)", d_nom, d_rand, ("nominal", "random"), 0.8, 1.25),
+        ("Robust disguise is slightly below nominal (ratio in [0.8, 1])", d_rob, d_nom, ("robust", "nominal"), 0.8, 1.0),
+    ):
+        measured_text, verdict = _ratio_claim(scenarios, num, den, names, lo, hi)
+        add(claim, measured_text, verdict)
 
     # 5. case 3 vs case 2: about 11 (3 UAVs) vs about 9 (2 UAVs)
     c2, c3 = d_rob.get("paper-case2"), d_rob.get("paper-case3")
@@ -92,6 +84,19 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
     else:
         add("Mean disguise per UAV per node: case 3 about 11 vs case 2 about 9", "n/a", "not measured")
     return rows
+
+
+def _ratio_claim(
+    scenarios: list[str], num: dict[str, Interval], den: dict[str, Interval], names: tuple[str, str], lo: float, hi: float
+) -> tuple[str, str]:
+    """'num / den in [lo, hi]' per scenario: the measured text and the verdict."""
+    parts, checks = [], []
+    for s in scenarios:
+        if num[s].n and den[s].n:
+            ratio = num[s].mean / den[s].mean
+            parts.append(f"{s}: {names[0]} {num[s].fmt()} vs {names[1]} {den[s].fmt()} (ratio {ratio:.2f})")
+            checks.append(lo <= ratio <= hi)
+    return "; ".join(parts) or "n/a", _bool_verdict(checks)
 
 
 def _verdict(values: list[Interval], ok: Callable[[Interval], bool]) -> str:

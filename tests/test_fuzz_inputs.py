@@ -21,23 +21,16 @@ INSTANCE = random_instance(np.random.default_rng(5), n_uavs=3, n_nodes=2).to_dic
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
+@pytest.mark.parametrize("target", ["scenario", "instance"])
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(KINDS))
-def test_fuzzed_scenarios_never_crash(tmp_path, seed, kind):
-    outcome = fuzz_scenario(SCENARIO, np.random.default_rng(seed), tmp_path / str(seed), kind)
+def test_fuzzed_inputs_never_crash(tmp_path, target, seed, kind):
+    fuzz, base = (fuzz_scenario, SCENARIO) if target == "scenario" else (fuzz_instance, INSTANCE)
+    outcome = fuzz(base, np.random.default_rng(seed), tmp_path / str(seed), kind)
     assert not outcome.crashed, f"{outcome.mutation.describe()}: exit {outcome.exit_code}\n{outcome.stderr}"
     if outcome.rejected:
         assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.stderr}"
         assert "Traceback" not in outcome.stderr
-
-
-@SETTINGS
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(KINDS))
-def test_fuzzed_instances_never_crash(tmp_path, seed, kind):
-    outcome = fuzz_instance(INSTANCE, np.random.default_rng(seed), tmp_path / str(seed), kind)
-    assert not outcome.crashed, f"{outcome.mutation.describe()}: exit {outcome.exit_code}\n{outcome.stderr}"
-    if outcome.rejected:
-        assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.stderr}"
 
 
 @pytest.mark.parametrize("kind", ["nan", "inf", "wrong_type", "wrong_length"])

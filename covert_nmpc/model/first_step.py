@@ -45,7 +45,9 @@ def others_worst_snr(instance: PlanningInstance, reachable: np.ndarray | None = 
     return np.sum(worst[others], axis=0)
 
 
-def first_step_margins(instance: PlanningInstance, own_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def first_step_margins(
+    instance: PlanningInstance, own_position: np.ndarray, reachable: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Margins of the first-step safety constraints for the planner's position after
     slot 1, ``own_position (..., 3)``.
 
@@ -54,7 +56,7 @@ def first_step_margins(instance: PlanningInstance, own_position: np.ndarray) -> 
     """
     p = instance.params
     i = instance.planner
-    reachable = reachable_first_positions(instance)
+    reachable = reachable_first_positions(instance) if reachable is None else reachable
     others = [h for h in range(instance.n_uavs) if h != i]
     own = np.asarray(own_position, dtype=float)
     if others:
@@ -75,6 +77,6 @@ def first_step_margins(instance: PlanningInstance, own_position: np.ndarray) -> 
 
 def safe_first_commands(instance: PlanningInstance, tol: float = 1e-9) -> np.ndarray:
     """``(K,)`` mask of the planner's own first commands that are first-step safe."""
-    own = reachable_first_positions(instance)[instance.planner]  # (K, 3)
-    collision, snr_db = first_step_margins(instance, own)
+    reachable = reachable_first_positions(instance)
+    collision, snr_db = first_step_margins(instance, reachable[instance.planner], reachable)
     return np.all(collision >= -tol, axis=-1) & np.all(snr_db >= -tol, axis=-1)
