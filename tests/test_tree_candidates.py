@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covert_nmpc.model import ControlGrid, constraint_margins, rollout
+from covert_nmpc.model import ControlGrid, constraint_margins, rollout, uav_objective
 from covert_nmpc.model.constraints import (
     altitude_margin,
     avg_distance_margin,
@@ -69,8 +69,10 @@ def test_tree_growth_matches_rollout_bit_for_bit(seed):
         if fp is not None:
             ok &= np.all(fp >= -1e-9, axis=-1)
         np.testing.assert_array_equal(leaves.codes, np.nonzero(ok)[0])
-        np.testing.assert_array_equal(leaves.tracks, ref[ok])
+        np.testing.assert_array_equal(leaves.positions, ref[ok][:, 1:, :3])
         np.testing.assert_array_equal(leaves.d_future, track_distances(ref[ok], inst.node_trajectories)[..., 1:])
+        # shares accumulated along the tree equal the model's uav_objective bit for bit
+        np.testing.assert_array_equal(leaves.raw_shares, uav_objective(ref[ok], inst.node_trajectories, params, 1.0))
         if h == 0:
             assert leaves.vertices_outside > 0 and leaves.codes.size < grid.size**params.L
 

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, step, uav_objective
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, step
 from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, flight_path_margin, snr_floor, snr_terms
-from covert_nmpc.model.disguise import track_distances
+from covert_nmpc.model.disguise import geometry, slot_disguise, slot_share
 from covert_nmpc.model.first_step import safe_first_commands
 
 
@@ -117,12 +117,14 @@ def active_pairs(instance: PlanningInstance) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Leaves:
-    """One UAV's leaves after the vertex pruning: codes, tracks ``(C, L+1, 5)`` and
-    distances to the nodes ``(C, M, L)`` at l = 1..L."""
+    """One UAV's leaves after the vertex pruning: codes, positions ``(C, L, 3)`` at
+    l = 1..L, distances to the nodes ``(C, M, L)`` at l = 1..L and the unweighted
+    objective share ``(C,)``."""
 
     codes: np.ndarray
-    tracks: np.ndarray
+    positions: np.ndarray
     d_future: np.ndarray
+    raw_shares: np.ndarray
     vertices_outside: int
 
 
@@ -130,23 +132,30 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     """Grow every UAV's tree depth by depth, dropping vertices outside (17) / theta_max.
 
     A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
-    applied to its parent's state, and so is its distance to every node; all UAVs'
-    vertices of one depth go through one vectorised call.
+    applied to its parent's state, and so are its bearing and distance to every node
+    and its slot's part of the objective (:func:`~covert_nmpc.model.disguise.slot_share`
+    of :func:`~covert_nmpc.model.disguise.slot_disguise` against its parent), summed
+    along the path in the order of :func:`~covert_nmpc.model.uav_objective`, so a
+    leaf's share is bit for bit the model's. All UAVs' vertices of one depth go through
+    one vectorised call.
     """
     p = instance.params
     K = grid.size
     n = instance.n_uavs
     nodes = instance.node_trajectories
+    fade = p.horizon_weights
     owner = np.arange(n)
     codes = np.zeros(n, dtype=np.int64)
-    levels = [instance.uav_states]  # vertex states per depth, grouped by owner, codes ascending
-    parents, dists = [], []
+    states = instance.uav_states
+    gamma, d = (x[..., 0] for x in geometry(states[:, None, :], nodes[:, 0:1]))  # (n, M) at l = 0
+    acc = None
+    levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
     for l in range(1, p.L + 1):
-        states = step(levels[-1][:, None, :], grid.commands, p.tau, p.g).reshape(-1, 5)  # (P*K, 5)
+        children = step(states[:, None, :], grid.commands, p.tau, p.g).reshape(-1, 5)  # (P*K, 5)
         child_owner = np.repeat(owner, K)
-        ok = altitude_margin(states[:, 2], instance, child_owner) >= -tol
-        fp = flight_path_margin(states[:, 3], instance)
+        ok = altitude_margin(children[:, 2], instance, child_owner) >= -tol
+        fp = flight_path_margin(children[:, 3], instance)
         if fp is not None:
             ok &= fp >= -tol
         if l == 1 and instance.first_step_safe:  # the planner's own first command, against every grid command of the others
@@ -154,22 +163,30 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
             ok[own] &= safe_first_commands(instance, tol)
         outside += np.bincount(child_owner[~ok], minlength=n)
         keep = np.nonzero(ok)[0]
-        parents.append(keep // K)
-        codes = (np.repeat(codes, K) * K + np.tile(np.arange(K), owner.size))[keep]
+        parent = keep // K
+        codes = (codes[parent] * K + keep % K)
         owner = child_owner[keep]
-        levels.append(states[keep])
-        dists.append(track_distances(states[keep, None, :], nodes[:, l : l + 1])[..., 0])  # (V, M)
+        states = children[keep]
+        gamma_l, d_l = (x[..., 0] for x in geometry(states[:, None, :], nodes[:, l : l + 1]))  # (V, M)
+        part = slot_share(slot_disguise(gamma[parent], d[parent], gamma_l, d_l, p.kappa), float(fade[l - 1]))
+        acc = part if acc is None else acc[parent] + part
+        gamma, d = gamma_l, d_l
+        parents.append(parent)
+        levels.append(states[:, :3])
+        dists.append(d_l)
     # walk back from the leaves to collect each leaf's path
     rows = np.arange(owner.size)
-    tracks = np.empty((owner.size, p.L + 1, 5))
+    positions = np.empty((owner.size, p.L, 3))
     d_future = np.empty((owner.size, nodes.shape[0], p.L))
     for l in range(p.L, 0, -1):
-        tracks[:, l] = levels[l][rows]
+        positions[:, l - 1] = levels[l - 1][rows]
         d_future[:, :, l - 1] = dists[l - 1][rows]
         rows = parents[l - 1][rows]
-    tracks[:, 0] = levels[0][rows]
     bounds = np.searchsorted(owner, np.arange(n + 1))
-    return [_Leaves(codes[a:b], tracks[a:b], d_future[a:b], int(outside[h])) for h, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
+    return [
+        _Leaves(codes[a:b], positions[a:b], d_future[a:b], acc[a:b], int(outside[h]))
+        for h, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))
+    ]
 
 
 #: Relative slack of the aggregated SNR rows, far above their rounding (about 1e-15).
@@ -257,9 +274,9 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     uavs = []
     for h, ((leaves, keep, terms), mask) in enumerate(zip(stage, masks)):
         rows = np.nonzero(keep)[0][mask]
-        codes, tracks = leaves.codes[rows], leaves.tracks[rows]
-        shares = uav_objective(tracks, instance.node_trajectories, instance.params, float(weights[h]))
+        codes = leaves.codes[rows]
+        shares = float(weights[h]) * leaves.raw_shares[rows]  # as uav_objective weights its sum
         order = np.lexsort((codes, -shares))
         counts = PruneCounts(total, leaves.vertices_outside, int(keep.size), int(keep.sum()), int(rows.size))
-        uavs.append(UavCandidates(h, codes[order], tracks[order, 1:, :3], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
+        uavs.append(UavCandidates(h, codes[order], leaves.positions[rows[order]], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
     return SearchProblem(instance, grid, tuple(uavs), active, floors, tol)

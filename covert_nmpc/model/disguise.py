@@ -48,26 +48,53 @@ def track_distances(uav_track: np.ndarray, node_track: np.ndarray) -> np.ndarray
     return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
+def geometry(uav_track: np.ndarray, node_track: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bearings and distances together (one pass over the relative vectors): each ``(..., M, T)``."""
+    dx, dy, dz = _relative(uav_track, node_track)
+    return np.arctan2(dy, dx), np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def slot_disguise(gamma_prev: np.ndarray, d_prev: np.ndarray, gamma: np.ndarray, d: np.ndarray, kappa: float) -> np.ndarray:
+    """g of (10) for one slot from the bearings and distances at its two ends (elementwise)."""
+    return kappa * np.abs(wrap_angle(gamma - gamma_prev)) + np.abs(d - d_prev)
+
+
 def disguise_terms(uav_track: np.ndarray, node_track: np.ndarray, kappa: float) -> np.ndarray:
     """Per-slot disguise g_hj(l), l = 1..T-1, of (10)/(13): shape ``(..., M, T-1)``."""
-    dx, dy, dz = _relative(uav_track, node_track)
-    gamma = np.arctan2(dy, dx)
-    d = np.sqrt(dx * dx + dy * dy + dz * dz)
-    dgamma = wrap_angle(gamma[..., 1:] - gamma[..., :-1])
-    return kappa * np.abs(dgamma) + np.abs(d[..., 1:] - d[..., :-1])
+    gamma, d = geometry(uav_track, node_track)
+    return slot_disguise(gamma[..., :-1], d[..., :-1], gamma[..., 1:], d[..., 1:], kappa)
+
+
+def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
+    """One slot's unweighted part of (13): sum_j lambda^l g_j for ``g (..., M)``.
+
+    The sum runs over the nodes in order j = 0..M-1 and (in :func:`uav_objective`) the
+    slots in order l = 1..L, so that a search that accumulates these slot parts along a
+    tree (``tree_search``) computes every share bit for bit as this module does.
+    """
+    if g.shape[-1] == 0:
+        return np.zeros(g.shape[:-1])
+    total = fade * g[..., 0]
+    for j in range(1, g.shape[-1]):
+        total = total + fade * g[..., j]
+    return total
 
 
 def uav_objective(
     uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams, weight: float
 ) -> np.ndarray:
-    """One UAV's share of (13): ``weight * sum_j sum_l lambda^l g_hj(l)``.
+    """One UAV's share of (13): ``weight * sum_l sum_j lambda^l g_hj(l)``.
 
     ``uav_track (..., L+1, 3+)``, ``node_track (M, L+1, 3)``; returns shape ``(...)``.
-    The objective J is the sum of these shares over the UAVs.
+    The objective J is the sum of these shares over the UAVs. The sums run in the
+    order of :func:`slot_share`, slots outermost.
     """
     g = disguise_terms(uav_track, node_track, params.kappa)
-    fade = np.asarray(params.horizon_weights[: g.shape[-1]])
-    return weight * np.sum(g * fade, axis=(-2, -1))
+    fade = params.horizon_weights
+    total = slot_share(g[..., 0], float(fade[0]))
+    for l in range(1, g.shape[-1]):
+        total = total + slot_share(g[..., l], float(fade[l]))
+    return weight * total
 
 
 def objective(
