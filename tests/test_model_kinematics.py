@@ -17,8 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from covert_nmpc.model import ModelParams, rollout, step, step_casadi
-from covert_nmpc.model.kinematics import derivative
+from covert_nmpc.model import ControlGrid, ModelParams, rollout, step, step_casadi
+from covert_nmpc.model.kinematics import advance, derivative
 
 G = 9.81
 POS_TOL = 1e-6  # m per slot (the issue's requirement is 1e-3 m)
@@ -171,6 +171,16 @@ def test_rollout_equals_repeated_step() -> None:
     for l in range(4):
         cur = step(cur, controls[:, l], 1.0)
         np.testing.assert_array_equal(track[:, l + 1], cur)
+
+
+def test_advance_with_grid_rates_equals_step() -> None:
+    """The tree search applies the grid's precomputed slot rates; same bits as step."""
+    rng = np.random.default_rng(4)
+    params = ModelParams()
+    grid = ControlGrid(params)
+    states = np.array([c[0] for c in random_box_cases(rng, 7)])[:, None, :]
+    np.testing.assert_array_equal(advance(states, grid.rates), step(states, grid.commands, params.tau, params.g))
+    assert not grid.commands.flags.writeable
 
 
 def test_batch_shapes_broadcast() -> None:

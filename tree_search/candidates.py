@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, step
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
 from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, flight_path_margin, snr_floor, snr_terms
 from covert_nmpc.model.disguise import geometry, slot_disguise, slot_share
+from covert_nmpc.model.kinematics import advance
 from covert_nmpc.model.first_step import safe_first_commands
 
 
@@ -132,7 +133,8 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     """Grow every UAV's tree depth by depth, dropping vertices outside (17) / theta_max.
 
     A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
-    applied to its parent's state, and so are its bearing and distance to every node
+    applied to its parent's state (as :func:`~covert_nmpc.model.kinematics.advance` with
+    the grid's :attr:`~covert_nmpc.model.ControlGrid.rates`, the same bits), and so are its bearing and distance to every node
     and its slot's part of the objective (:func:`~covert_nmpc.model.disguise.slot_share`
     of :func:`~covert_nmpc.model.disguise.slot_disguise` against its parent), summed
     along the path in the order of :func:`~covert_nmpc.model.uav_objective`, so a
@@ -144,6 +146,7 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     n = instance.n_uavs
     nodes = instance.node_trajectories
     fade = p.horizon_weights
+    rates = grid.rates  # the K commands' part of the step, made once
     owner = np.arange(n)
     codes = np.zeros(n, dtype=np.int64)
     states = instance.uav_states
@@ -152,7 +155,7 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
     for l in range(1, p.L + 1):
-        children = step(states[:, None, :], grid.commands, p.tau, p.g).reshape(-1, 5)  # (P*K, 5)
+        children = advance(states[:, None, :], rates).reshape(-1, 5)  # (P*K, 5), the shared step
         child_owner = np.repeat(owner, K)
         ok = altitude_margin(children[:, 2], instance, child_owner) >= -tol
         fp = flight_path_margin(children[:, 3], instance)

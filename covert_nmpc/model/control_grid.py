@@ -12,11 +12,32 @@ sum_l k_l K^(L-l); a combination orders UAV 0's sequence first.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import lru_cache
+from types import SimpleNamespace
 
 import numpy as np
 
+from covert_nmpc.model.kinematics import slot_rates
 from covert_nmpc.model.params import ModelParams
+
+
+@lru_cache(maxsize=64)
+def _commands(params: ModelParams) -> np.ndarray:
+    """The grid's commands, made once per parameter set (planners ask every slot)."""
+    p = params
+    s_v = np.arange(1, p.n_v + 1)
+    s_mu = np.arange(-p.n_mu, p.n_mu + 1)
+    s_phi = np.arange(-p.n_phi, p.n_phi + 1)
+    grid = np.stack(np.meshgrid(s_v, s_mu, s_phi, indexing="ij"), axis=-1).reshape(-1, 3)
+    scale = np.array([p.V_max / p.n_v, p.U_max / p.n_mu, p.Phi_max / p.n_phi])
+    out = grid * scale
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=64)
+def _rates(params: ModelParams) -> SimpleNamespace:
+    return slot_rates(_commands(params), params.tau, params.g)
 
 
 @dataclass(frozen=True)
@@ -25,18 +46,16 @@ class ControlGrid:
 
     params: ModelParams
 
-    @cached_property
+    @property
     def commands(self) -> np.ndarray:
-        """``(K, 3)`` array of [v, mu, phi], in index order."""
-        p = self.params
-        s_v = np.arange(1, p.n_v + 1)
-        s_mu = np.arange(-p.n_mu, p.n_mu + 1)
-        s_phi = np.arange(-p.n_phi, p.n_phi + 1)
-        grid = np.stack(np.meshgrid(s_v, s_mu, s_phi, indexing="ij"), axis=-1).reshape(-1, 3)
-        scale = np.array([p.V_max / p.n_v, p.U_max / p.n_mu, p.Phi_max / p.n_phi])
-        out = grid * scale
-        out.setflags(write=False)
-        return out
+        """``(K, 3)`` array of [v, mu, phi], in index order (read-only)."""
+        return _commands(self.params)
+
+    @property
+    def rates(self) -> SimpleNamespace:
+        """:func:`~covert_nmpc.model.kinematics.slot_rates` of the commands, for
+        :func:`~covert_nmpc.model.kinematics.advance` (read-only arrays; do not modify)."""
+        return _rates(self.params)
 
     @property
     def size(self) -> int:

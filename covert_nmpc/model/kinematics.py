@@ -29,9 +29,11 @@ _SINC_SERIES_BELOW = 1e-3
 
 def _np_sinc(x):
     """sin(x)/x, 1 at 0. For x != 0 the quotient is accurate in floating point down to
-    the smallest x (sin(x) rounds to x there), so no series is needed."""
+    the smallest x (sin(x) rounds to x there), so no series is needed; x = 0 is replaced
+    by 1e-20, whose sine rounds to itself, so the quotient is exactly 1 there."""
     x = np.asarray(x, dtype=float)
-    return np.divide(np.sin(x), x, out=np.ones_like(x), where=x != 0)
+    safe = np.where(x == 0.0, 1e-20, x)
+    return np.sin(safe) / safe
 
 
 def _casadi_ops():
@@ -49,23 +51,63 @@ def _casadi_ops():
 _NUMPY_OPS = SimpleNamespace(sin=np.sin, cos=np.cos, tan=np.tan, sinc=_np_sinc)
 
 
-def _increments(ops, theta, psi, v, mu, phi, tau, g):
-    """Increments of [x, y, z, theta, psi] over one slot; shared by both backends."""
+def _rates(ops, v, mu, phi, tau, g):
+    """What a command held over a slot fixes whatever the state: rates, sinc weights
+    and the angle increments. Shared by both backends (and by a search that applies
+    the same K commands to many states, :func:`slot_rates`)."""
     omega = g * ops.tan(phi) / v  # heading rate psi'
     half = tau / 2
     # phases theta - psi and theta + psi evolve at rates mu - omega and mu + omega
     rate_m = mu - omega
     rate_p = mu + omega
-    phase_m = theta - psi + rate_m * half
-    phase_p = theta + psi + rate_p * half
-    weight_m = tau * ops.sinc(rate_m * half)
-    weight_p = tau * ops.sinc(rate_p * half)
+    return SimpleNamespace(
+        shift_m=rate_m * half,
+        shift_p=rate_p * half,
+        weight_m=tau * ops.sinc(rate_m * half),
+        weight_p=tau * ops.sinc(rate_p * half),
+        v_half=v / 2,
+        v_tau=v * tau,
+        climb_shift=mu * half,
+        climb_weight=ops.sinc(mu * half),
+        dtheta=mu * tau,
+        dpsi=omega * tau,
+    )
+
+
+def _position_increments(ops, theta, psi, r):
+    """Increments of [x, y, z] over one slot from the slot's start angles and its rates."""
+    phase_m = theta - psi + r.shift_m
+    phase_p = theta + psi + r.shift_p
     # cos(theta) cos(psi) = (cos(theta - psi) + cos(theta + psi)) / 2,
     # cos(theta) sin(psi) = (sin(theta + psi) - sin(theta - psi)) / 2
-    dx = v / 2 * (weight_m * ops.cos(phase_m) + weight_p * ops.cos(phase_p))
-    dy = v / 2 * (weight_p * ops.sin(phase_p) - weight_m * ops.sin(phase_m))
-    dz = v * tau * ops.sin(theta + mu * half) * ops.sinc(mu * half)
-    return dx, dy, dz, mu * tau, omega * tau
+    dx = r.v_half * (r.weight_m * ops.cos(phase_m) + r.weight_p * ops.cos(phase_p))
+    dy = r.v_half * (r.weight_p * ops.sin(phase_p) - r.weight_m * ops.sin(phase_m))
+    dz = r.v_tau * ops.sin(theta + r.climb_shift) * r.climb_weight
+    return dx, dy, dz
+
+
+def slot_rates(controls: np.ndarray, tau: float, g: float = GRAVITY) -> SimpleNamespace:
+    """The state-independent part of :func:`step` for ``controls (..., 3)``, to apply
+    the same commands to many states with :func:`advance` (a grid search does)."""
+    controls = np.asarray(controls, dtype=float)
+    return _rates(_NUMPY_OPS, controls[..., 0], controls[..., 1], controls[..., 2], tau, g)
+
+
+def advance(states: np.ndarray, rates: SimpleNamespace) -> np.ndarray:
+    """:func:`step` with the commands' :func:`slot_rates` computed beforehand (same bits).
+
+    ``states (..., 5)`` broadcast against the shape of the commands of ``rates``.
+    """
+    states = np.asarray(states, dtype=float)
+    theta, psi = states[..., 3], states[..., 4]
+    dx, dy, dz = _position_increments(_NUMPY_OPS, theta, psi, rates)
+    out = np.empty(np.broadcast_shapes(states.shape, np.shape(rates.dtheta) + (STATE_DIM,)))
+    out[..., 0] = states[..., 0] + dx
+    out[..., 1] = states[..., 1] + dy
+    out[..., 2] = states[..., 2] + dz
+    out[..., 3] = theta + rates.dtheta
+    out[..., 4] = psi + rates.dpsi
+    return out
 
 
 def step(states: np.ndarray, controls: np.ndarray, tau: float, g: float = GRAVITY) -> np.ndarray:
@@ -82,41 +124,27 @@ def step(states: np.ndarray, controls: np.ndarray, tau: float, g: float = GRAVIT
     -------
     Array of the broadcast shape ``(..., 5)``: the states at the end of the slot.
     """
-    states = np.asarray(states, dtype=float)
-    controls = np.asarray(controls, dtype=float)
-    dx, dy, dz, dtheta, dpsi = _increments(
-        _NUMPY_OPS,
-        states[..., 3],
-        states[..., 4],
-        controls[..., 0],
-        controls[..., 1],
-        controls[..., 2],
-        tau,
-        g,
-    )
-    out = np.empty(np.broadcast_shapes(states.shape, controls.shape[:-1] + (STATE_DIM,)))
-    out[..., 0] = states[..., 0] + dx
-    out[..., 1] = states[..., 1] + dy
-    out[..., 2] = states[..., 2] + dz
-    out[..., 3] = states[..., 3] + dtheta
-    out[..., 4] = states[..., 4] + dpsi
-    return out
+    return advance(states, slot_rates(controls, tau, g))
 
 
 def step_casadi(state, control, tau: float, g: float = GRAVITY):
     """The same slot step for CasADi column vectors (5x1 state, 3x1 control)."""
     import casadi as ca
 
-    dx, dy, dz, dtheta, dpsi = _increments(
-        _casadi_ops(), state[3], state[4], control[0], control[1], control[2], tau, g
-    )
-    return ca.vertcat(state[0] + dx, state[1] + dy, state[2] + dz, state[3] + dtheta, state[4] + dpsi)
+    ops = _casadi_ops()
+    rates = _rates(ops, control[0], control[1], control[2], tau, g)
+    dx, dy, dz = _position_increments(ops, state[3], state[4], rates)
+    return ca.vertcat(state[0] + dx, state[1] + dy, state[2] + dz, state[3] + rates.dtheta, state[4] + rates.dpsi)
 
 
 def rollout(state0: np.ndarray, controls: np.ndarray, tau: float, g: float = GRAVITY) -> np.ndarray:
     """States at l = 0..L from ``state0 (..., 5)`` under ``controls (..., L, 3)``.
 
-    Returns an array ``(..., L + 1, 5)``; index 0 is ``state0``.
+    Returns an array ``(..., L + 1, 5)``; index 0 is ``state0``. theta and psi are
+    sums of their per-slot increments, so every slot's start angles are known at once
+    and the position increments of all slots come from one vectorised call; the
+    running sums (``np.add.accumulate``, left to right) are those of applying
+    :func:`step` slot after slot, bit for bit.
     """
     controls = np.asarray(controls, dtype=float)
     state = np.asarray(state0, dtype=float)
@@ -124,8 +152,15 @@ def rollout(state0: np.ndarray, controls: np.ndarray, tau: float, g: float = GRA
     batch = np.broadcast_shapes(state.shape[:-1], controls.shape[:-2])
     out = np.empty(batch + (n_slots + 1, STATE_DIM))
     out[..., 0, :] = state
-    for l in range(n_slots):
-        out[..., l + 1, :] = step(out[..., l, :], controls[..., l, :], tau, g)
+    if n_slots == 0:
+        return out
+    rates = slot_rates(controls, tau, g)  # (..., L) each
+    out[..., 1:, 3] = rates.dtheta
+    out[..., 1:, 4] = rates.dpsi
+    np.add.accumulate(out[..., 3:], axis=-2, out=out[..., 3:])
+    dx, dy, dz = _position_increments(_NUMPY_OPS, out[..., :-1, 3], out[..., :-1, 4], rates)
+    out[..., 1:, 0], out[..., 1:, 1], out[..., 1:, 2] = dx, dy, dz
+    np.add.accumulate(out[..., :3], axis=-2, out=out[..., :3])
     return out
 
 
