@@ -25,7 +25,7 @@ from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, ro
 from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, collision_margin, flight_path_margin, pair_list, snr_floor, snr_terms
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.first_step import safe_first_commands
-from tree_search.candidates import active_pairs
+from tree_search.candidates import active_columns, active_pairs
 from tree_search.exact import SearchOutcome
 
 
@@ -69,7 +69,7 @@ def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Table
         feasible.append(ok)
         shares.append(share)
         positions.append(future[..., :3])
-        snr.append(snr_terms(d_future, instance, h)[:, active[:, 0], active[:, 1]])
+        snr.append(active_columns(snr_terms(d_future, instance, h), active))
     return _Tables(np.array(feasible), np.array(shares), np.array(positions), np.array(snr))
 
 

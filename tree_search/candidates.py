@@ -116,6 +116,17 @@ def active_pairs(instance: PlanningInstance) -> np.ndarray:
     return np.argwhere(instance.transmitting[:, 1:] > 0)
 
 
+def active_columns(values: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """``values (C, M, L)`` at the active pairs: ``(C, Q)`` in the order of ``active``.
+
+    Without silent slots the pairs are every (j, l) in row-major order, which is a
+    reshape (no copy of the gather).
+    """
+    if active.shape[0] == values.shape[1] * values.shape[2]:
+        return values.reshape(values.shape[0], -1)
+    return values[:, active[:, 0], active[:, 1]]
+
+
 @dataclass(frozen=True)
 class _Leaves:
     """One UAV's leaves after the vertex pruning: codes, positions ``(C, L, 3)`` at
@@ -238,7 +249,7 @@ def snr_prefilter(terms: list[np.ndarray], floor: np.ndarray) -> list[np.ndarray
     changed = True
     while changed and all(m.any() for m in masks):
         changed = False
-        maxima = [t[m].max(axis=0) for t, m in zip(terms, masks)]
+        maxima = [(t if m.all() else t[m]).max(axis=0) for t, m in zip(terms, masks)]
         for h, t in enumerate(terms):
             total = None
             for g, top in enumerate(maxima):
@@ -271,7 +282,7 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     stage = []
     for h, leaves in enumerate(grow_trees(instance, grid, tol)):
         keep = np.all(avg_distance_margin(leaves.d_future, instance, h) >= -tol, axis=-1)
-        terms, floors = aggregate_terms(snr_terms(leaves.d_future[keep], instance, h)[:, active[:, 0], active[:, 1]], groups, floor)
+        terms, floors = aggregate_terms(active_columns(snr_terms(leaves.d_future[keep], instance, h), active), groups, floor)
         stage.append((leaves, keep, terms))
     masks = snr_prefilter([t for _, _, t in stage], floors) if prefilter else [np.ones(t.shape[0], bool) for _, _, t in stage]
     uavs = []

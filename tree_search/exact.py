@@ -51,6 +51,11 @@ SHARE_BOUNDS_AFTER = 8
 PAIR_TRIALS = 24
 
 
+def _rows(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``values[idx]`` for an ascending subset ``idx`` of the rows; all rows: no copy."""
+    return values if idx.size == values.shape[0] else values[idx]
+
+
 @dataclass(frozen=True)
 class Budget:
     """Search limits: ``max_nodes`` tree nodes (prefixes and leaves), ``time_limit_s`` seconds."""
@@ -150,7 +155,7 @@ class BranchAndBound:
 
     def _rest_bounds(self, allowed: list[np.ndarray], start: int) -> list[tuple[float, np.ndarray]]:
         """Best share and largest SNR terms of each UAV from ``start`` on, over ``allowed``."""
-        return [(float(self.uavs[g].shares[allowed[g][0]]), self.uavs[g].snr[allowed[g]].max(axis=0)) for g in range(start, len(allowed))]
+        return [(float(self.uavs[g].shares[allowed[g][0]]), _rows(self.uavs[g].snr, allowed[g]).max(axis=0)) for g in range(start, len(allowed))]
 
     def _share_bounds_on(self) -> bool:
         """The SNR-aware share bounds, once the search has passed its first nodes
@@ -200,8 +205,8 @@ class BranchAndBound:
     def _leaf_level(self, d: int, partial_J: float, partial_F: np.ndarray, idx: np.ndarray, prefix: tuple[int, ...]) -> None:
         u = self.uavs[d]
         self.leaves += idx.size
-        J = partial_J + u.shares[idx]
-        ok = np.all(partial_F + u.snr[idx] >= self.problem.floor, axis=-1)
+        J = partial_J + _rows(u.shares, idx)
+        ok = np.all(partial_F + _rows(u.snr, idx) >= self.problem.floor, axis=-1)
         if not ok.any():
             return
         J_ok = J[ok]
@@ -216,9 +221,9 @@ class BranchAndBound:
         if d == n - 1:
             self._leaf_level(d, partial_J, partial_F, idx, prefix)
             return
-        ub = partial_J + u.shares[idx]  # non-increasing along idx: ends the loop
+        ub = partial_J + _rows(u.shares, idx)  # non-increasing along idx: ends the loop
         pair_ub = ub  # per candidate, with the pair bounds: skips it
-        F = partial_F + u.snr[idx]
+        F = partial_F + _rows(u.snr, idx)
         for g, (best, top) in zip(range(d + 1, n), rest[1:]):
             ub = ub + best
             pair = self.pair_best.get((d, g))
@@ -237,8 +242,8 @@ class BranchAndBound:
             if d == n - 2 and self.best_J > -math.inf and self._share_bounds_on():
                 threshold = self.best_J - BOUND_SLACK * max(1.0, abs(self.best_J))
                 if last_ub is None:  # rows set to -inf lie below today's threshold, so below later ones
-                    need = self.problem.floor - (partial_F + u.snr[idx])
-                    base = partial_J + u.shares[idx]
+                    need = self.problem.floor - (partial_F + _rows(u.snr, idx))
+                    base = partial_J + _rows(u.shares, idx)
                     last_ub = base + self.last().best_share(need, base, threshold - BOUND_SLACK * max(1.0, abs(threshold)))
                 if last_ub[pos] < threshold:
                     continue

@@ -80,21 +80,28 @@ def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
     return total
 
 
-def uav_objective(
-    uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams, weight: float
-) -> np.ndarray:
-    """One UAV's share of (13): ``weight * sum_l sum_j lambda^l g_hj(l)``.
+def unweighted_share(uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams) -> np.ndarray:
+    """``sum_l sum_j lambda^l g_hj(l)`` of (13) for ``uav_track (..., L+1, 3+)``: shape ``(...)``.
 
-    ``uav_track (..., L+1, 3+)``, ``node_track (M, L+1, 3)``; returns shape ``(...)``.
-    The objective J is the sum of these shares over the UAVs. The sums run in the
-    order of :func:`slot_share`, slots outermost.
+    The sums run in the order of :func:`slot_share`, slots outermost.
     """
     g = disguise_terms(uav_track, node_track, params.kappa)
     fade = params.horizon_weights
     total = slot_share(g[..., 0], float(fade[0]))
     for l in range(1, g.shape[-1]):
         total = total + slot_share(g[..., l], float(fade[l]))
-    return weight * total
+    return total
+
+
+def uav_objective(
+    uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams, weight: float
+) -> np.ndarray:
+    """One UAV's share of (13): ``weight * sum_l sum_j lambda^l g_hj(l)``.
+
+    ``uav_track (..., L+1, 3+)``, ``node_track (M, L+1, 3)``; returns shape ``(...)``.
+    The objective J is the sum of these shares over the UAVs.
+    """
+    return weight * unweighted_share(uav_track, node_track, params)
 
 
 def objective(

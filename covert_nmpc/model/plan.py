@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, constraint_margins
-from covert_nmpc.model.disguise import uav_objective
+from covert_nmpc.model.disguise import unweighted_share
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.kinematics import rollout
 
@@ -46,12 +46,12 @@ def plan_tracks(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
 
 
 def objective_shares(instance: PlanningInstance, tracks: np.ndarray) -> np.ndarray:
-    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)``; J is their sum over N."""
-    w = instance.objective_weights
-    return np.stack(
-        [uav_objective(tracks[..., h, :, :], instance.node_trajectories, instance.params, float(w[h])) for h in range(instance.n_uavs)],
-        axis=-1,
-    )
+    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)``; J is their sum over N.
+
+    Each share is ``w_h`` times :func:`~covert_nmpc.model.disguise.unweighted_share`,
+    the same bits as :func:`~covert_nmpc.model.uav_objective` UAV by UAV.
+    """
+    return instance.objective_weights * unweighted_share(tracks, instance.node_trajectories, instance.params)
 
 
 def check_controls(instance: PlanningInstance, controls: np.ndarray) -> None:
