@@ -123,7 +123,7 @@ def active_columns(values: np.ndarray, active: np.ndarray) -> np.ndarray:
     reshape (no copy of the gather).
     """
     if active.shape[0] == values.shape[1] * values.shape[2]:
-        return values.reshape(values.shape[0], -1)
+        return values.reshape(values.shape[0], active.shape[0])
     return values[:, active[:, 0], active[:, 1]]
 
 
