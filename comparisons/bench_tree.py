@@ -183,8 +183,12 @@ def paper_setting(n_instances: int, repeats: int) -> str:
 
 
 def exact_vs_brute(n_instances: int, repeats: int) -> str:
-    """tree-exact against tree-brute at N = 2, M = 3, L = 3, same instances, same process."""
-    t_exact, t_brute, c_exact, c_brute, rows = [], [], [], [], []
+    """tree-exact against tree-brute at N = 2, M = 3, L = 3, same instances, same process.
+
+    Besides the whole plans (the target), the joint search alone (S3: tree-exact's
+    branch and bound against tree-brute's enumeration, each after its per-UAV tables).
+    """
+    t_exact, t_brute, c_exact, c_brute, s_exact, s_brute, rows = [], [], [], [], [], [], []
     for seed in range(n_instances):
         inst = paper_like_instance(np.random.default_rng([2, 3, seed]), 2, 3)
         te, re = timed(lambda: solve_exact(inst), repeats, c_exact)
@@ -194,10 +198,14 @@ def exact_vs_brute(n_instances: int, repeats: int) -> str:
             raise AssertionError(f"seed {seed}: tree-exact {re.status.value} J={re.objective} != tree-brute {rb.status.value} J={rb.objective}")
         t_exact.append(te)
         t_brute.append(tb)
+        s_exact.append(re.stats["search_s"])
+        s_brute.append(rb.stats["enumeration_s"])
     me, mb = statistics.median(t_exact), statistics.median(t_brute)
     ce, cb = statistics.median(c_exact), statistics.median(c_brute)
-    rows.append([str(n_instances), f"{me * 1e3:.2f}", f"{mb * 1e3:.1f}", f"{mb / me:.0f}x", f"{cb / ce:.0f}x", "yes"])
-    return _table(["instances", "tree-exact median ms", "tree-brute median ms", "ratio (wall)", "ratio (CPU)", "same answers"], rows)
+    se, sb = statistics.median(s_exact), statistics.median(s_brute)
+    rows.append([str(n_instances), f"{me * 1e3:.2f}", f"{mb * 1e3:.1f}", f"{mb / me:.0f}x", f"{cb / ce:.0f}x", f"{se * 1e3:.2f} vs {sb * 1e3:.1f} ms: {sb / se:.0f}x", "yes"])
+    header = ["instances", "tree-exact median ms", "tree-brute median ms", "ratio (wall)", "ratio (CPU)", "joint search alone (S3)", "same answers"]
+    return _table(header, rows)
 
 
 def pruning_table(n_instances: int) -> str:

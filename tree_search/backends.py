@@ -130,12 +130,13 @@ def solve_brute(
     ``max_combinations``. For direct use that raises instead, see
     :func:`tree_search.brute.enumerate_all`."""
     started = time.perf_counter()
+    timings: dict[str, float] = {}
     try:
-        outcome = enumerate_all(instance, options.max_combinations, options.chunk_size)
+        outcome = enumerate_all(instance, options.max_combinations, options.chunk_size, timings=timings)
     except TooManyCombinations as err:
         return finish_plan(instance, None, PlanStatus.FAILED, started, message=str(err), fallback_start=seed_controls)
     grid = ControlGrid(instance.params)
-    stats: dict[str, float] = {"nodes": outcome.nodes, "leaves": outcome.leaves, "complete": 1.0}
+    stats: dict[str, float] = {"nodes": outcome.nodes, "leaves": outcome.leaves, "complete": 1.0, **timings}
     if outcome.codes is None:
         msg = "no combination of grid sequences satisfies the constraints"
         return finish_plan(instance, None, PlanStatus.INFEASIBLE, started, stats=stats, message=msg, fallback_start=seed_controls)

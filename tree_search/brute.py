@@ -17,6 +17,7 @@ Direct library use (:func:`enumerate_all`) raises :class:`TooManyCombinations`, 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,16 +84,21 @@ def enumerate_all(
     max_combinations: int = 5_000_000,
     chunk_size: int = 1 << 16,
     tol: float = FEASIBILITY_TOL,
+    timings: dict[str, float] | None = None,
 ) -> SearchOutcome:
     """Best combination over all (K^L)^N by plain enumeration (``nodes`` = 0, ``leaves`` = all).
 
     Raises :class:`TooManyCombinations` when (K^L)^N exceeds ``max_combinations``.
+    ``timings``, if given, receives ``tables_s`` (the per-UAV tables) and
+    ``enumeration_s`` (the joint enumeration, S3).
     """
     count = combination_count(instance)
     if count > max_combinations:
         raise TooManyCombinations(count, max_combinations)
+    started = time.perf_counter()
     grid = ControlGrid(instance.params)
     tab = _tables(instance, grid, tol)
+    tabled = time.perf_counter()
     n = instance.n_uavs
     T = grid.size**instance.L
     floor = snr_floor(instance, tol)
@@ -125,4 +131,6 @@ def enumerate_all(
         k = int(np.argmax(J))  # first of the largest: the tie rule
         if J[k] > best_J:
             best_J, best_codes = float(J[k]), codes[k].copy()
+    if timings is not None:
+        timings.update(tables_s=tabled - started, enumeration_s=time.perf_counter() - tabled)
     return SearchOutcome(best_codes, best_J, True, 0, count)
