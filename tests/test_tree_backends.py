@@ -174,3 +174,11 @@ def test_bound_switches_do_not_change_the_answer(flag, value):
         b = solve_exact(inst, options=off)
         assert a.status == b.status and a.objective == b.objective
         np.testing.assert_array_equal(a.sequences, b.sequences)
+
+
+def test_brute_reports_its_two_phases():
+    """tree-brute's stats split its time into the per-UAV tables and the enumeration."""
+    inst = random_instance(np.random.default_rng(5), 2, 2, paper_params(L=2))
+    result = solve_brute(inst)
+    assert result.stats["tables_s"] > 0 and result.stats["enumeration_s"] > 0
+    assert result.stats["tables_s"] + result.stats["enumeration_s"] <= result.solve_time_s
