@@ -154,55 +154,35 @@ class ConstraintMargins:
         return out
 
 
-def snr_db_margin(distances: np.ndarray, extra: np.ndarray, transmitting: np.ndarray, instance: PlanningInstance) -> np.ndarray:
-    """SNR margin (dB) of (7)/(18) from UAV-node distances ``(..., N, M, L)``.
-
-    ``extra (N, M)`` is D_h + E_j, added to every distance; ``transmitting (M, L)``
-    switches the constraint off where a node is silent (margin +inf).
-    """
-    p = instance.params
-    F = np.sum(snr(distances + extra[..., None], p), axis=-3)  # (..., M, L)
-    with np.errstate(divide="ignore"):
-        margin = 10.0 * np.log10(F) - p.C_db
-    return np.where(transmitting > 0, margin, np.inf)
-
-
 def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> ConstraintMargins:
     """Margins of the (robust) constraints for UAV tracks ``(..., N, L+1, 5)``.
 
     The margins of the instance make the constraints robust; zero margins give the
-    nominal ones.
+    nominal ones. Built from the per-UAV and per-pair pieces below (one formula each),
+    for all UAVs and pairs at once.
     """
     p = instance.params
     tracks = np.asarray(tracks, dtype=float)
     future = tracks[..., 1:, :]  # l = 1..L
-    D = instance.uav_margins
-    E = instance.node_margins
-    z = future[..., 2]  # (..., N, L)
-    lower = p.Z_min + D[:, None]
-    upper = p.Z_max - D[:, None]
-    altitude = np.minimum(z - lower, upper - z)
+    uavs = np.arange(instance.n_uavs)
+    altitude = altitude_margin(future[..., 2], instance, uavs[:, None])  # (..., N, L)
 
-    d = track_distances(tracks, instance.node_trajectories)  # (..., N, M, L+1)
-    d_future = d[..., 1:]
-    extra = D[:, None] + E[None, :]
-    snr_margin = snr_db_margin(d_future, extra, instance.transmitting[:, 1:], instance)
+    d_future = track_distances(tracks, instance.node_trajectories)[..., 1:]  # (..., N, M, L)
+    F = np.sum(snr_terms(d_future, instance, uavs), axis=-3)  # (..., M, L), (18)
+    with np.errstate(divide="ignore"):
+        snr_margin = 10.0 * np.log10(F) - p.C_db
+    snr_margin = np.where(instance.transmitting[:, 1:] > 0, snr_margin, np.inf)  # silent: no constraint
 
     pairs = pair_list(instance.n_uavs)
     if pairs:
         h_idx = np.array([h for h, _ in pairs])
         g_idx = np.array([g for _, g in pairs])
-        delta = future[..., h_idx, :, :3] - future[..., g_idx, :, :3]
-        sep = np.sqrt(np.sum(delta * delta, axis=-1))  # (..., P, L)
-        collision = sep - (p.S0 + D[h_idx] + D[g_idx])[:, None]
+        collision = collision_margin(future[..., h_idx, :, :3], future[..., g_idx, :, :3], instance, h_idx[:, None], g_idx[:, None])  # (..., P, L)
     else:
         collision = np.zeros(tracks.shape[:-3] + (0, p.L))
 
-    avg = np.mean(d_future, axis=-1) - (instance.uav_S[:, None] + extra)
-
-    flight_path = None
-    if p.theta_max is not None:
-        flight_path = p.theta_max - np.abs(future[..., 3])
+    avg = avg_distance_margin(d_future, instance, uavs)  # (..., N, M)
+    flight_path = flight_path_margin(future[..., 3], instance)
     first_collision = first_snr = None
     if instance.first_step_safe:
         from covert_nmpc.model.first_step import first_step_margins
@@ -213,10 +193,11 @@ def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> Constr
 
 
 # -- per-UAV and per-pair pieces ----------------------------------------------
-# The joint margins above, split along the structure that a search over per-UAV
-# candidates uses: (17), (20) and the flight-path bound concern one UAV, (19) one
-# pair, and (18) is a sum of per-UAV terms. They agree with constraint_margins
-# (tests/test_tree_candidates.py checks it).
+# The constraints split along the structure that a search over per-UAV candidates
+# uses: (17), (20) and the flight-path bound concern one UAV, (19) one pair, and (18)
+# is a sum of per-UAV terms. constraint_margins above applies them to all UAVs and
+# pairs at once, so the searches and the shared checker use the same formulas
+# (tests/test_tree_candidates.py checks that they agree).
 
 
 def altitude_margin(z: np.ndarray, instance: PlanningInstance, h: int | np.ndarray) -> np.ndarray:
@@ -235,23 +216,26 @@ def flight_path_margin(theta: np.ndarray, instance: PlanningInstance) -> np.ndar
     return None if theta_max is None else theta_max - np.abs(theta)
 
 
-def avg_distance_margin(d_future: np.ndarray, instance: PlanningInstance, h: int) -> np.ndarray:
+def avg_distance_margin(d_future: np.ndarray, instance: PlanningInstance, h: int | np.ndarray) -> np.ndarray:
     """Average-distance margin (12)/(20) of UAV ``h``.
 
     ``d_future (..., M, L)`` are its distances to the nodes at l = 1..L; returns
-    ``(..., M)``: mean_l d_hj - (S_h + D_h + E_j).
+    ``(..., M)``: mean_l d_hj - (S_h + D_h + E_j). ``h`` may be an array of UAV indices
+    ``(N,)`` for distances ``(..., N, M, L)``.
     """
-    extra = float(instance.uav_margins[h]) + instance.node_margins
-    return np.mean(d_future, axis=-1) - (float(instance.uav_S[h]) + extra)
+    D = np.asarray(instance.uav_margins[h], dtype=float)[..., None]
+    S = np.asarray(instance.uav_S[h], dtype=float)[..., None]
+    return np.mean(d_future, axis=-1) - (S + (D + instance.node_margins))
 
 
-def snr_terms(d_future: np.ndarray, instance: PlanningInstance, h: int) -> np.ndarray:
+def snr_terms(d_future: np.ndarray, instance: PlanningInstance, h: int | np.ndarray) -> np.ndarray:
     """UAV ``h``'s worst-case terms f(d_hj + D_h + E_j) of (18), linear, shape of ``d_future (..., M, L)``.
 
     F_j(l) of (18) is the sum of these terms over the UAVs, in the order h = 0..N-1.
+    ``h`` may be an array of UAV indices ``(N,)`` for distances ``(..., N, M, L)``.
     """
-    extra = float(instance.uav_margins[h]) + instance.node_margins
-    return snr(d_future + extra[:, None], instance.params)
+    extra = np.asarray(instance.uav_margins[h], dtype=float)[..., None] + instance.node_margins
+    return snr(d_future + extra[..., None], instance.params)
 
 
 def snr_floor(instance: PlanningInstance, tol: float = FEASIBILITY_TOL) -> float:
@@ -259,15 +243,16 @@ def snr_floor(instance: PlanningInstance, tol: float = FEASIBILITY_TOL) -> float
     return float(10.0 ** ((instance.params.C_db - tol) / 10.0))
 
 
-def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance: PlanningInstance, h: int, g: int) -> np.ndarray:
+def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance: PlanningInstance, h: int | np.ndarray, g: int | np.ndarray) -> np.ndarray:
     """Collision margin (8)/(19) of UAVs ``h`` and ``g``: delta_hg - (S_0 + D_h + D_g).
 
-    ``positions_h`` and ``positions_g`` are broadcastable ``(..., 3)`` arrays; returns ``(...)``.
+    ``positions_h`` and ``positions_g`` are broadcastable ``(..., 3)`` arrays; returns
+    ``(...)``. ``h`` and ``g`` may be index arrays broadcastable against the result.
     """
     delta = np.asarray(positions_h) - np.asarray(positions_g)
     sep = np.sqrt(np.sum(delta * delta, axis=-1))
     D = instance.uav_margins
-    return sep - (instance.params.S0 + float(D[h]) + float(D[g]))
+    return sep - (instance.params.S0 + D[h] + D[g])
 
 
 def collision_clear(positions_h: np.ndarray, positions_g: np.ndarray, instance: PlanningInstance, h: int, g: int, tol: float = FEASIBILITY_TOL) -> np.ndarray:
