@@ -140,7 +140,31 @@ class _Leaves:
     vertices_outside: int
 
 
+@dataclass(frozen=True)
+class _Forest:
+    """Every UAV's leaves in one set of arrays (grouped by ``owner``, codes ascending);
+    UAV h's rows are ``bounds[h]:bounds[h+1]``."""
+
+    owner: np.ndarray
+    codes: np.ndarray
+    positions: np.ndarray
+    d_future: np.ndarray
+    raw_shares: np.ndarray
+    outside: np.ndarray
+    bounds: np.ndarray
+
+    def leaves(self, h: int) -> _Leaves:
+        a, b = self.bounds[h], self.bounds[h + 1]
+        return _Leaves(self.codes[a:b], self.positions[a:b], self.d_future[a:b], self.raw_shares[a:b], int(self.outside[h]))
+
+
 def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> list[_Leaves]:
+    """Every UAV's leaves after the vertex pruning of :func:`grow_forest`, one entry per UAV."""
+    forest = grow_forest(instance, grid, tol)
+    return [forest.leaves(h) for h in range(instance.n_uavs)]
+
+
+def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> _Forest:
     """Grow every UAV's tree depth by depth, dropping vertices outside (17) / theta_max.
 
     A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
@@ -196,11 +220,7 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
         positions[:, l - 1] = levels[l - 1][rows]
         d_future[:, :, l - 1] = dists[l - 1][rows]
         rows = parents[l - 1][rows]
-    bounds = np.searchsorted(owner, np.arange(n + 1))
-    return [
-        _Leaves(codes[a:b], positions[a:b], d_future[a:b], acc[a:b], int(outside[h]))
-        for h, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))
-    ]
+    return _Forest(owner, codes, positions, d_future, acc, outside, np.searchsorted(owner, np.arange(n + 1)))
 
 
 #: Relative slack of the aggregated SNR rows, far above their rounding (about 1e-15).
@@ -279,18 +299,24 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     floor = snr_floor(instance, tol)
     weights = instance.objective_weights
     total = grid.size**instance.L
+    forest = grow_forest(instance, grid, tol)
+    # (20) and the SNR terms of (18) for every UAV's leaves in one call each
+    feasible = np.all(avg_distance_margin(forest.d_future, instance, forest.owner) >= -tol, axis=-1)
+    all_terms = active_columns(snr_terms(forest.d_future, instance, forest.owner), active)
     stage = []
-    for h, leaves in enumerate(grow_trees(instance, grid, tol)):
-        keep = np.all(avg_distance_margin(leaves.d_future, instance, h) >= -tol, axis=-1)
-        terms, floors = aggregate_terms(active_columns(snr_terms(leaves.d_future[keep], instance, h), active), groups, floor)
-        stage.append((leaves, keep, terms))
-    masks = snr_prefilter([t for _, _, t in stage], floors) if prefilter else [np.ones(t.shape[0], bool) for _, _, t in stage]
+    for h in range(instance.n_uavs):
+        a, b = forest.bounds[h], forest.bounds[h + 1]
+        keep = feasible[a:b]
+        terms, floors = aggregate_terms(all_terms[a:b][keep], groups, floor)
+        stage.append((a + np.nonzero(keep)[0], terms))
+    masks = snr_prefilter([t for _, t in stage], floors) if prefilter else [np.ones(t.shape[0], bool) for _, t in stage]
     uavs = []
-    for h, ((leaves, keep, terms), mask) in enumerate(zip(stage, masks)):
-        rows = np.nonzero(keep)[0][mask]
-        codes = leaves.codes[rows]
-        shares = float(weights[h]) * leaves.raw_shares[rows]  # as uav_objective weights its sum
+    for h, ((kept, terms), mask) in enumerate(zip(stage, masks)):
+        rows = kept[mask]
+        codes = forest.codes[rows]
+        shares = float(weights[h]) * forest.raw_shares[rows]  # as uav_objective weights its sum
         order = np.lexsort((codes, -shares))
-        counts = PruneCounts(total, leaves.vertices_outside, int(keep.size), int(keep.sum()), int(rows.size))
-        uavs.append(UavCandidates(h, codes[order], leaves.positions[rows[order]], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
+        size = int(forest.bounds[h + 1] - forest.bounds[h])
+        counts = PruneCounts(total, int(forest.outside[h]), size, int(kept.size), int(rows.size))
+        uavs.append(UavCandidates(h, codes[order], forest.positions[rows[order]], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
     return SearchProblem(instance, grid, tuple(uavs), active, floors, tol)
