@@ -195,7 +195,8 @@ def test_flag_off_gives_the_previous_plans(key):
     when the NLP is changed on purpose)."""
     seed, n_uavs, n_nodes = key
     inst = random_instance(np.random.default_rng(seed), n_uavs, n_nodes)
-    result = planner().plan(inst)
+    recorded = NmpcOptions(warm_start=False, time_budget_s=None, tol=1e-6)  # the tolerance they were recorded with
+    result = NmpcPlanner(PlannerContext(), recorded).plan(inst)
     objective, controls = PREVIOUS_PLANS[key]
     assert result.status is PlanStatus.FEASIBLE
     np.testing.assert_allclose(result.controls, np.array(controls), rtol=0, atol=1e-8)

@@ -41,8 +41,19 @@ from covert_nmpc.nmpc.constraints import constraint_bounds
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
-from covert_nmpc.nmpc.solver import BuiltSolver, SolveOutcome
-from covert_nmpc.nmpc.warm_start import FALLBACK_START, Start, constant_grid_plans, fallback_start, initial_vector, into_box, shifted, sign_parameters, valid_plan
+from covert_nmpc.nmpc.solver import BuiltSolver, Duals, SolveOutcome
+from covert_nmpc.nmpc.warm_start import (
+    FALLBACK_START,
+    Start,
+    constant_grid_plans,
+    fallback_start,
+    initial_vector,
+    into_box,
+    shifted,
+    shifted_duals,
+    sign_parameters,
+    valid_plan,
+)
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 
 
@@ -56,17 +67,38 @@ class NmpcPlanner(Planner):
         self.options = options
         self._solvers: dict[ProblemShape, BuiltSolver] = {}
         self._previous: np.ndarray | None = None
+        #: the shape, plan and multipliers of the last NLP result returned (for warm_multipliers)
+        self._previous_duals: tuple[ProblemShape, np.ndarray, Duals] | None = None
+        self._winner_duals: tuple[ProblemShape, np.ndarray, Duals] | None = None
 
     def reset(self) -> None:
         """Forget the previous plan (the NLP cache is kept: it holds no slot data)."""
         self._previous = None
+        self._previous_duals = None
 
-    def remember(self, controls: np.ndarray) -> None:
-        """Warm-start the next slot from ``controls (N, L, 3)`` (a caller's final plan)."""
+    def remember(self, controls: np.ndarray, duals: tuple[ProblemShape, Duals] | None = None) -> None:
+        """Warm-start the next slot from ``controls (N, L, 3)`` (a caller's final plan).
+
+        ``duals``: the shape and multipliers of the solve that found ``controls`` (as
+        :attr:`last_duals` gives them), for a primal-dual warm start. Without them, the
+        multipliers of this planner's last NLP result are kept only if ``controls`` is
+        that result."""
         self._previous = np.asarray(controls, dtype=float)
+        if duals is not None:
+            self._previous_duals = (duals[0], self._previous, duals[1])
+        elif self._previous_duals is not None and not np.array_equal(self._previous_duals[1], self._previous):
+            self._previous_duals = None
+
+    @property
+    def last_duals(self) -> tuple[ProblemShape, Duals] | None:
+        """The shape and multipliers of the NLP result the last plan() returned (None when
+        it returned a starting plan or the fallback)."""
+        prev = self._previous_duals
+        return None if prev is None else (prev[0], prev[2])
 
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
+        self._winner_duals = None
         try:
             result = self._plan(instance, seed_controls, started)
         except Exception as err:  # the backend boundary: report, never raise mid-flight
@@ -75,6 +107,8 @@ class NmpcPlanner(Planner):
                 instance, None, PlanStatus.FAILED, started, message=f"nmpc error: {type(err).__name__}: {err}", tol=self.options.check_tol, fallback_start=start
             )
         self._previous = result.controls
+        won = self._winner_duals
+        self._previous_duals = won if won is not None and np.array_equal(won[1], result.controls) else None
         return result
 
     # -- one slot -------------------------------------------------------------------
@@ -96,13 +130,16 @@ class NmpcPlanner(Planner):
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
         o = self.options
-        built, build_time = self.solver_for(ProblemShape.of(instance))
-        clock = time.perf_counter()  # the time budget covers the solves, not the one-off build
-        notes: list[str] = []
-        starts = self._starts(instance, seed_controls, notes)
+        shape = ProblemShape.of(instance)
+        built, build_time = self.solver_for(shape)
+        notes: list[str] = [built.jit_note] if built.jit_note else []
+        starts = self._starts(instance, seed_controls, notes, built, shape)
+        if any(s.duals is not None for s in starts):
+            build_time += built.ensure_warm()  # one-off, like the build
+        clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
         lbx, ubx = V.bounds(instance, o.backoff)
-        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0}
+        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, started, infeasible=True)
@@ -135,14 +172,15 @@ class NmpcPlanner(Planner):
             if outcomes and budget is not None and time.perf_counter() - clock > budget:
                 notes.append(f"time budget {budget:g} s spent before start {start.label}")
                 return
-            rounds = self._solve_from(built, instance, values, start.controls, bounds, stats)
+            rounds = self._solve_from(built, instance, values, start, bounds, stats)
             outcomes.extend((start, outcome) for outcome in rounds)
             summary = ", ".join(f"{out.status} ({out.iterations} it)" for out in rounds)
             notes.append(f"start {start.label}: {summary}")
 
-    def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str]) -> list[Start]:
-        """Initial guesses in order: the seed, else the shifted previous plan, else the
-        fallback rule's grid plan (a cold start); then constant grid plans up to n_starts."""
+    def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str], built: BuiltSolver, shape: ProblemShape) -> list[Start]:
+        """Initial guesses in order: the seed, else the shifted previous plan (with the
+        shifted multipliers of the solve that found it, when ``warm_multipliers``), else
+        the fallback rule's grid plan (a cold start); then constant grid plans up to n_starts."""
         starts: list[Start] = []
         if seed_controls is not None:
             if valid_plan(instance, seed_controls):
@@ -150,7 +188,7 @@ class NmpcPlanner(Planner):
             else:
                 notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
         if not starts and self.options.warm_start and valid_plan(instance, self._previous):
-            starts.append(Start("shift", into_box(instance, shifted(self._previous))))
+            starts.append(Start("shift", into_box(instance, shifted(self._previous)), self._shifted_duals(built, shape)))
         if not starts:
             starts.append(fallback_start(instance))
         grid = ControlGrid(instance.params)
@@ -160,25 +198,38 @@ class NmpcPlanner(Planner):
             starts.append(extra)
         return starts
 
+    def _shifted_duals(self, built: BuiltSolver, shape: ProblemShape) -> Duals | None:
+        """The previous NLP result's multipliers shifted one slot, if usable for this shape."""
+        prev = self._previous_duals
+        if not (self.options.warm_multipliers and built.supports_warm and prev is not None and prev[0] == shape):
+            return None
+        if not np.array_equal(prev[1], self._previous):
+            return None
+        return shifted_duals(built.problem.variables, built.problem.groups, prev[2])
+
     def _solve_from(
-        self, built: BuiltSolver, instance: PlanningInstance, values: dict[str, np.ndarray], controls: np.ndarray, bounds: tuple[np.ndarray, ...], stats: dict[str, float]
+        self, built: BuiltSolver, instance: PlanningInstance, values: dict[str, np.ndarray], start: Start, bounds: tuple[np.ndarray, ...], stats: dict[str, float]
     ) -> list[SolveOutcome]:
         """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX), each
-        round from the previous round's result with its signs; every round is returned."""
+        round from the previous round's result with its signs; every round is returned.
+        The start's multipliers (if any) warm-start the first round only."""
         o = self.options
         V, layout = built.problem.variables, built.problem.parameters
         rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
         outcomes: list[SolveOutcome] = []
-        guess = controls
+        guess = start.controls
+        duals = start.duals
         for _ in range(rounds):
             if o.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
-            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds)
+            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals)
+            duals = None
             outcomes.append(outcome)
             stats["nlp_solves"] += 1
             stats["nlp_iterations"] += outcome.iterations
             stats["nlp_time_s"] += outcome.time_s
             stats["nlp_converged"] += float(outcome.converged)
+            stats["nlp_warm_solves"] += float(outcome.warm)
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
@@ -202,7 +253,7 @@ class NmpcPlanner(Planner):
         for start, outcome in outcomes:
             usable = outcome.w is not None and np.all(np.isfinite(outcome.w)) and (outcome.converged or o.accept_unconverged)
             if usable:
-                candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True))
+                candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True, outcome.duals))
         candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
         message = "; ".join(notes)
         scored = score_candidates(instance, candidates, o.check_tol) if candidates else None
@@ -216,6 +267,8 @@ class NmpcPlanner(Planner):
         if best is not None:
             winner = scored.candidates[best]
             stats["winner_from_nlp"] = float(winner.from_nlp)
+            if winner.duals is not None:
+                self._winner_duals = (ProblemShape.of(instance), winner.controls, winner.duals)
             if not winner.from_nlp:
                 message += f"; returned starting plan {winner.label} (no NLP result was feasible and better)"
             return finish_plan(instance, winner.controls, PlanStatus.FEASIBLE, started, stats=stats, message=message, tol=o.check_tol)

@@ -45,7 +45,8 @@ class NmpcOptions:
     softening: float = 1.0  #: softening length (m) of the bearing where a UAV is above a node
     sign_rounds: int = 3  #: most rounds of AbsMode.SIGN_FIX
     max_iter: int = 200  #: solver iteration limit per NLP solve (0 allowed: no iteration)
-    tol: float = 1e-6  #: solver convergence tolerance (IPOPT ``tol``)
+    tol: float = 1e-4  #: solver convergence tolerance (IPOPT ``tol``, fatrop ``tol``)
+    constr_viol_tol: float = 1e-6  #: IPOPT ``constr_viol_tol``: largest violation of a (scaled) row at convergence
     time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
     n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
     warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
@@ -54,6 +55,12 @@ class NmpcOptions:
     backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
     accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check
     exact_hessian: bool = True  #: exact Hessian (else limited-memory BFGS)
+    mu_init: float = 0.1  #: IPOPT mu_init of a start without multipliers (IPOPT's default 0.1)
+    warm_multipliers: bool = False  #: IPOPT: start the shifted previous plan with the previous solve's multipliers, shifted
+    warm_mu_init: float = 1e-5  #: IPOPT mu_init of such a primal-dual warm start
+    warm_bound_push: float = 1e-3  #: IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push
+    jit: bool = False  #: evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir
+    jit_cache_dir: str = ""  #: directory of the compiled NLPs; "" = $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/...)
 
     def __post_init__(self) -> None:
         for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):
@@ -72,6 +79,13 @@ class NmpcOptions:
         if not _is_number(self.softening) or self.softening < 0:
             raise InputError("softening", f"must be a number >= 0 (m), got {self.softening!r}")
         _positive(self, "tol")
+        _positive(self, "constr_viol_tol")
+        _positive(self, "mu_init")
+        _positive(self, "warm_mu_init")
+        if not _is_number(self.warm_bound_push) or not 0 < self.warm_bound_push < 0.5:
+            raise InputError("warm_bound_push", f"must be in (0, 0.5), got {self.warm_bound_push!r}")
+        if not isinstance(self.jit_cache_dir, str):
+            raise InputError("jit_cache_dir", f"must be a string (a directory path, or empty for the default), got {self.jit_cache_dir!r}")
         _positive(self, "check_tol")
         _integer(self, "sign_rounds", 1)
         _integer(self, "max_iter", 0)
@@ -80,7 +94,7 @@ class NmpcOptions:
             raise InputError("backoff", f"must be in [0, 1), got {self.backoff!r}")
         if self.time_budget_s is not None:
             _positive(self, "time_budget_s")
-        for name in ("warm_start", "retry", "accept_unconverged", "exact_hessian"):
+        for name in ("warm_start", "retry", "accept_unconverged", "exact_hessian", "warm_multipliers", "jit"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
 

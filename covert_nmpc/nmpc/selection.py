@@ -15,13 +15,17 @@ import numpy as np
 
 from covert_nmpc.model import PlanningInstance, constraint_margins
 from covert_nmpc.model.plan import objective_shares, plan_tracks
+from covert_nmpc.nmpc.solver import Duals
 
 
 @dataclass(frozen=True)
 class Candidate:
+    """A plan to choose from; an NLP result carries its solve's multipliers (``duals``)."""
+
     label: str
     controls: np.ndarray
     from_nlp: bool
+    duals: Duals | None = None
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,14 @@
 """The NLP solver behind one problem shape: IPOPT (MUMPS) or fatrop, built once.
 
-:class:`BuiltSolver` wraps the CasADi ``nlpsol`` Function; :meth:`BuiltSolver.solve`
-never raises: a CasADi error comes back as an outcome with ``converged = False``
-and the error text as its status, so the backend can fall back and report it.
+:class:`BuiltSolver` wraps the CasADi ``nlpsol`` Functions of one shape: the cold
+one (IPOPT's default initialisation: multipliers from a least-squares estimate,
+barrier parameter ``mu_init`` = 0.1) and, built on first use, the warm one for a
+primal-dual start from a previous solve's multipliers (IPOPT
+``warm_start_init_point``, a small ``mu_init`` and small pushes away from the
+bounds). With ``jit`` the NLP's functions are compiled C (:mod:`covert_nmpc.nmpc.compiled`)
+shared by both. :meth:`BuiltSolver.solve` never raises: a CasADi error comes back
+as an outcome with ``converged = False`` and the error text as its status, so the
+backend can fall back and report it.
 """
 
 from __future__ import annotations
@@ -13,7 +19,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from covert_nmpc.nmpc.constraints import equality_flags
+from covert_nmpc.nmpc.compiled import compiled_library
+from covert_nmpc.nmpc.constraints import RowKind, equality_flags
 from covert_nmpc.nmpc.nlp import NlpProblem, build_problem
 from covert_nmpc.nmpc.options import NlpSolver, NmpcOptions, ProblemShape
 
@@ -29,6 +36,15 @@ QUIET = {"print_time": False, "error_on_fail": False, "show_eval_warnings": Fals
 
 
 @dataclass(frozen=True)
+class Duals:
+    """Multipliers of one solve: of the variable bounds (``lam_x``) and of the rows (``lam_g``),
+    in CasADi's sign convention (negative at an active lower bound)."""
+
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+
+
+@dataclass(frozen=True)
 class SolveOutcome:
     """One NLP solve: the final iterate and what the solver says of it."""
 
@@ -37,14 +53,21 @@ class SolveOutcome:
     converged: bool
     iterations: int
     time_s: float
+    duals: Duals | None = None  #: multipliers of the final iterate (None after an error)
+    warm: bool = False  #: started from given multipliers (IPOPT warm start)
 
     @property
     def infeasible(self) -> bool:
         return self.status in INFEASIBLE
 
 
-def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: float | None) -> tuple[str, dict]:
-    """Name and options dict of the CasADi plugin, from the backend options."""
+def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: float | None, warm: bool = False) -> tuple[str, dict]:
+    """Name and options dict of the CasADi plugin, from the backend options.
+
+    ``warm``: IPOPT options of a primal-dual warm start (``warm_start_init_point``,
+    ``mu_init = warm_mu_init`` and every warm-start push and fraction
+    ``= warm_bound_push``); fatrop has no warm variant.
+    """
     if options.solver is NlpSolver.IPOPT:
         ipopt = {
             "print_level": 0,
@@ -52,11 +75,25 @@ def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: floa
             "linear_solver": "mumps",
             "max_iter": options.max_iter,
             "tol": options.tol,
-            "constr_viol_tol": options.tol,
+            "constr_viol_tol": options.constr_viol_tol,
             "hessian_approximation": "exact" if options.exact_hessian else "limited-memory",
+            "mu_init": options.mu_init,
         }
         if wall_limit_s is not None:
             ipopt["max_wall_time"] = wall_limit_s
+        if warm:
+            push = options.warm_bound_push
+            ipopt.update(
+                {
+                    "warm_start_init_point": "yes",
+                    "mu_init": options.warm_mu_init,
+                    "warm_start_bound_push": push,
+                    "warm_start_bound_frac": push,
+                    "warm_start_slack_bound_push": push,
+                    "warm_start_slack_bound_frac": push,
+                    "warm_start_mult_bound_push": push,
+                }
+            )
         return "ipopt", {"ipopt": ipopt, **QUIET}
     fatrop = {
         "print_level": 0,
@@ -71,25 +108,76 @@ def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: floa
     }
 
 
+def fatrop_structure(problem: NlpProblem) -> dict[str, object]:
+    """fatrop's manual stage structure of the stage-wise NLP: N = L stages, nx state and nu
+    control variables per stage (none at the last), and the non-gap rows of every stage
+    (the average distance (20) belongs to the last)."""
+    V, L = problem.variables, problem.shape.L
+    ng = [0] * (L + 1)
+    for grp in problem.groups:
+        if grp.kind is RowKind.AVG_DISTANCE:
+            ng[L] += grp.size
+        elif grp.kind is not RowKind.GAP:
+            ng[grp.l] += grp.size
+    return {"N": L, "nx": [V.nx] * (L + 1), "nu": [V.nu] * L + [0], "ng": ng}
+
+
 class BuiltSolver:
     """The NLP of one shape with its solver, ready to be solved with new parameters."""
 
     def __init__(self, shape: ProblemShape, options: NmpcOptions, wall_limit_s: float | None) -> None:
         started = time.perf_counter()
         self.options = options
+        self._wall_limit_s = wall_limit_s
         self.problem = build_problem(shape, options, stagewise=options.solver is NlpSolver.FATROP)
         name, opts = solver_options(options, self.problem, wall_limit_s)
         self.function = ca.nlpsol("nmpc", name, self.problem.as_dict(), opts)
+        #: the compiled library of the NLP's functions (``jit``), or None
+        self.library: str | None = None
+        #: why ``jit`` was asked for and not used (empty when it was used or not asked for)
+        self.jit_note = ""
+        if options.jit:
+            self.library, self.jit_note = compiled_library(self.function, options.jit_cache_dir)
+            if self.library is not None:
+                if options.solver is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
+                    opts = {**opts, "structure_detection": "manual", **fatrop_structure(self.problem)}
+                self.function = ca.nlpsol("nmpc", name, self.library, opts)
+        self._warm: ca.Function | None = None
         self.build_time_s = time.perf_counter() - started
 
-    def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> SolveOutcome:
+    @property
+    def supports_warm(self) -> bool:
+        """Whether a primal-dual warm start is possible (IPOPT only)."""
+        return self.options.solver is NlpSolver.IPOPT
+
+    def ensure_warm(self) -> float:
+        """Build the warm-start Function if needed; returns the time it took (0 if built)."""
+        if self._warm is not None or not self.supports_warm:
+            return 0.0
         started = time.perf_counter()
+        name, opts = solver_options(self.options, self.problem, self._wall_limit_s, warm=True)
+        self._warm = ca.nlpsol("nmpc_warm", name, self.library or self.problem.as_dict(), opts)
+        return time.perf_counter() - started
+
+    def solve(
+        self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray, duals: Duals | None = None
+    ) -> SolveOutcome:
+        """One solve from ``w0``; with ``duals`` (IPOPT) a primal-dual warm start from them."""
+        started = time.perf_counter()
+        warm = duals is not None and self.supports_warm
+        function = self.function
+        kwargs = {}
+        if warm:
+            self.ensure_warm()
+            function = self._warm
+            kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g}
         try:
-            res = self.function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            stats = self.function.stats()
+            res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
+            stats = function.stats()
         except RuntimeError as err:  # CasADi reports evaluation and solver errors this way
-            return SolveOutcome(None, f"solver error: {str(err).splitlines()[-1] if str(err) else err!r}", False, 0, time.perf_counter() - started)
+            return SolveOutcome(None, f"solver error: {str(err).splitlines()[-1] if str(err) else err!r}", False, 0, time.perf_counter() - started, warm=warm)
         status = str(stats.get("return_status", "unknown"))
         w = np.asarray(res["x"], dtype=float).reshape(-1)
         converged = bool(stats.get("success", False)) or status in CONVERGED
-        return SolveOutcome(w, status, converged, int(stats.get("iter_count", 0)), time.perf_counter() - started)
+        out_duals = Duals(np.asarray(res["lam_x"], dtype=float).reshape(-1), np.asarray(res["lam_g"], dtype=float).reshape(-1))
+        return SolveOutcome(w, status, converged, int(stats.get("iter_count", 0)), time.perf_counter() - started, out_duals, warm)

@@ -9,6 +9,7 @@ feasible of the NLP results and these plans by the exact J).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,17 +17,21 @@ import numpy as np
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.plan import plan_tracks
+from covert_nmpc.nmpc.constraints import RowGroup
 from covert_nmpc.nmpc.cost import signs_of
+from covert_nmpc.nmpc.solver import Duals
 from covert_nmpc.nmpc.variables import VarLayout
 from covert_nmpc.planners.fallback import fallback_plan
 
 
 @dataclass(frozen=True)
 class Start:
-    """One initial guess and where it comes from (``seed``, ``shift``, ``grid k``)."""
+    """One initial guess and where it comes from (``seed``, ``shift``, ``grid k``);
+    ``duals``: multipliers to start from with it (a primal-dual warm start), or None."""
 
     label: str
     controls: np.ndarray
+    duals: Duals | None = None
 
 
 #: label of the start from the shared fallback rule's grid plan
@@ -44,6 +49,36 @@ def shifted(controls: np.ndarray) -> np.ndarray:
     """The previous slot's plan moved one slot ahead, its last command held."""
     controls = np.asarray(controls, dtype=float)
     return np.concatenate([controls[:, 1:, :], controls[:, -1:, :]], axis=1)
+
+
+def shifted_duals(layout: VarLayout, groups: Sequence[RowGroup], duals: Duals) -> Duals:
+    """The previous solve's multipliers moved one slot ahead, as :func:`shifted` moves its plan.
+
+    Bound multipliers: those of U[l] and X[l] take the values of U[l+1] and X[l+1],
+    the last stage keeps its own. Row multipliers: a block (kind, l) of the rows
+    takes the values of the block (kind, l+1) (same kind and size), else keeps its
+    own (the last stage, the average distance (20), the first-step rows).
+    """
+    L = layout.shape.L
+    lam_x = np.array(duals.lam_x, dtype=float)
+    old_x = np.asarray(duals.lam_x, dtype=float)
+    for l in range(L):
+        at, src = layout.u_offset(l), layout.u_offset(min(l + 1, L - 1))
+        lam_x[at : at + layout.nu] = old_x[src : src + layout.nu]
+    for l in range(0 if layout.stagewise else 1, L + 1):
+        at, src = layout.x_offset(l), layout.x_offset(min(l + 1, L))
+        lam_x[at : at + layout.nx] = old_x[src : src + layout.nx]
+    blocks, at = {}, 0
+    for grp in groups:
+        blocks[(grp.kind, grp.l)] = (at, grp.size)
+        at += grp.size
+    old_g = np.asarray(duals.lam_g, dtype=float)
+    lam_g = old_g.copy()
+    for (kind, l), (at, size) in blocks.items():
+        src, src_size = blocks.get((kind, l + 1), (at, size))
+        if src_size == size:
+            lam_g[at : at + size] = old_g[src : src + size]
+    return Duals(lam_x, lam_g)
 
 
 def constant_grid_plans(grid: ControlGrid, n_uavs: int, L: int, count: int) -> list[Start]:

@@ -1,0 +1,108 @@
+"""Primal-dual warm starts of the NMPC: the shift of the multipliers, when they are used,
+and the options that tune them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import step
+from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner, ProblemShape
+from covert_nmpc.nmpc.constraints import RowKind
+from covert_nmpc.nmpc.nlp import build_problem
+from covert_nmpc.nmpc.solver import Duals
+from covert_nmpc.nmpc.warm_start import shifted_duals
+from covert_nmpc.planners import PlannerContext, PlanStatus
+from tests.factories import random_instance
+from tests.test_nmpc_backend import assert_honest
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return build_problem(ProblemShape(2, 2, 3), NmpcOptions(), stagewise=False)
+
+
+def test_shifted_duals_move_every_stage_one_slot_ahead(problem):
+    V, groups = problem.variables, problem.groups
+    n_rows = sum(g.size for g in groups)
+    duals = Duals(np.arange(V.size, dtype=float), 1000.0 + np.arange(n_rows, dtype=float))
+    out = shifted_duals(V, groups, duals)
+    L = problem.shape.L
+    for l in range(L):
+        src = min(l + 1, L - 1)
+        np.testing.assert_array_equal(out.lam_x[V.u_offset(l) : V.u_offset(l) + V.nu], duals.lam_x[V.u_offset(src) : V.u_offset(src) + V.nu])
+    for l in range(1, L + 1):
+        src = min(l + 1, L)
+        np.testing.assert_array_equal(out.lam_x[V.x_offset(l) : V.x_offset(l) + V.nx], duals.lam_x[V.x_offset(src) : V.x_offset(src) + V.nx])
+    blocks, at = {}, 0
+    for g in groups:
+        blocks[(g.kind, g.l)] = slice(at, at + g.size)
+        at += g.size
+    for (kind, l), rows in blocks.items():
+        src = blocks.get((kind, l + 1), rows)
+        np.testing.assert_array_equal(out.lam_g[rows], duals.lam_g[src], err_msg=f"{kind} l={l}")
+    # the average-distance rows (one block, l = L) and the last stage keep their own
+    avg = blocks[(RowKind.AVG_DISTANCE, L)]
+    np.testing.assert_array_equal(out.lam_g[avg], duals.lam_g[avg])
+    assert not np.shares_memory(out.lam_x, duals.lam_x)
+
+
+def next_slot(instance, controls):
+    """The instance one slot later: the UAVs apply their first commands, the nodes stay."""
+    p = instance.params
+    return instance.replace(uav_states=step(instance.uav_states, controls[:, 0], p.tau, p.g))
+
+
+def two_slots(options: NmpcOptions, seed: int = 3):
+    planner = NmpcPlanner(PlannerContext(), options)
+    first_instance = random_instance(np.random.default_rng(seed), 2, 2)
+    first = planner.plan(first_instance)
+    second_instance = next_slot(first_instance, first.controls)
+    return planner, first, second_instance
+
+
+def test_warm_multipliers_start_the_shifted_plan_and_save_iterations():
+    warm_planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    assert first.status is PlanStatus.FEASIBLE and first.stats["nlp_warm_solves"] == 0
+    assert warm_planner.last_duals is not None and warm_planner.last_duals[0] == ProblemShape(2, 2, inst.L)
+    warm = warm_planner.plan(inst)
+    cold_planner, _, _ = two_slots(NmpcOptions(warm_multipliers=False, time_budget_s=None))
+    cold = cold_planner.plan(inst)
+    assert "start shift" in warm.message and "start shift" in cold.message
+    assert warm.stats["nlp_warm_solves"] == 1 and cold.stats["nlp_warm_solves"] == 0
+    assert warm.stats["nlp_converged"] == 1
+    assert warm.stats["nlp_iterations"] < cold.stats["nlp_iterations"], (warm.stats, cold.stats)
+    assert_honest(inst, warm)
+
+
+def test_multipliers_are_dropped_with_a_foreign_plan():
+    planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    planner.remember(first.controls * np.array([0.99, 1.0, 1.0]))  # not the plan the multipliers belong to
+    assert planner.last_duals is None
+    assert planner.plan(inst).stats["nlp_warm_solves"] == 0
+
+
+def test_given_multipliers_are_used_with_the_given_plan():
+    source, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    other = NmpcPlanner(PlannerContext(), NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    other.remember(first.controls, source.last_duals)
+    assert other.plan(inst).stats["nlp_warm_solves"] == 1
+    source.reset()
+    assert source.last_duals is None
+
+
+def test_seed_is_solved_cold():
+    planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    result = planner.plan(inst, seed_controls=first.controls)
+    assert "start seed" in result.message and result.stats["nlp_warm_solves"] == 0
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("mu_init", 0.0), ("warm_mu_init", -1e-5), ("warm_bound_push", 0.5), ("warm_bound_push", 0.0), ("constr_viol_tol", 0.0), ("warm_multipliers", "yes"), ("jit", 1), ("jit_cache_dir", None)],
+)
+def test_warm_and_jit_options_are_validated(field, value):
+    with pytest.raises(InputError) as err:
+        NmpcOptions(**{field: value})
+    assert err.value.field == field and repr(value) in err.value.message
