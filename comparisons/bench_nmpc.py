@@ -6,14 +6,22 @@ Prints, as Markdown tables:
    UAV's plan advances the states with the shared step, the nodes move on with a
    slowly turning velocity, and the planner warm-starts from its previous plan):
    build time, solve time median and p95 (wall clock, and CPU time of this
-   process), NLP iterations, convergence and success rates, and the exact J
-   against ``tree-exact`` on the same slot instances (L = 3 only: at L >= 10 the
-   grid has 9^L sequences per UAV, beyond the exact search), for N in {2, 3, 5, 8},
-   M in {2, 5}, L in {3, 10, 20} and the target N = 8, M = 4, L = 10;
-2. smoothed |x| against the sign-fixing iteration on the same instances;
-3. fatrop against IPOPT on the same instances (same answers? speed ratio);
-4. multi-start: how often extra seeds change the answer, and what they gain;
-5. the hybrid with the exact tree search against a best-known optimum (L = 3).
+   process), NLP iterations, convergence over all slots and over the slots with a
+   known feasible plan, success rate, mean exact J, and the exact J against
+   ``tree-exact`` on the same slot instances (L = 3 only: at L >= 10 the grid has
+   9^L sequences per UAV, beyond the exact search), for N in {2, 3, 5, 8}, M in
+   {2, 5}, L in {3, 10, 20}, the target N = 8, M = 4, L = 10, and the fast options
+   (warm multipliers, compiled functions, fatrop) at N = 3, M = 2;
+2. the warm start (multipliers, barrier parameter) and the tolerance, on the same
+   slot instances from the same plans and multipliers;
+3. smoothed |x| against the sign-fixing iteration on the same instances;
+4. IPOPT and fatrop, each with and without compiled functions (``jit``);
+5. multi-start: how often extra seeds change the answer, and what they gain;
+6. the hybrid variants with the exact tree search against a best-known optimum
+   (L = 3), on the earlier instance set and on a held-out one.
+
+``jit`` rows compile the NLP's C code on their first use (seconds to minutes per
+shape, cached in the user's cache directory, so a second run does not compile).
 
 Instances come from ``comparisons.bench_tree.paper_like_instance`` with fixed
 seeds. Times are wall-clock unless marked CPU; the machine load is printed.
@@ -50,6 +58,7 @@ class Slot:
     ok: bool
     objective: float
     build_s: float
+    warm: bool = False  #: a solve started from given multipliers
 
 
 def advance(instance: PlanningInstance, result: PlanResult, rng: np.random.Generator) -> PlanningInstance:
@@ -75,7 +84,9 @@ def timed_plan(planner, instance: PlanningInstance, seed: np.ndarray | None = No
 
 def record(result: PlanResult, wall: float, cpu: float) -> Slot:
     s = result.stats
-    return Slot(wall, cpu, s.get("nlp_iterations", 0.0), s.get("nlp_converged", 0.0) > 0, result.status.ok, result.objective, s.get("build_time_s", 0.0))
+    return Slot(
+        wall, cpu, s.get("nlp_iterations", 0.0), s.get("nlp_converged", 0.0) > 0, result.status.ok, result.objective, s.get("build_time_s", 0.0), s.get("nlp_warm_solves", 0.0) > 0
+    )
 
 
 def closed_loop(planner: NmpcPlanner, instance: PlanningInstance, slots: int, rng: np.random.Generator) -> tuple[list[Slot], list[PlanningInstance], list[np.ndarray]]:
@@ -108,65 +119,93 @@ def start_instance(n: int, m: int, L: int, seed: int) -> PlanningInstance:
     return paper_like_instance(np.random.default_rng([n, m, L, seed]), n, m, ModelParams(L=L))
 
 
-def tree_comparison(instances: list[PlanningInstance], results: list[Slot]) -> tuple[list[float], int]:
-    """J_nmpc / J_tree per slot where both are feasible, and the slots tree-exact proves infeasible."""
-    ratios, proved_infeasible = [], 0
+def tree_comparison(instances: list[PlanningInstance], results: list[Slot]) -> tuple[list[float], list[bool], int]:
+    """Per slot where both are feasible J_nmpc / J_tree; per slot whether tree-exact found a
+    feasible plan; and the slots tree-exact proves infeasible."""
+    ratios, tree_ok, proved_infeasible = [], [], 0
     for inst, rec in zip(instances, results):
         tree = solve_exact(inst, options=TREE_OPTIONS)
         if tree.status.ok and rec.ok:
             ratios.append(rec.objective / tree.objective)
+        tree_ok.append(tree.status.ok)
         proved_infeasible += tree.status.value == "infeasible" and tree.stats.get("complete", 0.0) == 1.0
-    return ratios, proved_infeasible
+    return ratios, tree_ok, proved_infeasible
 
 
 def closed_loop_table(cases: list[tuple[tuple[int, int, int], str, NmpcOptions]], slots: int, seeds: int) -> str:
-    """One row per (shape, options label, options)."""
+    """One row per (shape, options label, options).
+
+    Convergence is given over all slots and over the slots with a known feasible plan
+    (the NMPC's own plan, which includes the fallback rule's plan it checks as a last
+    resort, or at L = 3 tree-exact's): a solver cannot converge where no plan exists.
+    """
     rows = []
     for (n, m, L), label, opts in cases:
-        recs, builds, ratios, proved = [], [], [], 0
+        recs, builds, ratios, known, proved = [], [], [], [], 0
         for seed in range(seeds):
             planner = NmpcPlanner(PlannerContext(), opts)
             run, instances, _ = closed_loop(planner, start_instance(n, m, L, seed), slots, np.random.default_rng(seed))
             builds.append(run[0].build_s)
             recs += run[1:]  # the first slot also builds the NLP and runs the fallback rule
             if L == 3:
-                r, p = tree_comparison(instances[1:], run[1:])
+                r, tree_ok, p = tree_comparison(instances[1:], run[1:])
                 ratios += r
+                known += [rec.ok or ok for rec, ok in zip(run[1:], tree_ok)]
                 proved += p
+            else:
+                known += [rec.ok for rec in run[1:]]
         wall = np.array([r.wall_s for r in recs])
         cpu = np.array([r.cpu_s for r in recs])
-        conv = np.mean([r.converged for r in recs])
+        conv = np.array([r.converged for r in recs])
+        known = np.array(known)
         ok = np.mean([r.ok for r in recs])
         vs_tree = f"{np.median(ratios):.4f} / {np.min(ratios):.4f}" if ratios else "n/a (9^L sequences)"
+        mean_J = np.mean([r.objective for r in recs if r.ok]) if ok > 0 else float("nan")
         rows.append(
             [f"{n}", f"{m}", f"{L}", label, f"{np.median(builds):.2f}", ms(np.median(wall)), ms(np.percentile(wall, 95)), ms(np.median(cpu)),
-             f"{np.median([r.iterations for r in recs]):.0f}", f"{100 * conv:.1f}", f"{100 * ok:.1f}", str(proved) if L == 3 else "-", vs_tree]
+             f"{np.median([r.iterations for r in recs]):.0f}", f"{100 * conv.mean():.1f}", f"{100 * conv[known].mean():.1f} ({np.sum(~known)})" if known.any() else "-",
+             f"{100 * ok:.1f}", str(proved) if L == 3 else "-", f"{mean_J:.4f}", vs_tree]
         )
-    header = ["N", "M", "L", "options", "build s", "median ms", "p95 ms", "CPU median ms", "iters", "converged %", "feasible %", "tree: infeasible slots", "J / J_tree median / min"]
+    header = ["N", "M", "L", "options", "build s", "median ms", "p95 ms", "CPU median ms", "iters", "converged % (all slots)",
+              "converged % of slots with a known feasible plan (slots without)", "feasible %", "tree: infeasible slots", "mean exact J", "J / J_tree median / min"]
     return table(header, rows)
 
 
 # -- 2.-4. variants on fixed slot instances --------------------------------------------
-def fixed_set(shape: tuple[int, int, int], slots: int, seeds: int) -> list[tuple[PlanningInstance, np.ndarray]]:
-    """Slot instances of reference closed loops (default options), each with the shifted
-    previous plan as its start: the same inputs for every variant."""
-    from covert_nmpc.nmpc.warm_start import into_box, shifted
-
-    pairs = []
+def fixed_set(shape: tuple[int, int, int], slots: int, seeds: int) -> list[tuple[PlanningInstance, np.ndarray, object]]:
+    """Slot instances of reference closed loops (default options, no time budget), each
+    with the reference's previous plan and the multipliers of the solve that found it:
+    every variant starts every slot from the same plan (shifted by the planner) and,
+    with ``warm_multipliers``, the same multipliers."""
+    triples = []
     for seed in range(seeds):
         reference = NmpcPlanner(PlannerContext(), NmpcOptions(time_budget_s=None))  # no budget: reproducible under load
-        _, instances, plans = closed_loop(reference, start_instance(*shape, seed), slots, np.random.default_rng(seed))
-        pairs += [(inst, into_box(inst, shifted(prev))) for inst, prev in zip(instances[1:], plans[:-1])]
-    return pairs
+        instance, rng, previous = start_instance(*shape, seed), np.random.default_rng(seed), None
+        for _ in range(slots):
+            result = reference.plan(instance)
+            if previous is not None:
+                triples.append((instance, *previous))
+            previous = (result.controls, reference.last_duals)
+            instance = advance(instance, result, rng)
+    return triples
 
 
-def run_variant(options: NmpcOptions, pairs, seeded: bool = True) -> tuple[list[Slot], float]:
-    """Plan every pair (from its start if ``seeded``, else cold); returns records and build time."""
-    planner = NmpcPlanner(PlannerContext(), replace(options, warm_start=False))
-    build = planner.plan(*pairs[0]).stats.get("build_time_s", 0.0)
+def run_variant(options: NmpcOptions, triples, seeded: bool = True) -> tuple[list[Slot], float]:
+    """Plan every slot from its previous plan (and multipliers) if ``seeded``, else cold
+    (the fallback rule's plan); returns the records and the build time."""
+    planner = NmpcPlanner(PlannerContext(), replace(options, warm_start=seeded))
+    build = 0.0
     out = []
-    for inst, start in pairs:
-        result, wall, cpu = timed_plan(planner, inst, start if seeded else None)
+    for k, (inst, previous, duals) in enumerate(triples):
+        planner.reset()
+        if seeded:
+            planner.remember(previous, duals)
+        if k == 0:  # build (and compile) outside the timed plans
+            build = planner.plan(inst).stats.get("build_time_s", 0.0)
+            planner.reset()
+            if seeded:
+                planner.remember(previous, duals)
+        result, wall, cpu = timed_plan(planner, inst)
         out.append(record(result, wall, cpu))
     return out, build
 
@@ -179,6 +218,7 @@ def variants_table(variants: dict[str, NmpcOptions], sets: dict[str, list], seed
         base = None
         for name, options in variants.items():
             recs, build = run_variant(options, pairs, seeded)
+            warm = np.mean([r.warm for r in recs])
             J = np.array([r.objective if r.ok else np.nan for r in recs])
             cpu = np.median([r.cpu_s for r in recs])
             if base is None:
@@ -186,12 +226,13 @@ def variants_table(variants: dict[str, NmpcOptions], sets: dict[str, list], seed
             else:
                 both = np.isfinite(J) & np.isfinite(base)
                 rel = (J[both] - base[both]) / np.abs(base[both])
-                cmp = f"{np.sum(np.abs(rel) <= 1e-6)} / {np.sum(rel > 1e-6)} / {np.sum(rel < -1e-6)} (max {100 * np.max(np.abs(rel), initial=0):.2f} %)"
+                cmp = f"{np.sum(np.abs(rel) <= 1e-6)} / {np.sum(rel > 1e-6)} / {np.sum(rel < -1e-6)}, mean {100 * np.mean(rel):+.2f} %, worst {100 * np.min(rel, initial=0):+.2f} %"
             rows.append(
                 [set_name, name, str(len(pairs)), f"{build:.2f}", f"{np.median([r.iterations for r in recs]):.0f}", ms(cpu), f"{base_cpu / cpu:.2f}",
-                 f"{100 * np.mean([r.converged for r in recs]):.1f}", f"{np.nanmean(J):.4f}", cmp]
+                 f"{100 * np.mean([r.converged for r in recs]):.1f}", f"{100 * warm:.0f}", f"{np.nanmean(J):.4f}", cmp]
             )
-    header = ["instances", "variant", "n", "build s", "iters (all solves)", "CPU median ms", "speed vs first", "converged %", "mean exact J", "same / better / worse than first"]
+    header = ["instances", "variant", "n", "build s", "iters (all solves)", "CPU median ms", "speed vs first", "converged %", "warm-started %", "mean exact J",
+              "same / better / worse than first (rel. 1e-6), worst"]
     return table(header, rows)
 
 
@@ -210,41 +251,72 @@ def best_known(instance: PlanningInstance, tree: PlanResult, others: list[PlanRe
     return max(found) if found else float("nan")
 
 
-def hybrid_table(pairs: list[tuple[int, int]], n_instances: int) -> str:
-    from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions, HybridPlanner
+#: hybrid variants of section 6: label -> options (no NMPC time budget: algorithms, not load)
+def hybrid_variants() -> dict[str, object]:
+    from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions
 
-    rows = []
+    free = HybridOptions(nmpc_time_budget_s=None)
+    return {
+        "hybrid (default: tree-then-nmpc)": free,
+        "hybrid nmpc-then-tree": replace(free, mode=HybridMode.NMPC_THEN_TREE),
+        "hybrid + sign-fix": replace(free, nmpc_sign_fix=True),
+        "hybrid, nmpc_n_starts=6": replace(free, nmpc_n_starts=6),
+        "hybrid, nmpc_n_starts=6 + sign-fix": replace(free, nmpc_n_starts=6, nmpc_sign_fix=True),
+        "hybrid, nmpc_n_starts=10 + sign-fix": replace(free, nmpc_n_starts=10, nmpc_sign_fix=True),
+    }
+
+
+def hybrid_table(pairs: list[tuple[int, int]], n_instances: int, first_seed: int) -> str:
+    """Gaps to the best-known J per backend over every instance of every N x M (L = 3), the
+    worst gap per N x M, and the plan time; then tree-exact with and without the NMPC
+    plan as its first incumbent."""
+    from covert_nmpc.nmpc.hybrid import HybridPlanner
+
+    variants = hybrid_variants()
+    labels = ["tree-exact", "nmpc (cold, one start)", *variants]
+    gaps = {k: [] for k in labels}
+    worst = {k: {} for k in labels}
+    cpu = {k: [] for k in labels}
+    never_below, nodes_plain, nodes_inc, t_plain, t_inc = True, 0.0, 0.0, [], []
     for n, m in pairs:
-        gaps: dict[str, list[float]] = {"tree": [], "nmpc": [], "hybrid": [], "reverse": [], "hybrid10": []}
-        never_below, nodes_plain, nodes_inc, t_plain, t_inc = True, 0.0, 0.0, [], []
+        # one planner per backend and N x M, reset between instances (the first instance builds the NLPs)
+        planners = {"nmpc (cold, one start)": NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None))}
+        planners.update({label: HybridPlanner(PlannerContext(), options) for label, options in variants.items()})
         for seed in range(n_instances):
-            inst = start_instance(n, m, 3, 1000 + seed)
-            tree = solve_exact(inst, options=TREE_OPTIONS)
-            nmpc = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False)).plan(inst)
-            hybrid = HybridPlanner(PlannerContext(), HybridOptions(mode=HybridMode.TREE_THEN_NMPC)).plan(inst)
-            reverse = HybridPlanner(PlannerContext(), HybridOptions(mode=HybridMode.NMPC_THEN_TREE)).plan(inst)
-            hybrid10 = HybridPlanner(PlannerContext(), HybridOptions(nmpc_n_starts=10, nmpc_time_budget_s=None)).plan(inst)
+            inst = start_instance(n, m, 3, first_seed + seed)
+            results = {}
+            for label in labels:
+                planner = planners.get(label)
+                if planner is not None:
+                    planner.reset()
+                c = time.process_time()
+                results[label] = solve_exact(inst, options=TREE_OPTIONS) if planner is None else planner.plan(inst)
+                cpu[label].append(time.process_time() - c)
+            tree, nmpc = results["tree-exact"], results["nmpc (cold, one start)"]
             inc = solve_exact(inst, nmpc.controls if nmpc.status.ok else None, TREE_OPTIONS)
             nodes_plain += tree.stats.get("nodes", 0.0) + tree.stats.get("leaves", 0.0)
             nodes_inc += inc.stats.get("nodes", 0.0) + inc.stats.get("leaves", 0.0)
             t_plain.append(tree.solve_time_s)
             t_inc.append(inc.solve_time_s)
-            best = best_known(inst, tree, [nmpc, hybrid, reverse, hybrid10])
-            if tree.status.ok:
-                never_below &= hybrid.objective >= tree.objective - 1e-12
-            for key, r in (("tree", tree), ("nmpc", nmpc), ("hybrid", hybrid), ("reverse", reverse), ("hybrid10", hybrid10)):
-                gaps[key].append(100 * (best - r.objective) / best if r.status.ok else np.nan)
-        def stat(key: str) -> str:
-            g = np.array(gaps[key])
-            return f"{np.nanmedian(g):.2f} / {np.nanmax(g):.2f}" + (f" ({np.sum(np.isnan(g))} not ok)" if np.any(np.isnan(g)) else "")
-        rows.append(
-            [f"{n}x{m}", str(n_instances), stat("tree"), stat("nmpc"), stat("hybrid"), stat("reverse"), stat("hybrid10"), "yes" if never_below else "NO",
-             f"{nodes_plain:.0f} / {nodes_inc:.0f}", f"{ms(np.median(t_plain))} / {ms(np.median(t_inc))}"]
-        )
-    header = ["N x M", "instances", "tree-exact gap % median / max", "nmpc (cold) gap %", "hybrid (tree-then-nmpc) gap %", "hybrid (nmpc-then-tree) gap %",
-              "hybrid, nmpc_n_starts=10 gap %",
-              "hybrid >= tree-exact always", "tree nodes: plain / with NMPC incumbent", "tree ms: plain / with incumbent"]
-    return table(header, rows)
+            best = best_known(inst, tree, [r for k, r in results.items() if k != "tree-exact"])
+            for label, r in results.items():
+                if label.startswith("hybrid") and tree.status.ok:
+                    never_below &= r.objective >= tree.objective - 1e-12
+                g = 100 * (best - r.objective) / best if r.status.ok else np.nan
+                gaps[label].append(g)
+                worst[label][f"{n}x{m}"] = np.nanmax([worst[label].get(f"{n}x{m}", np.nan), g])
+    rows = []
+    for label in labels:
+        g = np.array(gaps[label])
+        not_ok = f" ({np.sum(np.isnan(g))} not ok)" if np.any(np.isnan(g)) else ""
+        per_shape = ", ".join(f"{k} {v:.2f}" for k, v in worst[label].items())
+        rows.append([label, str(len(g)), f"{np.nanmedian(g):.2f} / {np.nanmax(g):.2f}{not_ok}", str(int(np.sum(g > 1.0))), per_shape, ms(np.median(cpu[label]))])
+    header = ["backend", "instances", "gap % median / max", "instances > 1 %", "worst gap % per N x M", "CPU ms median"]
+    out = table(header, rows)
+    out += f"\n\nEvery hybrid >= tree-exact on every instance: {'yes' if never_below else 'NO'}. "
+    out += f"Tree-exact nodes plain / with the NMPC plan as first incumbent: {nodes_plain:.0f} / {nodes_inc:.0f}; "
+    out += f"median ms {ms(np.median(t_plain))} / {ms(np.median(t_inc))}."
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -259,23 +331,36 @@ def main(argv: list[str] | None = None) -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# NMPC benchmark (load average at start {load:.2f}, {os.cpu_count()} CPUs; times wall-clock unless CPU)\n")
     print(f"## 1. Closed loop, {slots} slots x {seeds} runs per shape, warm-started (first slot excluded)\n")
-    cases = [(shape, "default", NmpcOptions()) for shape in shapes] + [((8, 4, 10), "no time budget", NmpcOptions(time_budget_s=None))]
+    fast = {"warm multipliers": NmpcOptions(warm_multipliers=True), "ipopt + jit": NmpcOptions(jit=True),
+            "fatrop + jit": NmpcOptions(solver=NlpSolver.FATROP, jit=True)}
+    cases = [(shape, "default", NmpcOptions()) for shape in shapes]
+    cases += [(shape, label, opts) for shape in ((3, 2, 3), (3, 2, 10)) for label, opts in fast.items()]
+    cases += [((8, 4, 10), "no time budget", NmpcOptions(time_budget_s=None))]
     print(closed_loop_table(cases, slots, seeds) + "\n")
-    free = NmpcOptions(time_budget_s=None)  # sections 2-4 compare algorithms, not the load of the machine
+    free = NmpcOptions(time_budget_s=None)  # sections 2-5 compare algorithms, not the load of the machine
     set_shapes = [(3, 2, 3), (3, 2, 10)] + ([] if quick else [(8, 4, 10)])
     sets = {f"{n}x{m} L={L}": fixed_set((n, m, L), 8 if quick else 20, 1 if quick else 2) for n, m, L in set_shapes}
-    print("## 2. Smoothed |x| against the sign-fixing iteration (same slot instances, same starts)\n")
+    print("## 2. Warm start and tolerance (same slot instances, same starts and multipliers)\n")
+    print(variants_table({"default (shifted plan, mu_init 0.1, tol 1e-4)": free, "tol 1e-6 (previous default)": replace(free, tol=1e-6),
+                          "warm multipliers (warm_mu_init 1e-5)": replace(free, warm_multipliers=True),
+                          "warm multipliers, warm_mu_init 1e-3": replace(free, warm_multipliers=True, warm_mu_init=1e-3),
+                          "warm multipliers, warm_bound_push 1e-2": replace(free, warm_multipliers=True, warm_bound_push=1e-2)}, sets) + "\n")
+    print("## 3. Smoothed |x| against the sign-fixing iteration (same slot instances, same starts)\n")
     print(variants_table({"smooth (default)": free, "sign-fix, 3 rounds": replace(free, abs_mode=AbsMode.SIGN_FIX),
                           "sign-fix, 6 rounds": replace(free, abs_mode=AbsMode.SIGN_FIX, sign_rounds=6),
                           "smooth, eps_angle 0.003": replace(free, eps_angle=0.003), "smooth, eps_angle 0.03": replace(free, eps_angle=0.03),
                           "smooth, eps 0.1 m": replace(free, eps=0.1)}, sets) + "\n")
-    print("## 3. fatrop against IPOPT (same NLP in stage-wise form)\n")
-    print(variants_table({"ipopt": free, "fatrop": replace(free, solver=NlpSolver.FATROP)}, sets) + "\n")
-    print("## 4. Multi-start: cold starts (fallback rule's plan, then constant grid plans)\n")
+    print("## 4. Solvers and compiled functions (same NLP; fatrop in stage-wise form; jit compiles once per NLP, cached)\n")
+    print(variants_table({"ipopt": free, "ipopt + jit": replace(free, jit=True), "fatrop": replace(free, solver=NlpSolver.FATROP),
+                          "fatrop + jit": replace(free, solver=NlpSolver.FATROP, jit=True)}, sets) + "\n")
+    print("## 5. Multi-start: cold starts (fallback rule's plan, then constant grid plans)\n")
     print(variants_table({f"n_starts={k}": replace(free, n_starts=k) for k in (1, 3, 9)}, sets, seeded=False) + "\n")
-    print("## 5. Hybrid and NMPC against a best-known optimum (L = 3; gaps in % of the best-known J)\n")
-    print(hybrid_table([(2, 2), (3, 2), (3, 5)] if quick else [(2, 2), (3, 2), (2, 5), (3, 5), (5, 2)], 4 if quick else 10) + "\n")
-
+    print("## 6. Hybrid and NMPC against a best-known optimum (L = 3; gaps in % of the best-known J)\n")
+    pairs, count = ([(2, 2), (3, 2), (3, 5)], 4) if quick else ([(2, 2), (3, 2), (2, 5), (3, 5), (5, 2)], 10)
+    print("### Instances 1000+ (the set of the earlier measurements)\n")
+    print(hybrid_table(pairs, count, 1000) + "\n")
+    print("### Held-out instances 2000+\n")
+    print(hybrid_table(pairs, count, 2000) + "\n")
 
 if __name__ == "__main__":
     main()

@@ -39,6 +39,18 @@ def test_tree_then_nmpc_reports_both_parts():
     assert result.objective == pytest.approx(score_plan(inst, result.controls).objective, abs=1e-12)
 
 
+def test_sign_fix_part_is_seeded_by_the_grid_optimum_and_kept_when_better():
+    inst = random_instance(np.random.default_rng(41), 2, 2)
+    plain = HybridPlanner(PlannerContext()).plan(inst)
+    both = HybridPlanner(PlannerContext(), HybridOptions(nmpc_sign_fix=True)).plan(inst)
+    assert_honest(inst, both)
+    assert "nmpc sign-fix seeded: feasible" in both.message and "nmpc sign-fix seeded" not in plain.message
+    parts = [both.stats[f"{key}.objective"] for key in ("tree", "nmpc_seeded", "nmpc_sign-fix_seeded")]
+    assert both.objective == pytest.approx(max(parts), abs=1e-12)
+    assert both.stats["nmpc_seeded.objective"] == pytest.approx(plain.stats["nmpc_seeded.objective"], abs=1e-12)
+    assert both.objective >= plain.objective - 1e-12
+
+
 def test_hybrid_infeasible_instance_gives_the_fallback():
     inst = far_instance()
     result = HybridPlanner(PlannerContext(), HybridOptions(mode=HybridMode.BOTH)).plan(inst)
@@ -49,7 +61,8 @@ def test_hybrid_infeasible_instance_gives_the_fallback():
 def test_registry_and_options():
     assert isinstance(make_planner("hybrid", PlannerContext()), HybridPlanner)
     assert HybridOptions(mode="both").mode is HybridMode.BOTH
-    for field, value in (("mode", "sideways"), ("nmpc_n_starts", 0), ("tree_max_nodes", 0), ("nmpc_time_budget_s", -1.0)):
+    assert HybridOptions(nmpc_solver="fatrop").nmpc_options().solver.value == "fatrop"
+    for field, value in (("mode", "sideways"), ("nmpc_n_starts", 0), ("tree_max_nodes", 0), ("nmpc_time_budget_s", -1.0), ("nmpc_sign_fix", "yes"), ("nmpc_solver", "snopt"), ("nmpc_jit", 1)):
         with pytest.raises(InputError) as err:
             HybridOptions(**{field: value})
         assert err.value.field == field and repr(value) in err.value.message

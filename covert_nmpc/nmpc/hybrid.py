@@ -9,6 +9,12 @@
 - ``both``: NMPC, then tree-exact with its incumbent, then the NMPC seeded with the
   grid optimum.
 
+With ``nmpc_sign_fix`` the grid optimum also seeds an NMPC with the sign-fixing
+treatment of |dd| (:class:`~covert_nmpc.nmpc.options.AbsMode`; the seed is its only
+start): the two treatments stop at different local maxima on some instances, so the
+better of both is kept.
+``nmpc_n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC.
+
 The plan returned is the best by the exact J among the feasible results, re-scored
 by the shared model. Its status is ``feasible`` (the grid optimum is not an optimum
 over the continuous box), or ``infeasible`` / ``failed`` with the shared fallback
@@ -26,7 +32,7 @@ import numpy as np
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
-from covert_nmpc.nmpc.options import NmpcOptions
+from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 from tree_search.backends import solve_exact
 from tree_search.options import TreeExactOptions
@@ -47,7 +53,10 @@ class HybridOptions:
     tree_max_nodes: int | None = 2_000_000  #: tree-exact node budget (None: none)
     tree_time_limit_s: float | None = None  #: tree-exact wall-clock budget (s; None: none)
     nmpc_time_budget_s: float | None = 1.0  #: NMPC wall-clock budget per call (s; None: none)
-    nmpc_n_starts: int = 1  #: NMPC initial guesses per call
+    nmpc_n_starts: int = 1  #: NMPC initial guesses per call (the seed, then constant grid plans)
+    nmpc_sign_fix: bool = False  #: also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum
+    nmpc_solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver of the NMPC parts (``ipopt`` or ``fatrop``)
+    nmpc_jit: bool = False  #: compiled NLP functions in the NMPC parts (see ``nmpc`` option ``jit``)
 
     def __post_init__(self) -> None:
         if isinstance(self.mode, str):
@@ -57,8 +66,10 @@ class HybridOptions:
                 raise InputError("mode", f"unknown value {self.mode!r} (known: {', '.join(m.value for m in HybridMode)})") from None
         elif not isinstance(self.mode, HybridMode):
             raise InputError("mode", f"must be one of {[m.value for m in HybridMode]}, got {self.mode!r}")
+        if not isinstance(self.nmpc_sign_fix, bool):
+            raise InputError("nmpc_sign_fix", f"must be true or false, got {self.nmpc_sign_fix!r}")
         self.tree_options()  # validates the tree_* fields
-        self.nmpc_options()  # validates the nmpc_* fields
+        object.__setattr__(self, "nmpc_solver", self.nmpc_options().solver)  # validates the nmpc_* fields; a TOML string becomes the enum
 
     def tree_options(self) -> TreeExactOptions:
         try:
@@ -66,9 +77,11 @@ class HybridOptions:
         except InputError as err:
             raise InputError(f"tree_{err.field}", err.message) from None
 
-    def nmpc_options(self) -> NmpcOptions:
+    def nmpc_options(self, abs_mode: AbsMode = AbsMode.SMOOTH) -> NmpcOptions:
+        """Options of the smooth NMPC part, or of the sign-fix part (the seed only: one start)."""
+        starts = self.nmpc_n_starts if abs_mode is AbsMode.SMOOTH else 1
         try:
-            return NmpcOptions(time_budget_s=self.nmpc_time_budget_s, n_starts=self.nmpc_n_starts)
+            return NmpcOptions(time_budget_s=self.nmpc_time_budget_s, n_starts=starts, solver=self.nmpc_solver, jit=self.nmpc_jit, abs_mode=abs_mode)
         except InputError as err:
             raise InputError(f"nmpc_{err.field}", err.message) from None
 
@@ -80,9 +93,12 @@ class HybridPlanner(Planner):
         super().__init__(context)
         self.options = options
         self.nmpc = NmpcPlanner(context, options.nmpc_options())
+        self.nmpc_sign_fix = NmpcPlanner(context, options.nmpc_options(AbsMode.SIGN_FIX)) if options.nmpc_sign_fix else None
 
     def reset(self) -> None:
         self.nmpc.reset()
+        if self.nmpc_sign_fix is not None:
+            self.nmpc_sign_fix.reset()
 
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
@@ -91,6 +107,8 @@ class HybridPlanner(Planner):
         except Exception as err:  # the backend boundary: report, never raise mid-flight
             result = finish_plan(instance, None, PlanStatus.FAILED, started, message=f"hybrid error: {type(err).__name__}: {err}")
         self.nmpc.remember(result.controls)
+        if self.nmpc_sign_fix is not None:
+            self.nmpc_sign_fix.remember(result.controls)
         return result
 
     def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
@@ -107,7 +125,10 @@ class HybridPlanner(Planner):
             parts.append(("tree", self._tree(instance, None)))
         if mode in (HybridMode.TREE_THEN_NMPC, HybridMode.BOTH):
             tree = parts[-1][1]
-            parts.append(("nmpc seeded", self.nmpc.plan(instance, tree.controls if tree.status.ok else seed_controls)))
+            seed = tree.controls if tree.status.ok else seed_controls
+            parts.append(("nmpc seeded", self.nmpc.plan(instance, seed)))
+            if self.nmpc_sign_fix is not None:
+                parts.append(("nmpc sign-fix seeded", self.nmpc_sign_fix.plan(instance, seed)))
         stats: dict[str, float] = {}
         for label, r in parts:
             key = label.replace(" ", "_")
