@@ -8,6 +8,7 @@ import pytest
 
 from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcPlanner
 from covert_nmpc.nmpc import compiled
+from covert_nmpc.nmpc import solver as solver_module
 from covert_nmpc.planners import PlannerContext, PlanStatus
 from tests.factories import random_instance
 from tests.test_nmpc_backend import assert_honest
@@ -44,3 +45,14 @@ def test_compiled_nlp_gives_the_plans_of_the_virtual_machine(solver, tmp_path):
     again = NmpcPlanner(PlannerContext(), options).plan(inst)  # a new planner finds it in the cache
     assert libraries[0].stat().st_mtime_ns == stamp and len(list(tmp_path.glob("nmpc_*.so"))) == 1
     np.testing.assert_array_equal(again.controls, jit.controls)
+
+
+def test_an_unreadable_cached_library_falls_back_to_the_virtual_machine(monkeypatch, tmp_path):
+    broken = tmp_path / "nmpc_broken.so"
+    broken.write_bytes(b"not a shared library")
+    monkeypatch.setattr(solver_module, "compiled_library", lambda solver, cache_dir: (str(broken), ""))
+    inst = random_instance(np.random.default_rng(23), 2, 1)
+    result = NmpcPlanner(PlannerContext(), NmpcOptions(jit=True, warm_start=False)).plan(inst)
+    plain = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False)).plan(inst)
+    assert "could not load" in result.message
+    np.testing.assert_array_equal(result.controls, plain.controls)

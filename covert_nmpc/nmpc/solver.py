@@ -141,7 +141,10 @@ class BuiltSolver:
             if self.library is not None:
                 if options.solver is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
                     opts = {**opts, "structure_detection": "manual", **fatrop_structure(self.problem)}
-                self.function = ca.nlpsol("nmpc", name, self.library, opts)
+                try:
+                    self.function = ca.nlpsol("nmpc", name, self.library, opts)
+                except RuntimeError as err:  # an unreadable library: keep the virtual machine
+                    self.library, self.jit_note = None, f"jit: could not load {self.library} ({str(err).splitlines()[-1]}), NLP evaluated by CasADi's virtual machine"
         self._warm: ca.Function | None = None
         self.build_time_s = time.perf_counter() - started
 
