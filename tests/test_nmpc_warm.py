@@ -106,3 +106,34 @@ def test_warm_and_jit_options_are_validated(field, value):
     with pytest.raises(InputError) as err:
         NmpcOptions(**{field: value})
     assert err.value.field == field and repr(value) in err.value.message
+
+
+def test_retry_from_the_fallback_rule_after_a_failed_start():
+    """From a poor previous plan (both UAVs holding grid command 6) IPOPT stops at local
+    infeasibility; the retry from the fallback rule's plan converges (feasible instance)."""
+    from covert_nmpc.model import ControlGrid
+
+    inst = random_instance(np.random.default_rng(0), 2, 2)
+    grid = ControlGrid(inst.params)
+    poor = np.repeat(grid.commands[[6, 6]][:, None, :], inst.L, axis=1)
+    results = {}
+    for retry in (False, True):
+        planner = NmpcPlanner(PlannerContext(), NmpcOptions(retry=retry, time_budget_s=None))
+        planner.remember(poor)
+        results[retry] = planner.plan(inst)
+        assert "start shift: Infeasible_Problem_Detected" in results[retry].message
+        assert_honest(inst, results[retry])
+    assert results[False].stats["nlp_converged"] == 0 and results[False].stats["nlp_solves"] == 1
+    assert results[True].stats["nlp_converged"] == 1 and results[True].stats["nlp_solves"] == 2
+    assert "start fallback rule: Solve_Succeeded" in results[True].message
+    assert results[True].status is PlanStatus.FEASIBLE and results[True].objective >= results[False].objective - 1e-12
+
+
+def test_no_retry_once_half_the_budget_is_spent():
+    inst = random_instance(np.random.default_rng(12), 3, 2)
+    planner = NmpcPlanner(PlannerContext(), NmpcOptions(time_budget_s=1e-9))
+    planner.plan(inst)  # the cold start is the fallback rule's plan itself: nothing to retry from
+    result = planner.plan(inst)  # from the shifted plan, stopped by the budget
+    assert "start shift: Maximum_WallTime_Exceeded" in result.message
+    assert "no retry: more than half the time budget" in result.message and result.stats["nlp_solves"] == 1
+    assert_honest(inst, result)

@@ -7,15 +7,17 @@ the NLP results and the guesses themselves, re-scored by the shared model
 
 Initial guesses, in order: the given seed; else the previous slot's plan shifted by
 one slot (warm start); else the shared fallback rule's grid plan (cold start); then
-constant grid plans up to ``n_starts``. With ``retry``, a slot where no solve
-converged is solved once more from the fallback rule's plan. When no NLP result and
+constant grid plans up to ``n_starts``. With ``retry`` (default), a slot where no
+solve converged is solved once more from the fallback rule's plan, if at most half
+the time budget is spent; the retry may use the other half. When no NLP result and
 no guess is feasible, the fallback rule's plan is checked too before giving up (it is
 returned as ``feasible`` when it passes).
 
-Time budget: the clock starts after the one-off NLP build. Each solve stops at
-time_budget_s / ((n_starts + retry) x rounds) (IPOPT's max_wall_time; rounds =
-sign_rounds for AbsMode.SIGN_FIX, else 1) and no start begins once the budget is
-spent, so a slot's solves end within the budget. fatrop has no such limit inside a
+Time budget: the clock starts after the one-off NLP builds. Each solve stops at
+time_budget_s / (n_starts x rounds) (IPOPT's max_wall_time; rounds = sign_rounds
+for AbsMode.SIGN_FIX, else 1), the retry at time_budget_s / (2 x rounds), and no
+start begins once the budget is spent (the retry once half of it is), so a slot's
+solves end within the budget. fatrop has no such limit inside a
 solve: with it the budget is only checked between starts.
 
 Statuses (always with a plan, never an exception):
@@ -121,12 +123,14 @@ class NmpcPlanner(Planner):
         return built, built.build_time_s
 
     def _wall_limit(self) -> float | None:
-        """IPOPT's max_wall_time per solve: the slot budget shared by every solve it may run."""
+        """IPOPT's max_wall_time per solve: the slot budget shared by the n_starts starts."""
         o = self.options
         if o.time_budget_s is None:
             return None
-        rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
-        return o.time_budget_s / ((o.n_starts + int(o.retry)) * rounds)
+        return o.time_budget_s / (o.n_starts * self._rounds())
+
+    def _rounds(self) -> int:
+        return self.options.sign_rounds if self.options.abs_mode is AbsMode.SIGN_FIX else 1
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
         o = self.options
@@ -135,7 +139,7 @@ class NmpcPlanner(Planner):
         notes: list[str] = [built.jit_note] if built.jit_note else []
         starts = self._starts(instance, seed_controls, notes, built, shape)
         if any(s.duals is not None for s in starts):
-            build_time += built.ensure_warm()  # one-off, like the build
+            build_time += built.ensure(warm=True)  # one-off, like the build
         clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
         lbx, ubx = V.bounds(instance, o.backoff)
@@ -149,9 +153,17 @@ class NmpcPlanner(Planner):
         outcomes: list[tuple[Start, SolveOutcome]] = []
         self._run(built, instance, values, starts, bounds, stats, notes, clock, outcomes)
         if o.retry and not any(out.converged for _, out in outcomes) and all(s.label != FALLBACK_START for s in starts):
-            extra = fallback_start(instance)
-            starts.append(extra)
-            self._run(built, instance, values, [extra], bounds, stats, notes, clock, outcomes)
+            half = None if o.time_budget_s is None else o.time_budget_s / 2
+            if half is not None and time.perf_counter() - clock > half:
+                notes.append(f"no retry: more than half the time budget {o.time_budget_s:g} s spent")
+            else:
+                extra = fallback_start(instance)
+                starts.append(extra)
+                limit = None if half is None else half / self._rounds()
+                built_s = built.ensure(wall_limit_s=limit)  # one-off, like the build: off the clock
+                build_time += built_s
+                stats["build_time_s"] = build_time
+                self._run(built, instance, values, [extra], bounds, stats, notes, clock + built_s, outcomes, limit)
         return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
 
     def _run(
@@ -165,14 +177,16 @@ class NmpcPlanner(Planner):
         notes: list[str],
         clock: float,
         outcomes: list[tuple[Start, SolveOutcome]],
+        wall_limit_s: float | None = None,
     ) -> None:
-        """Solve from each start in turn while the time budget lasts (at least one solve)."""
+        """Solve from each start in turn while the time budget lasts (at least one solve);
+        ``wall_limit_s``: IPOPT's limit per solve (None: the planner's)."""
         budget = self.options.time_budget_s
         for start in starts:
             if outcomes and budget is not None and time.perf_counter() - clock > budget:
                 notes.append(f"time budget {budget:g} s spent before start {start.label}")
                 return
-            rounds = self._solve_from(built, instance, values, start, bounds, stats)
+            rounds = self._solve_from(built, instance, values, start, bounds, stats, wall_limit_s)
             outcomes.extend((start, outcome) for outcome in rounds)
             summary = ", ".join(f"{out.status} ({out.iterations} it)" for out in rounds)
             notes.append(f"start {start.label}: {summary}")
@@ -208,7 +222,14 @@ class NmpcPlanner(Planner):
         return shifted_duals(built.problem.variables, built.problem.groups, prev[2])
 
     def _solve_from(
-        self, built: BuiltSolver, instance: PlanningInstance, values: dict[str, np.ndarray], start: Start, bounds: tuple[np.ndarray, ...], stats: dict[str, float]
+        self,
+        built: BuiltSolver,
+        instance: PlanningInstance,
+        values: dict[str, np.ndarray],
+        start: Start,
+        bounds: tuple[np.ndarray, ...],
+        stats: dict[str, float],
+        wall_limit_s: float | None = None,
     ) -> list[SolveOutcome]:
         """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX), each
         round from the previous round's result with its signs; every round is returned.
@@ -222,7 +243,7 @@ class NmpcPlanner(Planner):
         for _ in range(rounds):
             if o.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
-            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals)
+            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals, wall_limit_s=wall_limit_s)
             duals = None
             outcomes.append(outcome)
             stats["nlp_solves"] += 1

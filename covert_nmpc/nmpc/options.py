@@ -50,7 +50,7 @@ class NmpcOptions:
     time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
     n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
     warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
-    retry: bool = False  #: when no start converged, solve once more from the fallback rule's plan (the budget is then shared)
+    retry: bool = True  #: when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan
     check_tol: float = 1e-6  #: tolerance of the shared checker on the returned plan
     backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
     accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check

@@ -123,57 +123,83 @@ def fatrop_structure(problem: NlpProblem) -> dict[str, object]:
 
 
 class BuiltSolver:
-    """The NLP of one shape with its solver, ready to be solved with new parameters."""
+    """The NLP of one shape with its solver, ready to be solved with new parameters.
+
+    One nlpsol Function per (warm start or not, wall-clock limit): the cold one with
+    the planner's per-solve limit is built at once, others (the warm start, the retry's
+    own limit) on first use by :meth:`ensure`; with ``jit`` all load the same library.
+    """
 
     def __init__(self, shape: ProblemShape, options: NmpcOptions, wall_limit_s: float | None) -> None:
         started = time.perf_counter()
         self.options = options
-        self._wall_limit_s = wall_limit_s
+        self.wall_limit_s = wall_limit_s if options.solver is NlpSolver.IPOPT else None  # fatrop has no such limit
         self.problem = build_problem(shape, options, stagewise=options.solver is NlpSolver.FATROP)
-        name, opts = solver_options(options, self.problem, wall_limit_s)
-        self.function = ca.nlpsol("nmpc", name, self.problem.as_dict(), opts)
+        self._name, opts = solver_options(options, self.problem, self.wall_limit_s)
+        function = ca.nlpsol("nmpc", self._name, self.problem.as_dict(), opts)
         #: the compiled library of the NLP's functions (``jit``), or None
         self.library: str | None = None
         #: why ``jit`` was asked for and not used (empty when it was used or not asked for)
         self.jit_note = ""
         if options.jit:
-            self.library, self.jit_note = compiled_library(self.function, options.jit_cache_dir)
+            self.library, self.jit_note = compiled_library(function, options.jit_cache_dir)
             if self.library is not None:
-                if options.solver is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
-                    opts = {**opts, "structure_detection": "manual", **fatrop_structure(self.problem)}
                 try:
-                    self.function = ca.nlpsol("nmpc", name, self.library, opts)
+                    function = self._nlpsol("nmpc", opts)
                 except RuntimeError as err:  # an unreadable library: keep the virtual machine
                     self.library, self.jit_note = None, f"jit: could not load {self.library} ({str(err).splitlines()[-1]}), NLP evaluated by CasADi's virtual machine"
-        self._warm: ca.Function | None = None
+        self._functions: dict[tuple[bool, float | None], ca.Function] = {(False, self.wall_limit_s): function}
         self.build_time_s = time.perf_counter() - started
+
+    @property
+    def function(self) -> ca.Function:
+        """The cold-start Function with the planner's per-solve wall-clock limit."""
+        return self._functions[(False, self.wall_limit_s)]
 
     @property
     def supports_warm(self) -> bool:
         """Whether a primal-dual warm start is possible (IPOPT only)."""
         return self.options.solver is NlpSolver.IPOPT
 
-    def ensure_warm(self) -> float:
-        """Build the warm-start Function if needed; returns the time it took (0 if built)."""
-        if self._warm is not None or not self.supports_warm:
+    def _nlpsol(self, label: str, opts: dict) -> ca.Function:
+        if self.library is None:
+            return ca.nlpsol(label, self._name, self.problem.as_dict(), opts)
+        if self.options.solver is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
+            opts = {**opts, "structure_detection": "manual", **fatrop_structure(self.problem)}
+        return ca.nlpsol(label, self._name, self.library, opts)
+
+    def _key(self, warm: bool, wall_limit_s: float | None) -> tuple[bool, float | None]:
+        return (warm and self.supports_warm, wall_limit_s if self.supports_warm else None)
+
+    def ensure(self, warm: bool = False, wall_limit_s: float | None = None) -> float:
+        """Build the Function of a warm start and/or another wall-clock limit (s) if needed;
+        returns the time it took (0 if built). ``wall_limit_s`` None: the planner's limit."""
+        key = self._key(warm, self.wall_limit_s if wall_limit_s is None else wall_limit_s)
+        if key in self._functions:
             return 0.0
         started = time.perf_counter()
-        name, opts = solver_options(self.options, self.problem, self._wall_limit_s, warm=True)
-        self._warm = ca.nlpsol("nmpc_warm", name, self.library or self.problem.as_dict(), opts)
+        _, opts = solver_options(self.options, self.problem, key[1], warm=key[0])
+        self._functions[key] = self._nlpsol("nmpc_warm" if key[0] else "nmpc", opts)
         return time.perf_counter() - started
 
     def solve(
-        self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray, duals: Duals | None = None
+        self,
+        w0: np.ndarray,
+        p: np.ndarray,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+        lbg: np.ndarray,
+        ubg: np.ndarray,
+        duals: Duals | None = None,
+        wall_limit_s: float | None = None,
     ) -> SolveOutcome:
-        """One solve from ``w0``; with ``duals`` (IPOPT) a primal-dual warm start from them."""
+        """One solve from ``w0``; with ``duals`` (IPOPT) a primal-dual warm start from them;
+        ``wall_limit_s``: IPOPT's max_wall_time of this solve (None: the planner's)."""
         started = time.perf_counter()
         warm = duals is not None and self.supports_warm
-        function = self.function
-        kwargs = {}
-        if warm:
-            self.ensure_warm()
-            function = self._warm
-            kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g}
+        self.ensure(warm, wall_limit_s)
+        function = self._functions[self._key(warm, self.wall_limit_s if wall_limit_s is None else wall_limit_s)]
+        kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g} if warm else {}
         try:
             res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
             stats = function.stats()
