@@ -7,15 +7,17 @@ the NLP results and the guesses themselves, re-scored by the shared model
 
 Initial guesses, in order: the given seed; else the previous slot's plan shifted by
 one slot (warm start); else the shared fallback rule's grid plan (cold start); then
-constant grid plans up to ``n_starts``. With ``retry``, a slot where no solve
-converged is solved once more from the fallback rule's plan. When no NLP result and
+constant grid plans up to ``n_starts``. With ``retry`` (default), a slot where no
+solve converged is solved once more from the fallback rule's plan, if at most half
+the time budget is spent; the retry may use the other half. When no NLP result and
 no guess is feasible, the fallback rule's plan is checked too before giving up (it is
 returned as ``feasible`` when it passes).
 
-Time budget: the clock starts after the one-off NLP build. Each solve stops at
-time_budget_s / ((n_starts + retry) x rounds) (IPOPT's max_wall_time; rounds =
-sign_rounds for AbsMode.SIGN_FIX, else 1) and no start begins once the budget is
-spent, so a slot's solves end within the budget. fatrop has no such limit inside a
+Time budget: the clock starts after the one-off NLP builds. Each solve stops at
+time_budget_s / (n_starts x rounds) (IPOPT's max_wall_time; rounds = sign_rounds
+for AbsMode.SIGN_FIX, else 1), the retry at time_budget_s / (2 x rounds), and no
+start begins once the budget is spent (the retry once half of it is), so a slot's
+solves end within the budget. fatrop has no such limit inside a
 solve: with it the budget is only checked between starts.
 
 Statuses (always with a plan, never an exception):
@@ -41,8 +43,19 @@ from covert_nmpc.nmpc.constraints import constraint_bounds
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
-from covert_nmpc.nmpc.solver import BuiltSolver, SolveOutcome
-from covert_nmpc.nmpc.warm_start import FALLBACK_START, Start, constant_grid_plans, fallback_start, initial_vector, into_box, shifted, sign_parameters, valid_plan
+from covert_nmpc.nmpc.solver import BuiltSolver, Duals, SolveOutcome
+from covert_nmpc.nmpc.warm_start import (
+    FALLBACK_START,
+    Start,
+    constant_grid_plans,
+    fallback_start,
+    initial_vector,
+    into_box,
+    shifted,
+    shifted_duals,
+    sign_parameters,
+    valid_plan,
+)
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 
 
@@ -56,17 +69,38 @@ class NmpcPlanner(Planner):
         self.options = options
         self._solvers: dict[ProblemShape, BuiltSolver] = {}
         self._previous: np.ndarray | None = None
+        #: the shape, plan and multipliers of the last NLP result returned (for warm_multipliers)
+        self._previous_duals: tuple[ProblemShape, np.ndarray, Duals] | None = None
+        self._winner_duals: tuple[ProblemShape, np.ndarray, Duals] | None = None
 
     def reset(self) -> None:
         """Forget the previous plan (the NLP cache is kept: it holds no slot data)."""
         self._previous = None
+        self._previous_duals = None
 
-    def remember(self, controls: np.ndarray) -> None:
-        """Warm-start the next slot from ``controls (N, L, 3)`` (a caller's final plan)."""
+    def remember(self, controls: np.ndarray, duals: tuple[ProblemShape, Duals] | None = None) -> None:
+        """Warm-start the next slot from ``controls (N, L, 3)`` (a caller's final plan).
+
+        ``duals``: the shape and multipliers of the solve that found ``controls`` (as
+        :attr:`last_duals` gives them), for a primal-dual warm start. Without them, the
+        multipliers of this planner's last NLP result are kept only if ``controls`` is
+        that result."""
         self._previous = np.asarray(controls, dtype=float)
+        if duals is not None:
+            self._previous_duals = (duals[0], self._previous, duals[1])
+        elif self._previous_duals is not None and not np.array_equal(self._previous_duals[1], self._previous):
+            self._previous_duals = None
+
+    @property
+    def last_duals(self) -> tuple[ProblemShape, Duals] | None:
+        """The shape and multipliers of the NLP result the last plan() returned (None when
+        it returned a starting plan or the fallback)."""
+        prev = self._previous_duals
+        return None if prev is None else (prev[0], prev[2])
 
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
+        self._winner_duals = None
         try:
             result = self._plan(instance, seed_controls, started)
         except Exception as err:  # the backend boundary: report, never raise mid-flight
@@ -75,6 +109,8 @@ class NmpcPlanner(Planner):
                 instance, None, PlanStatus.FAILED, started, message=f"nmpc error: {type(err).__name__}: {err}", tol=self.options.check_tol, fallback_start=start
             )
         self._previous = result.controls
+        won = self._winner_duals
+        self._previous_duals = won if won is not None and np.array_equal(won[1], result.controls) else None
         return result
 
     # -- one slot -------------------------------------------------------------------
@@ -87,22 +123,27 @@ class NmpcPlanner(Planner):
         return built, built.build_time_s
 
     def _wall_limit(self) -> float | None:
-        """IPOPT's max_wall_time per solve: the slot budget shared by every solve it may run."""
+        """IPOPT's max_wall_time per solve: the slot budget shared by the n_starts starts."""
         o = self.options
         if o.time_budget_s is None:
             return None
-        rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
-        return o.time_budget_s / ((o.n_starts + int(o.retry)) * rounds)
+        return o.time_budget_s / (o.n_starts * self._rounds())
+
+    def _rounds(self) -> int:
+        return self.options.sign_rounds if self.options.abs_mode is AbsMode.SIGN_FIX else 1
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
         o = self.options
-        built, build_time = self.solver_for(ProblemShape.of(instance))
-        clock = time.perf_counter()  # the time budget covers the solves, not the one-off build
-        notes: list[str] = []
-        starts = self._starts(instance, seed_controls, notes)
+        shape = ProblemShape.of(instance)
+        built, build_time = self.solver_for(shape)
+        notes: list[str] = [built.jit_note] if built.jit_note else []
+        starts = self._starts(instance, seed_controls, notes, built, shape)
+        if any(s.duals is not None for s in starts):
+            build_time += built.ensure(warm=True)  # one-off, like the build
+        clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
         lbx, ubx = V.bounds(instance, o.backoff)
-        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0}
+        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, started, infeasible=True)
@@ -112,9 +153,17 @@ class NmpcPlanner(Planner):
         outcomes: list[tuple[Start, SolveOutcome]] = []
         self._run(built, instance, values, starts, bounds, stats, notes, clock, outcomes)
         if o.retry and not any(out.converged for _, out in outcomes) and all(s.label != FALLBACK_START for s in starts):
-            extra = fallback_start(instance)
-            starts.append(extra)
-            self._run(built, instance, values, [extra], bounds, stats, notes, clock, outcomes)
+            half = None if o.time_budget_s is None else o.time_budget_s / 2
+            if half is not None and time.perf_counter() - clock > half:
+                notes.append(f"no retry: more than half the time budget {o.time_budget_s:g} s spent")
+            else:
+                extra = fallback_start(instance)
+                starts.append(extra)
+                limit = None if half is None else half / self._rounds()
+                built_s = built.ensure(wall_limit_s=limit)  # one-off, like the build: off the clock
+                build_time += built_s
+                stats["build_time_s"] = build_time
+                self._run(built, instance, values, [extra], bounds, stats, notes, clock + built_s, outcomes, limit)
         return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
 
     def _run(
@@ -128,21 +177,24 @@ class NmpcPlanner(Planner):
         notes: list[str],
         clock: float,
         outcomes: list[tuple[Start, SolveOutcome]],
+        wall_limit_s: float | None = None,
     ) -> None:
-        """Solve from each start in turn while the time budget lasts (at least one solve)."""
+        """Solve from each start in turn while the time budget lasts (at least one solve);
+        ``wall_limit_s``: IPOPT's limit per solve (None: the planner's)."""
         budget = self.options.time_budget_s
         for start in starts:
             if outcomes and budget is not None and time.perf_counter() - clock > budget:
                 notes.append(f"time budget {budget:g} s spent before start {start.label}")
                 return
-            rounds = self._solve_from(built, instance, values, start.controls, bounds, stats)
+            rounds = self._solve_from(built, instance, values, start, bounds, stats, wall_limit_s)
             outcomes.extend((start, outcome) for outcome in rounds)
             summary = ", ".join(f"{out.status} ({out.iterations} it)" for out in rounds)
             notes.append(f"start {start.label}: {summary}")
 
-    def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str]) -> list[Start]:
-        """Initial guesses in order: the seed, else the shifted previous plan, else the
-        fallback rule's grid plan (a cold start); then constant grid plans up to n_starts."""
+    def _starts(self, instance: PlanningInstance, seed_controls: np.ndarray | None, notes: list[str], built: BuiltSolver, shape: ProblemShape) -> list[Start]:
+        """Initial guesses in order: the seed, else the shifted previous plan (with the
+        shifted multipliers of the solve that found it, when ``warm_multipliers``), else
+        the fallback rule's grid plan (a cold start); then constant grid plans up to n_starts."""
         starts: list[Start] = []
         if seed_controls is not None:
             if valid_plan(instance, seed_controls):
@@ -150,7 +202,7 @@ class NmpcPlanner(Planner):
             else:
                 notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
         if not starts and self.options.warm_start and valid_plan(instance, self._previous):
-            starts.append(Start("shift", into_box(instance, shifted(self._previous))))
+            starts.append(Start("shift", into_box(instance, shifted(self._previous)), self._shifted_duals(built, shape)))
         if not starts:
             starts.append(fallback_start(instance))
         grid = ControlGrid(instance.params)
@@ -160,25 +212,45 @@ class NmpcPlanner(Planner):
             starts.append(extra)
         return starts
 
+    def _shifted_duals(self, built: BuiltSolver, shape: ProblemShape) -> Duals | None:
+        """The previous NLP result's multipliers shifted one slot, if usable for this shape."""
+        prev = self._previous_duals
+        if not (self.options.warm_multipliers and built.supports_warm and prev is not None and prev[0] == shape):
+            return None
+        if not np.array_equal(prev[1], self._previous):
+            return None
+        return shifted_duals(built.problem.variables, built.problem.groups, prev[2])
+
     def _solve_from(
-        self, built: BuiltSolver, instance: PlanningInstance, values: dict[str, np.ndarray], controls: np.ndarray, bounds: tuple[np.ndarray, ...], stats: dict[str, float]
+        self,
+        built: BuiltSolver,
+        instance: PlanningInstance,
+        values: dict[str, np.ndarray],
+        start: Start,
+        bounds: tuple[np.ndarray, ...],
+        stats: dict[str, float],
+        wall_limit_s: float | None = None,
     ) -> list[SolveOutcome]:
         """One start: a single solve (SMOOTH) or up to sign_rounds solves (SIGN_FIX), each
-        round from the previous round's result with its signs; every round is returned."""
+        round from the previous round's result with its signs; every round is returned.
+        The start's multipliers (if any) warm-start the first round only."""
         o = self.options
         V, layout = built.problem.variables, built.problem.parameters
         rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
         outcomes: list[SolveOutcome] = []
-        guess = controls
+        guess = start.controls
+        duals = start.duals
         for _ in range(rounds):
             if o.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
-            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds)
+            outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals, wall_limit_s=wall_limit_s)
+            duals = None
             outcomes.append(outcome)
             stats["nlp_solves"] += 1
             stats["nlp_iterations"] += outcome.iterations
             stats["nlp_time_s"] += outcome.time_s
             stats["nlp_converged"] += float(outcome.converged)
+            stats["nlp_warm_solves"] += float(outcome.warm)
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
@@ -202,7 +274,7 @@ class NmpcPlanner(Planner):
         for start, outcome in outcomes:
             usable = outcome.w is not None and np.all(np.isfinite(outcome.w)) and (outcome.converged or o.accept_unconverged)
             if usable:
-                candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True))
+                candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True, outcome.duals))
         candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
         message = "; ".join(notes)
         scored = score_candidates(instance, candidates, o.check_tol) if candidates else None
@@ -216,6 +288,8 @@ class NmpcPlanner(Planner):
         if best is not None:
             winner = scored.candidates[best]
             stats["winner_from_nlp"] = float(winner.from_nlp)
+            if winner.duals is not None:
+                self._winner_duals = (ProblemShape.of(instance), winner.controls, winner.duals)
             if not winner.from_nlp:
                 message += f"; returned starting plan {winner.label} (no NLP result was feasible and better)"
             return finish_plan(instance, winner.controls, PlanStatus.FEASIBLE, started, stats=stats, message=message, tol=o.check_tol)
