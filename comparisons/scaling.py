@@ -32,6 +32,7 @@ from typing import Callable
 import numpy as np
 
 from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.provenance import code_fingerprint
 from covert_nmpc.model import ControlGrid, ModelParams
 
 SCALING_FORMAT = "covert-scaling/1"
@@ -344,8 +345,8 @@ def ensure_scaling(
     params: ModelParams | None = None,
     on_cell: Callable[[CellResult], None] | None = None,
 ) -> tuple[ScalingResult, bool]:
-    """The study saved in ``out_dir/scaling.json`` if it has this spec and parameters,
-    else a new one (run and saved). Returns (result, whether it was run now)."""
+    """The study saved in ``out_dir/scaling.json`` if it has this spec and parameters
+    and was made by this code (:func:`~covert_nmpc.provenance.code_fingerprint`), else a new one (run and saved). Returns (result, whether it was run now)."""
     params = params or ModelParams()
     path = Path(out_dir) / "scaling.json"
     if path.exists():
@@ -353,8 +354,9 @@ def ensure_scaling(
             saved = ScalingResult.load(path)
         except (OSError, ValueError, KeyError, TypeError):
             saved = None
-        if saved is not None and saved.spec == spec and saved.params == params:
+        if saved is not None and saved.spec == spec and saved.params == params and saved.meta.get("code") == code_fingerprint():
             return saved, False
     result = run_scaling(spec, params, on_cell)
+    result.meta["code"] = code_fingerprint()
     result.save(path)
     return result, True

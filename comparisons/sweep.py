@@ -17,6 +17,8 @@ from typing import Callable, Iterable
 
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario
 from covert_nmpc.errors import InputError
+from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.provenance import code_fingerprint
 
 
 @dataclass(frozen=True)
@@ -60,14 +62,21 @@ def cell_dir(root: Path, cell: Cell) -> Path:
     return root / "runs" / cell.id
 
 
+#: Written beside a finished cell's run: the code fingerprint that produced it.
+PROVENANCE_FILE = "provenance.json"
+
+
 def cell_done(root: Path, cell: Cell) -> dict | None:
-    """The metrics of a finished cell, or None if it must (re)run."""
-    path = cell_dir(root, cell) / "metrics.json"
-    if not path.exists():
-        return None
+    """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
+    computed by other code (its :data:`PROVENANCE_FILE` does not name this code's
+    :func:`~covert_nmpc.provenance.code_fingerprint`)."""
+    directory = cell_dir(root, cell)
     try:
-        metrics = json.loads(path.read_text())
+        metrics = json.loads((directory / "metrics.json").read_text())
+        provenance = json.loads((directory / PROVENANCE_FILE).read_text())
     except (OSError, json.JSONDecodeError):
+        return None
+    if not isinstance(provenance, dict) or provenance.get("code") != code_fingerprint():
         return None
     return metrics if metrics.get("complete") else None
 
@@ -85,6 +94,7 @@ def run_cell(cell: Cell, root: str) -> dict:
     outcome = run_scenario(scenario, cell_dir(root_path, cell), force=True, plots=False)
     if outcome.error is not None:
         raise RuntimeError(f"cell {cell.id} failed: {outcome.log.meta.get('error')}")
+    atomic_write_text(cell_dir(root_path, cell) / PROVENANCE_FILE, json.dumps({"code": code_fingerprint()}))
     return outcome.metrics
 
 

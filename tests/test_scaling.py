@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import pytest
 
@@ -90,6 +91,10 @@ def test_scaling_table_and_reuse(tmp_path):
     assert ran and (tmp_path / "scaling.json").exists()
     again, ran = ensure_scaling(tmp_path, spec)
     assert not ran and [c.times_s for c in again.cells] == [c.times_s for c in result.cells]
+    saved = json.loads((tmp_path / "scaling.json").read_text())
+    saved["meta"]["code"] = "computed-by-other-code"  # a study of other code is not reused
+    (tmp_path / "scaling.json").write_text(json.dumps(saved))
+    assert ensure_scaling(tmp_path, spec)[1]
     rows = list(csv.DictReader(csv_text(scaling_table(again)).splitlines()))
     assert len(rows) == 4
     counts = {(int(r["n_uavs"]), int(r["n_nodes"])): int(r["operation_count"]) for r in rows}

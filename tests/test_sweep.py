@@ -11,9 +11,10 @@ import pytest
 
 from comparisons.report import write_report
 from comparisons.stats import mean_ci
-from comparisons.sweep import Cell, SweepSpec, cell_dir, run_sweep
+from comparisons.sweep import PROVENANCE_FILE, Cell, SweepSpec, cell_dir, run_sweep
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import ConstraintMode
+from covert_nmpc.provenance import code_fingerprint
 from covert_nmpc.sim.log import SimLog
 
 SPEC = SweepSpec(("paper-case2",), ("random",), (ConstraintMode.ROBUST,), (0, 1), slots=4)
@@ -37,6 +38,23 @@ def test_sweep_runs_every_cell_once_and_resumes(tmp_path):
     run_sweep(SPEC, tmp_path)
     assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns == stamp[first.id]
     assert json.loads(metrics_path.read_text())["complete"]
+
+
+def test_cells_of_other_code_are_rerun(tmp_path):
+    """A resumed sweep reuses a cell only if this code computed it (its provenance file)."""
+    run_sweep(SPEC, tmp_path)
+    first, second = SPEC.cells()
+    stamp = os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns
+    provenance = cell_dir(tmp_path, second) / PROVENANCE_FILE
+    assert json.loads(provenance.read_text()) == {"code": code_fingerprint()}
+    provenance.write_text(json.dumps({"code": "computed-by-other-code"}))
+    redone = []
+    run_sweep(SPEC, tmp_path, on_done=lambda c, m: redone.append(c.id))
+    assert json.loads(provenance.read_text()) == {"code": code_fingerprint()}
+    assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns == stamp
+    (cell_dir(tmp_path, first) / PROVENANCE_FILE).unlink()  # a run from before provenance was kept
+    run_sweep(SPEC, tmp_path)
+    assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns != stamp
 
 
 def test_process_pool_gives_the_same_logs(tmp_path):
