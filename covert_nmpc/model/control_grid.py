@@ -13,11 +13,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from types import SimpleNamespace
 
 import numpy as np
 
-from covert_nmpc.model.kinematics import slot_rates
+from covert_nmpc.model.kinematics import SlotRates, slot_rates
 from covert_nmpc.model.params import ModelParams
 
 
@@ -36,7 +35,7 @@ def _commands(params: ModelParams) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _rates(params: ModelParams) -> SimpleNamespace:
+def _rates(params: ModelParams) -> SlotRates:
     return slot_rates(_commands(params), params.tau, params.g)
 
 
@@ -52,7 +51,7 @@ class ControlGrid:
         return _commands(self.params)
 
     @property
-    def rates(self) -> SimpleNamespace:
+    def rates(self) -> SlotRates:
         """:func:`~covert_nmpc.model.kinematics.slot_rates` of the commands, for
         :func:`~covert_nmpc.model.kinematics.advance` (read-only arrays; do not modify)."""
         return _rates(self.params)

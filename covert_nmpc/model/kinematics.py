@@ -14,7 +14,9 @@ numpy arrays (any leading batch shape) and CasADi symbols.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -51,16 +53,33 @@ def _casadi_ops():
 _NUMPY_OPS = SimpleNamespace(sin=np.sin, cos=np.cos, tan=np.tan, sinc=_np_sinc)
 
 
-def _rates(ops, v, mu, phi, tau, g):
-    """What a command held over a slot fixes whatever the state: rates, sinc weights
-    and the angle increments. Shared by both backends (and by a search that applies
-    the same K commands to many states, :func:`slot_rates`)."""
+@dataclass(frozen=True)
+class SlotRates:
+    """What a command held over a slot fixes whatever the state (numpy arrays of the
+    commands' shape, or CasADi expressions): the phase shifts and sinc weights of the
+    horizontal motion, the climb's, and the angle increments."""
+
+    shift_m: Any
+    shift_p: Any
+    weight_m: Any
+    weight_p: Any
+    v_half: Any
+    v_tau: Any
+    climb_shift: Any
+    climb_weight: Any
+    dtheta: Any
+    dpsi: Any
+
+
+def _rates(ops, v, mu, phi, tau, g) -> SlotRates:
+    """The :class:`SlotRates` of commands (v, mu, phi); shared by both backends (and by
+    a search that applies the same K commands to many states, :func:`slot_rates`)."""
     omega = g * ops.tan(phi) / v  # heading rate psi'
     half = tau / 2
     # phases theta - psi and theta + psi evolve at rates mu - omega and mu + omega
     rate_m = mu - omega
     rate_p = mu + omega
-    return SimpleNamespace(
+    return SlotRates(
         shift_m=rate_m * half,
         shift_p=rate_p * half,
         weight_m=tau * ops.sinc(rate_m * half),
@@ -74,7 +93,7 @@ def _rates(ops, v, mu, phi, tau, g):
     )
 
 
-def _position_increments(ops, theta, psi, r):
+def _position_increments(ops, theta, psi, r: SlotRates):
     """Increments of [x, y, z] over one slot from the slot's start angles and its rates."""
     phase_m = theta - psi + r.shift_m
     phase_p = theta + psi + r.shift_p
@@ -86,14 +105,14 @@ def _position_increments(ops, theta, psi, r):
     return dx, dy, dz
 
 
-def slot_rates(controls: np.ndarray, tau: float, g: float = GRAVITY) -> SimpleNamespace:
+def slot_rates(controls: np.ndarray, tau: float, g: float = GRAVITY) -> SlotRates:
     """The state-independent part of :func:`step` for ``controls (..., 3)``, to apply
     the same commands to many states with :func:`advance` (a grid search does)."""
     controls = np.asarray(controls, dtype=float)
     return _rates(_NUMPY_OPS, controls[..., 0], controls[..., 1], controls[..., 2], tau, g)
 
 
-def advance(states: np.ndarray, rates: SimpleNamespace) -> np.ndarray:
+def advance(states: np.ndarray, rates: SlotRates) -> np.ndarray:
     """:func:`step` with the commands' :func:`slot_rates` computed beforehand (same bits).
 
     ``states (..., 5)`` broadcast against the shape of the commands of ``rates``.

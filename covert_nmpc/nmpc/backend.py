@@ -216,9 +216,7 @@ class NmpcPlanner(Planner):
         """The previous NLP result's multipliers shifted one slot, if usable for this shape."""
         prev = self._previous_duals
         if not (self.options.warm_multipliers and built.supports_warm and prev is not None and prev[0] == shape):
-            return None
-        if not np.array_equal(prev[1], self._previous):
-            return None
+            return None  # (plan() and remember() keep prev only while it belongs to self._previous)
         return shifted_duals(built.problem.variables, built.problem.groups, prev[2])
 
     def _solve_from(
@@ -236,7 +234,7 @@ class NmpcPlanner(Planner):
         The start's multipliers (if any) warm-start the first round only."""
         o = self.options
         V, layout = built.problem.variables, built.problem.parameters
-        rounds = o.sign_rounds if o.abs_mode is AbsMode.SIGN_FIX else 1
+        rounds = self._rounds()
         outcomes: list[SolveOutcome] = []
         guess = start.controls
         duals = start.duals

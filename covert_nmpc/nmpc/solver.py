@@ -169,12 +169,14 @@ class BuiltSolver:
         return ca.nlpsol(label, self._name, self.library, opts)
 
     def _key(self, warm: bool, wall_limit_s: float | None) -> tuple[bool, float | None]:
-        return (warm and self.supports_warm, wall_limit_s if self.supports_warm else None)
+        """The Function's key; ``wall_limit_s`` None means the planner's limit."""
+        limit = self.wall_limit_s if wall_limit_s is None else wall_limit_s
+        return (warm and self.supports_warm, limit if self.supports_warm else None)
 
     def ensure(self, warm: bool = False, wall_limit_s: float | None = None) -> float:
         """Build the Function of a warm start and/or another wall-clock limit (s) if needed;
         returns the time it took (0 if built). ``wall_limit_s`` None: the planner's limit."""
-        key = self._key(warm, self.wall_limit_s if wall_limit_s is None else wall_limit_s)
+        key = self._key(warm, wall_limit_s)
         if key in self._functions:
             return 0.0
         started = time.perf_counter()
@@ -198,7 +200,7 @@ class BuiltSolver:
         started = time.perf_counter()
         warm = duals is not None and self.supports_warm
         self.ensure(warm, wall_limit_s)
-        function = self._functions[self._key(warm, self.wall_limit_s if wall_limit_s is None else wall_limit_s)]
+        function = self._functions[self._key(warm, wall_limit_s)]
         kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g} if warm else {}
         try:
             res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
