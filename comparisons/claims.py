@@ -1,4 +1,4 @@
-"""The paper's claims (MODEL.md section 8) beside our measurements.
+"""The paper's claims (docs/model.md section 8) beside our measurements.
 
 Each claim is a rule evaluated on the sweep's metrics; the verdict (held / not held /
 differs / not measured) is computed from the numbers, never written in advance.

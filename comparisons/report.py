@@ -147,7 +147,7 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         "intervals of the mean over seeds. The paper's method is the tree search with its pruning (tree-paper)."
     )
     doc.heading("The paper's claims beside our measurements")
-    doc.table(["claim (MODEL.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
+    doc.table(["claim (docs/model.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
     doc.heading("All runs")
     doc.table(SUMMARY_HEADER, summary_rows(metrics))
     tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]), root / "tables")

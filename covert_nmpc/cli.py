@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--config", help="scenario file or preset whose [planner.<backend>] table gives the options")
     solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
-    check = sub.add_parser("check", help="closed-form feasibility check of a scenario (MODEL.md section 9)")
+    check = sub.add_parser("check", help="closed-form feasibility check of a scenario (docs/model.md section 9)")
     check.add_argument("scenario")
     check.add_argument("--constraints", choices=_constraints_choices())
 

@@ -26,4 +26,4 @@ class InputError(ValueError):
 
 
 class InfeasibleScenarioError(InputError):
-    """The closed-form feasibility check (MODEL.md section 9) refused a scenario."""
+    """The closed-form feasibility check (docs/model.md section 9) refused a scenario."""

@@ -1,4 +1,4 @@
-"""The closed-form feasibility check of a scenario before flight (MODEL.md section 9).
+"""The closed-form feasibility check of a scenario before flight (docs/model.md section 9).
 
 Refusals are certain infeasibilities (no plan can exist); warnings flag conditions
 that make infeasible steps likely but do not prove them.

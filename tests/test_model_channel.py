@@ -1,6 +1,6 @@
 """Channel, SNR and combined SNR (3)-(6) against hand-computed dB values.
 
-Link budget of the default scenarios (MODEL.md section 1): P = 20 dBm = 0.1 W,
+Link budget of the default scenarios (docs/model.md section 1): P = 20 dBm = 0.1 W,
 sigma0^2 = -80 dBm = 1e-11 W, P0 = -20 dB, so P P0 / sigma0^2 = 1e8 = 80 dB and
 SNR(d) = 80 dB - 30 log10(d). The paper's literal P0 = -50 dB gives 50 dB.
 """

@@ -1,4 +1,4 @@
-"""The control grid (14) and its index order (MODEL.md section 6, INSTANCE.md)."""
+"""The control grid (14) and its index order (docs/model.md section 6, docs/instances.md)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ PAPER = ControlGrid(ModelParams())
 
 
 def lexicographic_commands(p: ModelParams) -> list[list[float]]:
-    """(14) in the order of MODEL.md section 6, by nested loops (s_phi fastest)."""
+    """(14) in the order of docs/model.md section 6, by nested loops (s_phi fastest)."""
     out = []
     for s_v in range(1, p.n_v + 1):
         for s_mu in range(-p.n_mu, p.n_mu + 1):
@@ -57,7 +57,7 @@ def test_instance_md_example_indices(k: int, command: list[float]) -> None:
 
 
 def test_instance_md_example_sequence_controls() -> None:
-    # first UAV of the INSTANCE.md example: sequence [0, 8, 4]
+    # first UAV of the docs/instances.md example: sequence [0, 8, 4]
     np.testing.assert_allclose(PAPER.controls(np.array([0, 8, 4])), [[30, -1, -0.5], [30, 1, 0.5], [30, 0, 0]])
 
 

@@ -1,7 +1,7 @@
 """Disguise metric (10) and objective (13) against hand computations.
 
 The reference J here is written with plain Python loops and ``math.atan2`` from the
-definition in MODEL.md section 4, independently of the vectorised model.
+definition in docs/model.md section 4, independently of the vectorised model.
 """
 
 from __future__ import annotations

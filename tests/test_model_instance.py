@@ -1,4 +1,4 @@
-"""The planning instance: JSON round trip and validation (INSTANCE.md)."""
+"""The planning instance: JSON round trip and validation (docs/instances.md)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, PlanningInstance
 from tests.factories import random_instance
 
-# The example of INSTANCE.md, verbatim.
+# The example of docs/instances.md, verbatim.
 EXAMPLE = """{
   "format": "covert-instance/1",
   "params": {

@@ -1,5 +1,5 @@
 """tree-exact returns exactly what full enumeration returns: same J, same combination,
-ties included (the first combination in the order of MODEL.md section 6)."""
+ties included (the first combination in the order of docs/model.md section 6)."""
 
 from __future__ import annotations
 

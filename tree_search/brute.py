@@ -1,6 +1,6 @@
 """Plain enumeration of every combination (S3): the reference for the exact search.
 
-All (K^L)^N combinations are visited in the order of MODEL.md section 6 (UAV 0's
+All (K^L)^N combinations are visited in the order of docs/model.md section 6 (UAV 0's
 sequence code most significant), in vectorised chunks. Each UAV's K^L tracks come
 from the shared :func:`~covert_nmpc.model.rollout` of every sequence (not from the
 tree growth of :mod:`tree_search.candidates`), and every constraint is checked for

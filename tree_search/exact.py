@@ -30,7 +30,7 @@ reference enumeration does; floating-point addition is monotone, so the bounds a
 valid bounds of the computed J and F, and the search returns bit for bit the
 enumeration's optimum. Ties are kept exact: a subtree is pruned only if its bound is
 below the incumbent, or equal to it with a combination prefix that comes later in the
-order of MODEL.md section 6 (UAV 0's sequence code most significant).
+order of docs/model.md section 6 (UAV 0's sequence code most significant).
 """
 
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """Constraints (2), (7), (8), (12) and their robust forms (17)-(20), as margins.
 
-Checked at l = 1..L of the horizon (MODEL.md section 5). As solved by UAV i with
+Checked at l = 1..L of the horizon (docs/model.md section 5). As solved by UAV i with
 D_h = Delta^u_ih (D_i = 0) and E_j = Delta^n_ij:
 
     altitude (17)      Z_min + D_h <= z_h <= Z_max - D_h
     SNR (18)           sum_h f(d_hj + D_h + E_j) >= C * s_j
     collision (19)     delta_hg >= S_0 + D_h + D_g          (every pair h < g)
     avg distance (20)  mean_l d_hj >= S_h + D_h + E_j
-    flight path        |theta_h| <= theta_max               (optional, MODEL.md section 2)
+    flight path        |theta_h| <= theta_max               (optional, docs/model.md section 2)
 
 Every margin is "how far inside": positive inside, negative outside. Distances are
 in metres, the SNR margin in dB (10 log10 F - C_dB), angles in radians. All margins

@@ -1,4 +1,4 @@
-"""The discrete control set (14) and its index order (MODEL.md section 6).
+"""The discrete control set (14) and its index order (docs/model.md section 6).
 
     v   = s_v   V_max   / n_v,    s_v   = 1..n_v
     mu  = s_mu  U_max   / n_mu,   s_mu  = -n_mu..n_mu

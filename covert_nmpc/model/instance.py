@@ -1,4 +1,4 @@
-"""The planning instance: everything one UAV knows when it plans once (INSTANCE.md).
+"""The planning instance: everything one UAV knows when it plans once (docs/instances.md).
 
 A :class:`PlanningInstance` is the single input of every planner backend. It is
 read from and written to the versioned JSON format ``covert-instance/1``.

@@ -2,7 +2,7 @@
 
 The parameters are kept in the units of the configuration files (dB, dBm, metres,
 seconds, radians); the properties give the linear SI quantities used in every
-computation (MODEL.md section 1).
+computation (docs/model.md section 1).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def linear_to_db(x: float) -> float:
 class ModelParams:
     """Everything that defines one planning problem apart from the states.
 
-    Field names follow the planning-instance format (INSTANCE.md) and the paper's
+    Field names follow the planning-instance format (docs/instances.md) and the paper's
     symbols. ``theta_max`` is ``None`` when the flight-path angle is free (the paper).
     """
 

@@ -103,7 +103,7 @@ class NmpcOptions:
 class ProblemShape:
     """What fixes the structure of the NLP; everything else is a parameter.
 
-    theta_max is a plain variable bound (MODEL.md section 2), so whether it is set
+    theta_max is a plain variable bound (docs/model.md section 2), so whether it is set
     does not change the NLP and is not part of the shape.
 
     With first-step safety (:mod:`covert_nmpc.model.first_step`) the NLP has rows

@@ -90,7 +90,7 @@ class VarLayout:
         return out
 
     def bounds(self, instance: PlanningInstance, backoff: float) -> tuple[np.ndarray, np.ndarray]:
-        """Variable bounds: the box of the grid hull (MODEL.md section 6), the robust
+        """Variable bounds: the box of the grid hull (docs/model.md section 6), the robust
         altitude band (17) and the optional |theta| <= theta_max, tightened by ``backoff`` (m, rad).
 
         Stage-wise, X0 is fixed to the instance's states and R(0) to 0.

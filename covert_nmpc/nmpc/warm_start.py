@@ -107,7 +107,7 @@ def valid_plan(instance: PlanningInstance, controls: np.ndarray | None) -> bool:
 
 
 def into_box(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
-    """Commands clipped to the hull of the grid (MODEL.md section 6)."""
+    """Commands clipped to the hull of the grid (docs/model.md section 6)."""
     grid = ControlGrid(instance.params)
     return np.clip(np.asarray(controls, dtype=float), grid.lower, grid.upper)
 

@@ -3,7 +3,7 @@
 A backend may optimise any surrogate internally; the result it returns is always
 re-scored by the shared model (:func:`finish_plan`), so ``objective`` is the exact J
 of (13) and ``status`` is honest. An infeasible or failed solve returns the shared
-fallback plan (MODEL.md section 7) with that status; a backend never raises mid-flight
+fallback plan (docs/model.md section 7) with that status; a backend never raises mid-flight
 for a problem it cannot solve.
 """
 
@@ -21,7 +21,7 @@ from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, Vi
 
 
 class PlanStatus(enum.Enum):
-    """Outcome of one planning step (INSTANCE.md)."""
+    """Outcome of one planning step (docs/instances.md)."""
 
     OPTIMAL = "optimal"  #: proved optimal over the backend's search space
     FEASIBLE = "feasible"  #: satisfies every constraint, optimality not proved
@@ -59,7 +59,7 @@ class PlanResult:
         return self.controls[uav, 0]
 
     def to_json_dict(self, planner: int) -> dict[str, Any]:
-        """The ``solve --json`` object of INSTANCE.md (plus fallback, stats, message)."""
+        """The ``solve --json`` object of docs/instances.md (plus fallback, stats, message)."""
         return {
             "status": self.status.value,
             "objective": self.objective,
@@ -155,7 +155,7 @@ def finish_plan(
     )
 
 
-#: Controls may leave the box of MODEL.md section 6 by this much (relative to each
+#: Controls may leave the box of docs/model.md section 6 by this much (relative to each
 #: bound's scale) and are then clipped onto it; further out they are invalid.
 BOX_TOL = 1e-6
 

@@ -1,4 +1,4 @@
-"""The shared fallback rule for steps with no feasible plan (MODEL.md section 7).
+"""The shared fallback rule for steps with no feasible plan (docs/model.md section 7).
 
 **[choice]** The fallback is the joint grid plan of least total constraint violation
 (weighted by :class:`~covert_nmpc.model.ViolationWeights`), found by block coordinate
@@ -6,7 +6,7 @@ descent: starting from a given plan (the backend's best guess, or the tail of th
 previous plan) projected on the grid, each UAV in turn takes the sequence that
 minimises the total violation with the others fixed, until a full round changes
 nothing. Ties go to the larger exact J, then to the first sequence in the order of
-MODEL.md section 6. It is deterministic, so equal information gives every UAV the
+docs/model.md section 6. It is deterministic, so equal information gives every UAV the
 same fallback; when a feasible plan turns up on the way, it is returned.
 """
 

@@ -1,4 +1,4 @@
-"""The decentralised guarantee, measured (MODEL.md section 7).
+"""The decentralised guarantee, measured (docs/model.md section 7).
 
 Each UAV plans for the whole team from its own estimates, so UAV h may fly another
 first command than UAV i planned for it. For every slot k this module replays, on the

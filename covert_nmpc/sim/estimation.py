@@ -4,7 +4,7 @@ nodes, node predictions over the horizon, and the margins of the robust constrai
 * :class:`BoundedEstimator` (the paper's): every slot, each estimate is the true value
   plus an error drawn uniformly in the ball of its bound (3-D for UAVs, 2-D on the
   ground for nodes); a node's predicted positions are its true future positions
-  shifted by that slot's error (MODEL.md section 8).
+  shifted by that slot's error (docs/model.md section 8).
 * :class:`KalmanEstimator`: a filterpy constant-velocity Kalman filter per tracked
   object, updated from noisy position measurements; nodes are predicted by the filter.
   Margins are the configured bounds or k standard deviations of the predicted
