@@ -1,7 +1,7 @@
 """First-step safety: UAV i's own first command safe whatever the others do.
 
 In the decentralised loop UAV h may fly another first command than UAV i planned for
-it (docs/model.md section 7). With ``first_step_safe`` set on an instance, the planner's own
+it (docs/model.md sections 7 and 10). With ``first_step_safe`` set on an instance, the planner's own
 position after the first slot must satisfy, against every grid command (14) that each
 other UAV h might take in that slot (its K reachable positions p_h^k from its estimated
 state):
