@@ -57,7 +57,7 @@ def test_instance_md_example_indices(k: int, command: list[float]) -> None:
 
 
 def test_instance_md_example_sequence_controls() -> None:
-    # first UAV of the docs/instances.md example: sequence [0, 8, 4]
+    # the sequence [0, 8, 4] in the order of docs/model.md section 6
     np.testing.assert_allclose(PAPER.controls(np.array([0, 8, 4])), [[30, -1, -0.5], [30, 1, 0.5], [30, 0, 0]])
 
 

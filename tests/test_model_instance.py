@@ -12,7 +12,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, PlanningInstance
 from tests.factories import random_instance
 
-# The example of docs/instances.md, verbatim.
+# A small hand-written instance (two UAVs, one node) in the format of docs/instances.md.
 EXAMPLE = """{
   "format": "covert-instance/1",
   "params": {

@@ -59,7 +59,7 @@ class PlanResult:
         return self.controls[uav, 0]
 
     def to_json_dict(self, planner: int) -> dict[str, Any]:
-        """The ``solve --json`` object of docs/instances.md (plus fallback, stats, message)."""
+        """The ``solve --json`` object of docs/instances.md."""
         return {
             "status": self.status.value,
             "objective": self.objective,
