@@ -82,3 +82,17 @@ def test_solve_prints_the_shared_models_objective(tmp_path, capsys):
     assert result["objective"] == pytest.approx(score.objective, rel=1e-12)
     assert result["first_control"] == result["controls"][0][0]
     assert result["status"] == ("feasible" if score.feasible else "infeasible")
+
+
+def test_solve_refuses_an_instance_without_a_parameter(tmp_path, capsys):
+    """An instance file without params.L is broken: exit 2 naming the field, never
+    solved with the default L (docs/instances.md, "Required fields")."""
+    out = tmp_path / "run"
+    assert main(["run", "paper-case1", "--backend", "random", "--slots", "1", "--out", str(out), "--quiet", "--dump-instances", "--no-plots"]) == 0
+    data = json.loads((out / "instances" / "slot0000_uav1.json").read_text())
+    del data["params"]["L"]
+    broken = tmp_path / "no_L.json"
+    broken.write_text(json.dumps(data))
+    assert main(["solve", str(broken), "--backend", "random"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("covert-nmpc: error: params.L: missing") and "Traceback" not in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, PlanningInstance
+from covert_nmpc.model.params import INSTANCE_OPTIONAL
 from tests.factories import random_instance
 
 # The example of docs/instances.md, verbatim.
@@ -142,6 +144,10 @@ CASES = [
     ("missing state", mutate(["uavs", 1, "state"], delete=True), "uavs[1].state", "missing"),
     ("missing S", mutate(["uavs", 0, "S"], delete=True), "uavs[0].S", "missing"),
     ("missing trajectory", mutate(["nodes", 0, "trajectory"], delete=True), "nodes[0].trajectory", "missing"),
+    ("missing uav margin", mutate(["uavs", 1, "margin"], delete=True), "uavs[1].margin", "missing"),
+    ("missing planner's margin", mutate(["uavs", 0, "margin"], delete=True), "uavs[0].margin", "missing"),
+    ("missing node margin", mutate(["nodes", 0, "margin"], delete=True), "nodes[0].margin", "missing"),
+    ("missing theta_max", mutate(["params", "theta_max"], delete=True), "params.theta_max", "null when unset"),
     ("unknown top-level key", mutate(["plan"], 1), "plan", "unknown key"),
     ("unknown uav key", mutate(["uavs", 1, "speed"], 3), "uavs[1].speed", "unknown key"),
     ("unknown node key", mutate(["nodes", 0, "velocity"], 3), "nodes[0].velocity", "unknown key"),
@@ -235,3 +241,37 @@ def test_constructor_validation() -> None:
         inst.replace(planner=np.int64(5))
     assert err.value.field == "planner"
     assert inst.replace(planner=np.int64(0)).planner == 0  # numpy integers are accepted
+
+
+# -- required fields (docs/instances.md, "Required fields") -------------------------
+
+REQUIRED_PARAMS = [f.name for f in dataclasses.fields(ModelParams) if f.name not in INSTANCE_OPTIONAL]
+
+
+@pytest.mark.parametrize("key", REQUIRED_PARAMS)
+def test_an_instance_without_a_parameter_is_refused(key: str) -> None:
+    """An instance is one UAV's whole knowledge of one step: a parameter it leaves out
+    is a broken file, never a default (the default belongs to scenarios)."""
+    data = mutate(["params", key], delete=True)
+    with pytest.raises(InputError) as err:
+        PlanningInstance.from_dict(data)
+    assert err.value.field == f"params.{key}" and "missing" in err.value.message, str(err.value)
+
+
+def test_only_the_formats_additions_may_be_left_out() -> None:
+    assert INSTANCE_OPTIONAL == {"g"}  # the format's params (the example) lack g
+    inst = PlanningInstance.from_dict(example())  # no g, theta_max null
+    assert inst.params.g == ModelParams().g and inst.params.theta_max is None
+    data = mutate(["params", "theta_max"], 0.5)
+    assert PlanningInstance.from_dict(data).params.theta_max == 0.5
+    # a scenario's [model] keeps its defaults
+    assert ModelParams.from_dict({"L": 4}, "model") == ModelParams(L=4)
+
+
+def test_every_shipped_instance_file_has_every_field() -> None:
+    root = Path(__file__).resolve().parents[1] / "comparisons" / "data"
+    data = {f: json.loads(f.read_text()) for f in sorted(root.rglob("*.json"))}
+    files = [f for f, d in data.items() if isinstance(d, dict) and d.get("format") == "covert-instance/1"]
+    assert len(files) >= 10
+    for f in files:
+        assert PlanningInstance.load(f).to_dict()["params"].keys() == data[f]["params"].keys(), f.name

@@ -198,19 +198,21 @@ class PlanningInstance:
                 raise InputError(key, "missing")
         if data["format"] != FORMAT:
             raise InputError("format", f"must be {FORMAT!r}, got {data['format']!r}")
-        params = ModelParams.from_dict(data["params"])
-        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S"})
-        nodes = _list_of_objects(data["nodes"], "nodes", {"trajectory", "margin", "schedule"}, {"trajectory"})
+        # An instance is one UAV's whole knowledge of one step: every field of the format
+        # is required (docs/instances.md, "Required fields"); only additions are optional.
+        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S", "margin"})
+        nodes = _list_of_objects(data["nodes"], "nodes", {"trajectory", "margin", "schedule"}, {"trajectory", "margin"})
+        params = ModelParams.from_dict(data["params"], complete=True)
         states = [_numbers(u["state"], f"uavs[{h}].state", (5,)) for h, u in enumerate(uavs)]
         S = [_number(u["S"], f"uavs[{h}].S") for h, u in enumerate(uavs)]
-        umargin = [_number(u.get("margin", 0.0), f"uavs[{h}].margin") for h, u in enumerate(uavs)]
+        umargin = [_number(u["margin"], f"uavs[{h}].margin") for h, u in enumerate(uavs)]
         weights = None
         if any("weight" in u for u in uavs):
             if not all("weight" in u for u in uavs):
                 raise InputError("uavs[].weight", "give a weight for every UAV or for none")
             weights = [_number(u["weight"], f"uavs[{h}].weight") for h, u in enumerate(uavs)]
         traj = [_numbers(nd["trajectory"], f"nodes[{j}].trajectory", (params.L + 1, 3)) for j, nd in enumerate(nodes)]
-        nmargin = [_number(nd.get("margin", 0.0), f"nodes[{j}].margin") for j, nd in enumerate(nodes)]
+        nmargin = [_number(nd["margin"], f"nodes[{j}].margin") for j, nd in enumerate(nodes)]
         schedule = None
         if any("schedule" in nd for nd in nodes):
             schedule = [

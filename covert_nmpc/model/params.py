@@ -143,15 +143,31 @@ class ModelParams:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, data: dict, prefix: str = "params") -> "ModelParams":
-        """Build from a mapping, rejecting unknown keys with their name."""
+    def from_dict(cls, data: dict, prefix: str = "params", *, complete: bool = False) -> "ModelParams":
+        """Build from a mapping, rejecting unknown keys with their name.
+
+        A scenario's ``[model]`` (``complete=False``) takes the defaults of the keys it
+        leaves out. An instance's ``params`` (``complete=True``) must give every key
+        but those of :data:`INSTANCE_OPTIONAL`; ``theta_max`` must be there too, as a
+        number or null (docs/instances.md, "Required fields").
+        """
         if not isinstance(data, dict):
             raise InputError(prefix, f"must be a table/object, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         for key in data:
             if key not in known:
                 raise InputError(f"{prefix}.{key}", f"unknown key (known: {', '.join(sorted(known))})")
+        if complete:
+            for f in fields(cls):
+                if f.name not in data and f.name not in INSTANCE_OPTIONAL:
+                    null = " (null when unset)" if f.default is None else ""
+                    raise InputError(f"{prefix}.{f.name}", f"missing: an instance gives every parameter{null}")
         try:
             return cls(**data)
         except InputError as err:
             raise InputError(err.field.replace("params", prefix, 1), err.message) from None
+
+
+#: Keys of an instance's ``params`` that may be left out (then the default): the
+#: project's additions to the instance format, which files of other tools lack.
+INSTANCE_OPTIONAL = frozenset({"g"})
