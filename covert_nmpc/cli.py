@@ -52,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     solve = sub.add_parser("solve", help="solve one planning-instance file")
     solve.add_argument("instance", type=Path)
     solve.add_argument("--backend", default="tree-exact", choices=backend_names())
-    solve.add_argument("--config", help="scenario file or preset whose [planner.<backend>] table gives the options")
+    solve.add_argument(
+        "--config", help="options of the backend: its [planner.<backend>] table in a planner-only file, a scenario file or a preset"
+    )
     solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
     check = sub.add_parser("check", help="closed-form feasibility check of a scenario (docs/model.md section 9)")
@@ -60,7 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--constraints", choices=_constraints_choices())
 
     scen = sub.add_parser("scenarios", help="list the built-in presets, or print one as TOML")
-    scen.add_argument("name", nargs="?")
+    scen.add_argument("name", nargs="?", help="a preset (with --full also a scenario .toml file)")
+    scen.add_argument(
+        "--full", action="store_true",
+        help="print the resolved scenario with every table and every default, [planner.<backend>] of every backend included",
+    )
+
+    opts = sub.add_parser("options", help="list every option: table, key, type, default, unit and meaning")
+    opts.add_argument("backend", nargs="?", help="only the [planner.<backend>] table of this backend")
 
     comp = sub.add_parser("compare", help="closed-loop comparison of backends; writes a report directory")
     comp.add_argument("--scenarios", default="paper-case1,paper-case2,paper-case3", help="comma-separated presets or files")
@@ -170,8 +179,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
     instance = PlanningInstance.load(args.instance)
     options = None
     if args.config:
-        scenario = _load(args.config, args.backend)
-        options = scenario.planner.options
+        from covert_nmpc.config.planner_file import load_planner_options
+
+        options = load_planner_options(args.config, args.backend)
     planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
     started = time.perf_counter()
     result = planner.plan(instance)
@@ -201,11 +211,25 @@ def cmd_check(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from covert_nmpc.config.scenario import load_scenario, preset_names, preset_text
 
+    if args.full:
+        from covert_nmpc.config.full_toml import scenario_to_full_toml
+
+        if not args.name:
+            raise InputError("--full", "needs a scenario: covert-nmpc scenarios NAME --full")
+        print(scenario_to_full_toml(load_scenario(args.name), title=args.name), end="")
+        return EXIT_OK
     if args.name:
         print(preset_text(args.name), end="")
         return EXIT_OK
     for name in preset_names():
         print(f"{name:16s} {load_scenario(name).run.description}")
+    return EXIT_OK
+
+
+def cmd_options(args: argparse.Namespace) -> int:
+    from covert_nmpc.config.describe import all_rows, backend_rows, format_text
+
+    print(format_text(backend_rows(args.backend) if args.backend else all_rows()), end="")
     return EXIT_OK
 
 
@@ -373,6 +397,7 @@ COMMANDS = {
     "solve": cmd_solve,
     "check": cmd_check,
     "scenarios": cmd_scenarios,
+    "options": cmd_options,
     "compare": cmd_compare,
     "report": cmd_report,
     "shadow": cmd_shadow,

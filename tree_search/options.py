@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
 from tree_search.paper import CollisionTie
 
@@ -17,26 +18,22 @@ def _check_budget(max_nodes: int | None, time_limit_s: float | None) -> None:
 
 @dataclass(frozen=True)
 class TreeExactOptions:
-    """``tree-exact``: branch and bound.
+    """``tree-exact``: branch and bound (``covert-nmpc options tree-exact`` lists the fields).
 
-    ``max_nodes``: budget in search nodes (fixed prefixes plus complete combinations
-    evaluated); ``time_limit_s``: wall-time budget in seconds. Either may be null (no
-    limit). After the budget the incumbent is returned as ``feasible``, or the fallback
-    as ``infeasible`` when there is none. The node budget is deterministic (every UAV
-    with the same information gets the same plan); a wall-time budget is not.
-    ``snr_prefilter``: drop candidates that cannot reach C even with the other UAVs'
-    best terms before the search; ``aggregate_bounds``: add the aggregated SNR rows
-    (sums of capped terms over nodes and slots) to the bounds (off by default: on the
-    tight set they removed no node and cost time); ``share_bounds``: the
-    SNR-aware bounds on the last UAV's and the last two UAVs' shares. All three are
-    exact (they never change the answer); switch them off only to measure their effect.
+    After a budget the incumbent is returned as ``feasible``, or the fallback as
+    ``infeasible`` when there is none. The node budget is deterministic (every UAV with
+    the same information gets the same plan); a wall-time budget is not. The three
+    bound switches are exact (they never change the answer); switch them off only to
+    measure their effect.
     """
 
-    max_nodes: int | None = 500_000
-    time_limit_s: float | None = None
-    snr_prefilter: bool = True
-    aggregate_bounds: bool = False
-    share_bounds: bool = True
+    max_nodes: int | None = option(
+        500_000, "budget in search nodes (fixed prefixes plus complete combinations evaluated); then the incumbent (feasible) or the fallback (infeasible)", "nodes"
+    )
+    time_limit_s: float | None = option(None, "wall-time budget of the search (unset: none); unlike the node budget not deterministic", "s")
+    snr_prefilter: bool = option(True, "drop candidates that cannot reach C at some (node, slot) even with the other UAVs' best terms (exact)")
+    aggregate_bounds: bool = option(False, "add the aggregated SNR rows (sums of capped terms over nodes and slots) to the bounds (exact)")
+    share_bounds: bool = option(True, "SNR-aware bounds on the last UAV's and the last two UAVs' shares (exact)")
 
     def __post_init__(self) -> None:
         _check_budget(self.max_nodes, self.time_limit_s)
@@ -47,16 +44,14 @@ class TreeExactOptions:
 
 @dataclass(frozen=True)
 class TreePaperOptions:
-    """``tree-paper``: the paper's pruning and vertex-removal rule, then (7) on the survivors.
+    """``tree-paper``: the paper's pruning and vertex-removal rule, then (7) on the survivors
+    (``covert-nmpc options tree-paper`` lists the fields)."""
 
-    ``collision_tie``: which tree loses a colliding vertex when both trees have the same
-    number of vertices (``"later"``: the UAV with the larger index; ``"earlier"``).
-    ``max_nodes`` / ``time_limit_s``: budget of the final check, as for ``tree-exact``.
-    """
-
-    collision_tie: CollisionTie = CollisionTie.LATER
-    max_nodes: int | None = 500_000
-    time_limit_s: float | None = None
+    collision_tie: CollisionTie = option(
+        CollisionTie.LATER, "which tree loses a colliding vertex when both trees have as many vertices: later (larger UAV index) or earlier"
+    )
+    max_nodes: int | None = option(500_000, "node budget of the final check of (7) on the surviving combinations", "nodes")
+    time_limit_s: float | None = option(None, "wall-time budget of that final check (unset: none)", "s")
 
     def __post_init__(self) -> None:
         if not isinstance(self.collision_tie, CollisionTie):
@@ -70,15 +65,11 @@ class TreePaperOptions:
 
 @dataclass(frozen=True)
 class TreeBruteOptions:
-    """``tree-brute``: plain enumeration of all (K^L)^N combinations.
+    """``tree-brute``: plain enumeration of all (K^L)^N combinations
+    (``covert-nmpc options tree-brute`` lists the fields)."""
 
-    ``max_combinations``: larger problems are refused (status ``failed``, the message
-    names the number of combinations); ``chunk_size``: combinations per vectorised
-    batch (memory grows linearly with it).
-    """
-
-    max_combinations: int = 5_000_000
-    chunk_size: int = 65_536
+    max_combinations: int = option(5_000_000, "larger problems are refused (status failed, the count in the message)", "combinations")
+    chunk_size: int = option(65_536, "combinations per vectorised batch (memory grows linearly with it)", "combinations")
 
     def __post_init__(self) -> None:
         for name in ("max_combinations", "chunk_size"):

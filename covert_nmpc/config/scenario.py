@@ -8,20 +8,22 @@ run (``[scenario]``). See docs/configuration.md for every key.
 
 from __future__ import annotations
 
+import difflib
 import enum
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from covert_nmpc.config.docfield import internal, option
 from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
-from covert_nmpc.planners.registry import get_backend
+from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
 
@@ -51,11 +53,13 @@ class MarginSource(enum.Enum):
 class RunConfig:
     """``[scenario]``: identity and length of a run."""
 
-    name: str = "scenario"
-    description: str = ""
-    slots: int = 90
-    seed: int = 0
-    plan_time_budget: float | None = None  #: s per UAV-slot; over it the UAV flies its fallback
+    name: str = option("scenario", "name of the scenario, used in run directories and reports")
+    description: str = option("", "one line shown by covert-nmpc scenarios")
+    slots: int = option(90, "number of slots flown (the paper: 90)", "slots")
+    seed: int = option(0, "seed of every random draw of the run; the same seed gives the same log")
+    plan_time_budget: float | None = option(
+        None, "wall-clock budget of one planning call (unset: none); a UAV whose planner takes longer flies the shared fallback", "s"
+    )
 
     def __post_init__(self) -> None:
         if self.plan_time_budget is not None and self.plan_time_budget <= 0:
@@ -86,10 +90,10 @@ class UavConfig:
 class KalmanConfig:
     """``[estimation.kalman]``: measurement and process noise of the filters."""
 
-    uav_measurement_std: float = 5.0  #: m, per axis
-    node_measurement_std: float = 8.0  #: m, per axis
-    process_noise: float = 1.0  #: white-acceleration spectral density (m^2/s^3)
-    margin_sigmas: float = 3.0  #: k of the covariance-based margins
+    uav_measurement_std: float = option(5.0, "standard deviation of a position measurement of another UAV, per axis", "m")
+    node_measurement_std: float = option(8.0, "standard deviation of a position measurement of a node, per ground axis", "m")
+    process_noise: float = option(1.0, "white-acceleration spectral density of the constant-velocity model", "m^2/s^3")
+    margin_sigmas: float = option(3.0, "k of the covariance margins (margin_source = covariance)")
 
     def __post_init__(self) -> None:
         for name in ("uav_measurement_std", "node_measurement_std", "process_noise", "margin_sigmas"):
@@ -106,15 +110,27 @@ class EstimationConfig:
     optionally bounds the error of UAV i's estimate of UAV h's theta and psi (rad).
     """
 
-    mode: EstimationMode = EstimationMode.BOUNDED
-    uav_bounds: tuple[tuple[float, ...], ...] = ()
-    node_bounds: tuple[tuple[float, ...], ...] = ()
-    angle_bounds: tuple[tuple[float, ...], ...] | None = None
-    margin_source: MarginSource = MarginSource.CONFIG
-    kalman: KalmanConfig = field(default_factory=KalmanConfig)
-    node_margin_growth: float = 5.0  #: m added to a node's margin per slot without a measurement
-    uav_margin_growth: float | None = None  #: m per slot for a UAV; None: V_max * tau
-    lost_track_slots: int = 1  #: slots without a measurement after which a UAV is taken as gone
+    mode: EstimationMode = option(
+        EstimationMode.BOUNDED, "bounded: the paper's uniform errors in the ball of each bound, every slot; kalman: a constant-velocity filter per tracked object"
+    )
+    uav_bounds: tuple[tuple[float, ...], ...] = option(
+        (), "N x N matrix: uav_bounds[i][h] bounds UAV i's error on UAV h's position (diagonal ignored)", "m", default_text="required"
+    )
+    node_bounds: tuple[tuple[float, ...], ...] = option(
+        (), "N x M matrix: node_bounds[i][j] bounds UAV i's error on node j's position", "m", default_text="required"
+    )
+    angle_bounds: tuple[tuple[float, ...], ...] | None = option(
+        None, "N x N matrix: bound of UAV i's error on UAV h's theta and psi (unset: exact angles)", "rad"
+    )
+    margin_source: MarginSource = option(
+        MarginSource.CONFIG, "margins of the robust constraints: config (the bounds above) or covariance (kalman mode: margin_sigmas standard deviations)"
+    )
+    kalman: KalmanConfig = option(help="[estimation.kalman]: the filters of kalman mode", factory=KalmanConfig)
+    node_margin_growth: float = option(5.0, "added to a node's margin per slot without a measurement of it", "m/slot")
+    uav_margin_growth: float | None = option(
+        None, "added to a UAV's margin per slot without a measurement of it", "m/slot", default_text="V_max tau"
+    )
+    lost_track_slots: int = option(1, "a UAV not measured for this many slots is taken as gone and left out of the plans", "slots")
 
     def __post_init__(self) -> None:
         if self.node_margin_growth < 0:
@@ -129,12 +145,18 @@ class EstimationConfig:
 class PlannerConfig:
     """``[planner]``: the backend, robust or nominal constraints, backend options."""
 
-    backend: str = "tree-exact"
-    constraints: ConstraintMode = ConstraintMode.ROBUST
-    options: Any = None  #: the backend's options dataclass (from ``[planner.<backend>]``)
-    other_options: dict[str, Any] = field(default_factory=dict)  #: raw option tables of every backend named
-    fallback: ViolationWeights = field(default_factory=ViolationWeights)
-    first_step_safe: bool = False  #: own first command safe against every grid command of the others
+    backend: str = option("tree-exact", "planner backend (covert-nmpc options lists each backend's [planner.<backend>] table)")
+    constraints: ConstraintMode = option(
+        ConstraintMode.ROBUST, "robust: the error-bound-tightened (17)-(20); nominal: (2), (7), (8), (12) on the estimates"
+    )
+    options: Any = internal(None)  #: the backend's options dataclass (from ``[planner.<backend>]``)
+    other_options: dict[str, Any] = internal(factory=dict)  #: raw option tables of every backend named
+    fallback: ViolationWeights = option(
+        help="weight of one unit of this violation in the sum the fallback rule minimises (docs/model.md section 7)", factory=ViolationWeights
+    )
+    first_step_safe: bool = option(
+        False, "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot"
+    )
 
 
 @dataclass(frozen=True)
@@ -174,7 +196,7 @@ class Scenario:
 
     def with_backend(self, backend: str, constraints: ConstraintMode | None = None) -> "Scenario":
         """The same scenario flown by another backend (options from its table, if any)."""
-        options = _backend_options(backend, self.planner.other_options.get(backend, {}), f"planner.{backend}")
+        options = backend_options(backend, self.planner.other_options.get(backend, {}), f"planner.{backend}")
         planner = replace(
             self.planner,
             backend=backend,
@@ -201,28 +223,35 @@ def preset_text(name: str) -> str:
     return resources.files(PRESET_PACKAGE).joinpath(f"{name}.toml").read_text()
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a preset by name or a scenario TOML file by path."""
-    text = None
+def source_text(name_or_path: str | Path) -> str:
+    """The TOML text of a preset (by name) or of a file (by path)."""
     path = Path(name_or_path)
     if str(name_or_path) in preset_names():
-        text = preset_text(str(name_or_path))
-    elif path.suffix == ".toml" or path.exists():
+        return preset_text(str(name_or_path))
+    if path.suffix == ".toml" or path.exists():
         try:
-            text = path.read_text()
+            return path.read_text()
         except OSError as err:
             raise InputError(str(path), f"cannot read scenario file: {err.strerror}") from None
-    else:
-        raise InputError("scenario", f"{name_or_path!r} is neither a preset ({', '.join(preset_names())}) nor a file")
-    return parse_scenario(text)
+    raise InputError("scenario", f"{name_or_path!r} is neither a preset ({', '.join(preset_names())}) nor a file")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a preset by name or a scenario TOML file by path."""
+    return parse_scenario(source_text(name_or_path))
+
+
+def parse_toml(text: str) -> dict[str, Any]:
+    """TOML text as a dict; bad TOML is an :class:`InputError`."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError("scenario", f"not valid TOML: {err}") from None
 
 
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate scenario TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise InputError("scenario", f"not valid TOML: {err}") from None
+    data = parse_toml(text)
     known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults"}
     for key in data:
         if key not in known:
@@ -233,7 +262,7 @@ def parse_scenario(text: str) -> Scenario:
     roads = _array_of_tables(RoadConfig, data, "roads")
     nodes = _array_of_tables(NodeConfig, data, "nodes")
     estimation = load_table(EstimationConfig, data.get("estimation", {}), "estimation")
-    planner = _planner(data.get("planner", {}))
+    planner = planner_table(data.get("planner", {}))
     faults = _array_of_tables(FaultConfig, data, "faults") if "faults" in data else ()
     scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults)
     _cross_check(scenario)
@@ -247,16 +276,27 @@ def _array_of_tables(cls: type, data: dict, key: str) -> tuple:
     return tuple(load_table(cls, item, f"{key}[{k}]") for k, item in enumerate(items))
 
 
-def _backend_options(backend: str, table: Any, path: str) -> Any:
-    spec = get_backend(backend)
-    return load_table(spec.options_type, table, path)
+def backend_options(backend: str, table: Any, path: str) -> Any:
+    """The options of ``backend`` from its table; ``path`` names the table in errors."""
+    return load_table(get_backend(backend, path).options_type, table, path)
 
 
-def _planner(table: Any) -> PlannerConfig:
+def check_backend_name(name: str, field: str) -> None:
+    """Reject an unknown backend name, naming ``field``, the known ones and the nearest."""
+    known = backend_names()
+    if name in known:
+        return
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise InputError(field, f"{name!r} is not a known backend (known: {', '.join(known)}){hint}")
+
+
+def planner_table(table: Any) -> PlannerConfig:
+    """The ``[planner]`` table with its ``[planner.<backend>]`` tables, validated."""
     if not isinstance(table, dict):
         raise InputError("planner", f"must be a table, got {table!r}")
     backend = convert(table.get("backend", PlannerConfig.backend), str, "planner.backend")
-    get_backend(backend)  # unknown names rejected here
+    check_backend_name(backend, "planner.backend")
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
     first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
@@ -266,9 +306,10 @@ def _planner(table: Any) -> PlannerConfig:
             continue
         if not isinstance(value, dict):
             raise InputError(f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, fallback, or a [planner.<backend>] table)")
-        _backend_options(key, value, f"planner.{key}")  # validate even if not flown
+        check_backend_name(key, f"planner.{key}")
+        backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
-    options = _backend_options(backend, others.get(backend, {}), f"planner.{backend}")
+    options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
     return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe)
 

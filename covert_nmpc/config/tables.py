@@ -103,15 +103,16 @@ def table_of(obj: Any) -> dict[str, Any]:
         value = getattr(obj, f.name)
         if value is None:
             continue
-        out[f.name] = _plain(value)
+        out[f.name] = plain(value)
     return out
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
+    """A field value as TOML-ready data: Enums to their values, tuples to lists, dataclasses to tables."""
     if isinstance(value, enum.Enum):
         return value.value
     if dataclasses.is_dataclass(value):
         return table_of(value)
     if isinstance(value, tuple):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     return value

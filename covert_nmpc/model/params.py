@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
 
 GRAVITY = 9.81
@@ -44,26 +45,26 @@ class ModelParams:
     symbols. ``theta_max`` is ``None`` when the flight-path angle is free (the paper).
     """
 
-    P_dbm: float = 20.0  #: node transmit power P (dBm)
-    noise_dbm: float = -80.0  #: noise power sigma0^2 at a UAV (dBm)
-    P0_db: float = -20.0  #: channel gain P0 at 1 m (dB); the paper's -50 dB does not close
-    a: float = 3.0  #: path-loss exponent a
-    C_db: float = 5.0  #: combined-SNR threshold C (dB)
-    kappa: float = 100.0  #: angle weight kappa in the disguise metric (10)
-    S0: float = 100.0  #: UAV-UAV safety distance S_0 (m)
-    V_max: float = 30.0  #: speed limit V_max (m/s)
-    U_max: float = 1.0  #: flight-path-angle rate limit U_max (rad/s)
-    Phi_max: float = 0.5  #: bank-angle limit Phi_max (rad)
-    Z_min: float = 60.0  #: lowest altitude Z_min (m)
-    Z_max: float = 240.0  #: highest altitude Z_max (m)
-    tau: float = 1.0  #: slot length tau (s)
-    L: int = 3  #: slots per horizon L
-    n_v: int = 1  #: speed levels n_v of the grid (14)
-    n_mu: int = 1  #: flight-path-rate levels n_mu of the grid (14)
-    n_phi: int = 1  #: bank-angle levels n_phi of the grid (14)
-    theta_max: float | None = None  #: optional bound on |theta| (rad); None: free
-    fading: float = 1.0  #: fading factor lambda of the objective (section III-A)
-    g: float = GRAVITY  #: gravitational acceleration (m/s^2)
+    P_dbm: float = option(20.0, "node transmit power P", "dBm")
+    noise_dbm: float = option(-80.0, "noise power sigma0^2 at a UAV", "dBm")
+    P0_db: float = option(-20.0, "channel gain P0 at 1 m, (4); the paper's -50 dB does not close (docs/configuration.md)", "dB")
+    a: float = option(3.0, "path-loss exponent a")
+    C_db: float = option(5.0, "combined-SNR threshold C of (7)", "dB")
+    kappa: float = option(100.0, "angle weight kappa of the disguise metric (10)")
+    S0: float = option(100.0, "UAV-UAV safety distance S_0 of (8)", "m")
+    V_max: float = option(30.0, "speed limit V_max", "m/s")
+    U_max: float = option(1.0, "flight-path-angle rate limit U_max", "rad/s")
+    Phi_max: float = option(0.5, "bank-angle limit Phi_max (< pi/2)", "rad")
+    Z_min: float = option(60.0, "lowest altitude Z_min of the band (2)", "m")
+    Z_max: float = option(240.0, "highest altitude Z_max of the band (2)", "m")
+    tau: float = option(1.0, "slot length tau", "s")
+    L: int = option(3, "slots per planning horizon L (>= 1)", "slots")
+    n_v: int = option(1, "speed levels n_v of the control grid (14)")
+    n_mu: int = option(1, "flight-path-rate levels n_mu of the control grid (14)")
+    n_phi: int = option(1, "bank-angle levels n_phi of the control grid (14)")
+    theta_max: float | None = option(None, "optional bound |theta| <= theta_max on the flight-path angle (unset: free, as in the paper)", "rad")
+    fading: float = option(1.0, "fading factor lambda of the objective, in (0, 1] (section III-A)")
+    g: float = option(GRAVITY, "gravitational acceleration g", "m/s^2")
 
     def __post_init__(self) -> None:
         prefix = "params"

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
@@ -49,14 +50,14 @@ class HybridOptions:
     """Options of ``hybrid`` (TOML table ``[planner.hybrid]``); the NMPC part uses the
     ``nmpc`` defaults except for the fields named ``nmpc_*``."""
 
-    mode: HybridMode = HybridMode.TREE_THEN_NMPC  #: which part seeds which
-    tree_max_nodes: int | None = 2_000_000  #: tree-exact node budget (None: none)
-    tree_time_limit_s: float | None = None  #: tree-exact wall-clock budget (s; None: none)
-    nmpc_time_budget_s: float | None = 1.0  #: NMPC wall-clock budget per call (s; None: none)
-    nmpc_n_starts: int = 1  #: NMPC initial guesses per call (the seed, then constant grid plans)
-    nmpc_sign_fix: bool = False  #: also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum
-    nmpc_solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver of the NMPC parts (``ipopt`` or ``fatrop``)
-    nmpc_jit: bool = False  #: compiled NLP functions in the NMPC parts (see ``nmpc`` option ``jit``)
+    mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
+    tree_max_nodes: int | None = option(2_000_000, "tree-exact node budget", "nodes")
+    tree_time_limit_s: float | None = option(None, "tree-exact wall-clock budget (unset: none)", "s")
+    nmpc_time_budget_s: float | None = option(1.0, "NMPC time_budget_s per call", "s")
+    nmpc_n_starts: int = option(1, "NMPC initial guesses per call (the seed, then constant grid plans)")
+    nmpc_sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
+    nmpc_solver: NlpSolver = option(NlpSolver.IPOPT, "NLP solver of the NMPC parts: ipopt or fatrop")
+    nmpc_jit: bool = option(False, "compiled NLP functions in the NMPC parts (nmpc option jit, default cache directory)")
 
     def __post_init__(self) -> None:
         if isinstance(self.mode, str):

@@ -12,6 +12,7 @@ import enum
 import math
 from dataclasses import dataclass
 
+from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, PlanningInstance
 
@@ -34,33 +35,32 @@ class AbsMode(enum.Enum):
 class NmpcOptions:
     """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``).
 
-    Units: eps in metres, eps_angle in radians, times in seconds, check_tol in the shared checker's units
-    (m, dB, rad), backoff in the NLP's scaled constraint units (dimensionless).
+    Each field's meaning and unit are in its metadata (``covert-nmpc options nmpc``).
     """
 
-    solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver
-    abs_mode: AbsMode = AbsMode.SMOOTH  #: treatment of |x| in (13)
-    eps: float = 1e-3  #: smoothing of |dd| (m), AbsMode.SMOOTH only
-    eps_angle: float = 0.01  #: smoothing of |dgamma| (rad), also at its ridge pi; AbsMode.SMOOTH only
-    softening: float = 1.0  #: softening length (m) of the bearing where a UAV is above a node
-    sign_rounds: int = 3  #: most rounds of AbsMode.SIGN_FIX
-    max_iter: int = 200  #: solver iteration limit per NLP solve (0 allowed: no iteration)
-    tol: float = 1e-4  #: solver convergence tolerance (IPOPT ``tol``, fatrop ``tol``)
-    constr_viol_tol: float = 1e-6  #: IPOPT ``constr_viol_tol``: largest violation of a (scaled) row at convergence
-    time_budget_s: float | None = 1.0  #: wall-clock budget of one plan() call; None: none
-    n_starts: int = 1  #: initial guesses solved per slot (1 = warm start or seed only)
-    warm_start: bool = True  #: start from the previous slot's plan, shifted by one slot
-    retry: bool = True  #: when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan
-    check_tol: float = 1e-6  #: tolerance of the shared checker on the returned plan
-    backoff: float = 1e-6  #: constraints are tightened by this (scaled units) in the NLP
-    accept_unconverged: bool = False  #: a non-converged iterate may be returned if it passes the check
-    exact_hessian: bool = True  #: exact Hessian (else limited-memory BFGS)
-    mu_init: float = 0.1  #: IPOPT mu_init of a start without multipliers (IPOPT's default 0.1)
-    warm_multipliers: bool = False  #: IPOPT: start the shifted previous plan with the previous solve's multipliers, shifted
-    warm_mu_init: float = 1e-5  #: IPOPT mu_init of such a primal-dual warm start
-    warm_bound_push: float = 1e-3  #: IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push
-    jit: bool = False  #: evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir
-    jit_cache_dir: str = ""  #: directory of the compiled NLPs; "" = $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/...)
+    solver: NlpSolver = option(NlpSolver.IPOPT, "NLP solver: ipopt (MUMPS linear solver) or fatrop (structure-exploiting)")
+    abs_mode: AbsMode = option(AbsMode.SMOOTH, "treatment of |x| in the objective (13): smooth (one solve) or sign-fix (signs fixed at the guess, a few rounds)")
+    eps: float = option(1e-3, "smoothing of |dd| in smooth mode: |x| ~ sqrt(x^2 + eps^2)", "m")
+    eps_angle: float = option(0.01, "rounding of the bearing surrogate |dgamma| at 0 and at its ridge pi (smooth mode)", "rad")
+    softening: float = option(1.0, "softening length of the bearing where a UAV is above a node", "m")
+    sign_rounds: int = option(3, "most rounds of sign-fix (stops early when the signs settle)", "rounds")
+    max_iter: int = option(200, "solver iteration limit per NLP solve (0: no iteration, only the guesses count)", "iterations")
+    tol: float = option(1e-4, "solver convergence tolerance (IPOPT and fatrop tol)")
+    constr_viol_tol: float = option(1e-6, "IPOPT constr_viol_tol: largest violation of a scaled constraint row at convergence", "scaled units")
+    time_budget_s: float | None = option(1.0, "wall-clock budget of one plan() call (all solves of one slot)", "s")
+    n_starts: int = option(1, "initial guesses solved per slot (1: the warm start or the seed only)")
+    warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
+    retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
+    check_tol: float = option(1e-6, "tolerance of the shared checker on the returned plan", "m, dB, rad")
+    backoff: float = option(1e-6, "tightening of every scaled constraint (and of the altitude and theta bounds) in the NLP", "scaled units, m, rad")
+    accept_unconverged: bool = option(False, "a non-converged iterate may be returned if it passes the shared check")
+    exact_hessian: bool = option(True, "exact Hessian (false: limited-memory BFGS, measured 4x slower at N = 3)")
+    mu_init: float = option(0.1, "IPOPT mu_init of a start without multipliers (IPOPT's default)")
+    warm_multipliers: bool = option(False, "IPOPT: start the shifted previous plan from the previous solve's multipliers, shifted")
+    warm_mu_init: float = option(1e-5, "IPOPT mu_init of such a primal-dual warm start")
+    warm_bound_push: float = option(1e-3, "IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push of a warm start, in (0, 0.5)")
+    jit: bool = option(False, "evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir")
+    jit_cache_dir: str = option("", "directory of the compiled NLPs; empty: $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/covert_nmpc/nlp)", "path")
 
     def __post_init__(self) -> None:
         for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covert_nmpc.config.docfield import option
 from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan, step
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus
 
@@ -28,7 +29,9 @@ from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanS
 class RandomOptions:
     """Options of the random baseline (``[planner.random]``)."""
 
-    keep_altitude_band: bool = True  #: draw only commands that keep the altitude band
+    keep_altitude_band: bool = option(
+        True, "draw only grid commands that keep the next state in [Z_min, Z_max] (and |theta| <= theta_max); false: the unconstrained uniform draw"
+    )
 
 
 class RandomPlanner(Planner):

@@ -1,0 +1,41 @@
+"""Backend options from a file: a whole scenario, a preset, or a planner-only file.
+
+A planner-only file holds nothing but ``[planner]`` and its ``[planner.<backend>]``
+tables, for example::
+
+    [planner.nmpc]
+    solver = "fatrop"
+    jit = true
+
+It is checked like the ``[planner]`` table of a scenario (every backend table is
+validated), and it must hold a table for the backend asked for: a file of options
+that gives none for that backend is a mistake (usually a forgotten ``--backend``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from covert_nmpc.config.scenario import backend_options, parse_scenario, parse_toml, planner_table, source_text
+from covert_nmpc.errors import InputError
+
+
+def load_planner_options(source: str | Path, backend: str) -> Any:
+    """The options dataclass of ``backend`` from ``source``: a preset name, a scenario
+    file or a planner-only file (its ``[planner.<backend>]`` table; defaults for keys it
+    leaves out)."""
+    text = source_text(source)
+    data = parse_toml(text)
+    if set(data) - {"planner"}:
+        return parse_scenario(text).with_backend(backend).planner.options
+    table = data.get("planner", {})
+    planner_table(table)  # validates [planner] and every [planner.<backend>] table in it
+    if not isinstance(table.get(backend), dict):
+        given = [f"[planner.{k}]" for k, v in table.items() if isinstance(v, dict) and k != "fallback"]
+        raise InputError(
+            f"planner.{backend}",
+            f"the planner-only file {str(source)!r} has no [planner.{backend}] table (it has: {', '.join(given) or 'none'}); "
+            "give the backend whose table it holds, or add the table",
+        )
+    return backend_options(backend, table[backend], f"planner.{backend}")
