@@ -4,7 +4,6 @@ the tidy metrics tables (``tables/``) are written beside it."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -18,18 +17,15 @@ from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_m
 from comparisons.scaling import ScalingResult  # noqa: E402
 from comparisons.scaling_report import scaling_section  # noqa: E402
 from comparisons.stats import mean_ci  # noqa: E402
+from comparisons.sweep import reported_cells  # noqa: E402
 from comparisons.tidy import metrics_tables, write_tables  # noqa: E402
 from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
 from covert_nmpc.sim.log import SimLog  # noqa: E402
 
 
 def load_cells(root: Path) -> list[tuple[Path, dict]]:
-    """(run directory, metrics) of every finished cell under ``root/runs``."""
-    out = []
-    for path in sorted((root / "runs").glob("*/metrics.json")):
-        metrics = json.loads(path.read_text())
-        out.append((path.parent, metrics))
-    return out
+    """(run directory, metrics) of the cells of the last sweep in ``root`` (:func:`comparisons.sweep.reported_cells`)."""
+    return reported_cells(root)
 
 
 def _order(backend: str) -> int:

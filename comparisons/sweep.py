@@ -2,9 +2,12 @@
 
 Each cell is an ordinary run directory (``<out>/runs/<cell id>/``, written atomically
 by :func:`covert_nmpc.runs.run_scenario`), so an interrupted sweep resumes where it
-stopped and a finished sweep reruns nothing. Cells run on a local process pool, or on
-an existing Dask cluster given its scheduler address; a cell's result depends only on
-the cell (its seed fixes every random draw), so both give the same results.
+stopped and a finished sweep reruns nothing. A cell is reused only if it has the
+identity it would have now (:func:`cell_identity`: the code and the scenario as flown,
+so an edited scenario file or other code reruns it, replacing the old directory).
+Cells run on a local process pool, or on an existing Dask cluster given its scheduler
+address; a cell's result depends only on the cell (its seed fixes every random draw),
+so both give the same results.
 """
 
 from __future__ import annotations
@@ -15,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
-from covert_nmpc.provenance import code_fingerprint
+from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
 
 
 @dataclass(frozen=True)
@@ -62,39 +65,58 @@ def cell_dir(root: Path, cell: Cell) -> Path:
     return root / "runs" / cell.id
 
 
-#: Written beside a finished cell's run: the code fingerprint that produced it.
+def flown_scenario(cell: Cell, base: Scenario | None = None) -> Scenario:
+    """The scenario exactly as the cell flies it: ``base`` (default: its scenario
+    loaded afresh) with the cell's backend, constraints, seed and slots."""
+    base = base if base is not None else load_scenario(cell.scenario)
+    return base.with_backend(cell.backend, cell.constraints).with_run(seed=cell.seed, slots=cell.slots)
+
+
+def cell_identity(scenario: Scenario) -> dict[str, str]:
+    """What decides a cell's result: the code and the scenario as flown."""
+    return {"code": code_fingerprint(), "scenario": scenario_fingerprint(scenario)}
+
+
+#: Written beside a finished cell's run: the identity (:func:`cell_identity`) that produced it.
 PROVENANCE_FILE = "provenance.json"
+#: Written in the compare directory: the cells of the last sweep and their identities.
+SWEEP_FILE = "sweep.json"
+SWEEP_FORMAT = "covert-sweep/1"
 
 
-def cell_done(root: Path, cell: Cell) -> dict | None:
-    """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
-    computed by other code (its :data:`PROVENANCE_FILE` does not name this code's
-    :func:`~covert_nmpc.provenance.code_fingerprint`)."""
-    directory = cell_dir(root, cell)
+def _read_json(path: Path) -> object:
+    """The JSON in ``path``; None if it is missing or broken."""
     try:
-        metrics = json.loads((directory / "metrics.json").read_text())
-        provenance = json.loads((directory / PROVENANCE_FILE).read_text())
+        return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if not isinstance(provenance, dict) or provenance.get("code") != code_fingerprint():
+
+
+def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> dict | None:
+    """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
+    of another identity (its :data:`PROVENANCE_FILE` does not name ``identity``: other
+    code, or an edited scenario file)."""
+    directory = cell_dir(root, cell)
+    metrics = _read_json(directory / "metrics.json")
+    if not isinstance(metrics, dict) or _read_json(directory / PROVENANCE_FILE) != identity:
         return None
     return metrics if metrics.get("complete") else None
 
 
-def run_cell(cell: Cell, root: str) -> dict:
-    """Run one cell (in a worker process) and return its metrics."""
+def run_cell(cell: Cell, scenario: Scenario, root: str) -> dict:
+    """Run one cell flying ``scenario`` (:func:`flown_scenario`; in a worker process)
+    and return its metrics. A directory of another identity is replaced."""
     from covert_nmpc.runs import run_scenario
 
     root_path = Path(root)
-    done = cell_done(root_path, cell)
+    identity = cell_identity(scenario)
+    done = cell_done(root_path, cell, identity)
     if done is not None:
         return done
-    scenario = load_scenario(cell.scenario).with_backend(cell.backend, cell.constraints)
-    scenario = scenario.with_run(seed=cell.seed, slots=cell.slots)
     outcome = run_scenario(scenario, cell_dir(root_path, cell), force=True, plots=False)
     if outcome.error is not None:
         raise RuntimeError(f"cell {cell.id} failed: {outcome.log.meta.get('error')}")
-    atomic_write_text(cell_dir(root_path, cell) / PROVENANCE_FILE, json.dumps({"code": code_fingerprint()}))
+    atomic_write_text(cell_dir(root_path, cell) / PROVENANCE_FILE, json.dumps(identity))
     return outcome.metrics
 
 
@@ -106,14 +128,20 @@ def run_sweep(
     dask_scheduler: str | None = None,
     on_done: Callable[[Cell, dict], None] | None = None,
 ) -> dict[str, dict]:
-    """Run every cell not already done; returns metrics by cell id."""
+    """Run every cell not already done with its current identity; returns metrics by
+    cell id. The cells and their identities are first written to :data:`SWEEP_FILE`,
+    which decides what the report shows (:func:`reported_cells`)."""
     root = Path(root)
     (root / "runs").mkdir(parents=True, exist_ok=True)
     cells = spec.cells()
+    bases = {name: load_scenario(name) for name in spec.scenarios}
+    flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
+    identities = {cell.id: cell_identity(flown[cell.id]) for cell in cells}
+    atomic_write_text(root / SWEEP_FILE, json.dumps({"format": SWEEP_FORMAT, "cells": identities}, indent=1))
     results: dict[str, dict] = {}
     todo = []
     for cell in cells:
-        done = cell_done(root, cell)
+        done = cell_done(root, cell, identities[cell.id])
         if done is None:
             todo.append(cell)
         else:
@@ -121,15 +149,15 @@ def run_sweep(
             if on_done:
                 on_done(cell, done)
     if dask_scheduler:
-        _run_dask(todo, root, dask_scheduler, results, on_done)
+        _run_dask(todo, flown, root, dask_scheduler, results, on_done)
     elif workers <= 1:
         for cell in todo:
-            results[cell.id] = run_cell(cell, str(root))
+            results[cell.id] = run_cell(cell, flown[cell.id], str(root))
             if on_done:
                 on_done(cell, results[cell.id])
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_cell, cell, str(root)): cell for cell in todo}
+            futures = {pool.submit(run_cell, cell, flown[cell.id], str(root)): cell for cell in todo}
             for fut in as_completed(futures):
                 cell = futures[fut]
                 results[cell.id] = fut.result()
@@ -138,7 +166,29 @@ def run_sweep(
     return {c.id: results[c.id] for c in cells}
 
 
-def _run_dask(todo: Iterable[Cell], root: Path, address: str, results: dict, on_done) -> None:
+def reported_cells(root: Path) -> list[tuple[Path, dict]]:
+    """(run directory, metrics) of the cells a report shows, in cell-id order: those of
+    the last sweep (:data:`SWEEP_FILE`) whose provenance names the identity the sweep
+    gave them, so run directories of other settings or stale ones are left out. A
+    compare directory without that file (an older version's) shows every run."""
+    root = Path(root)
+    sweep = _read_json(root / SWEEP_FILE)
+    out = []
+    if isinstance(sweep, dict) and sweep.get("format") == SWEEP_FORMAT:
+        for cell_id, identity in sorted(sweep["cells"].items()):
+            directory = root / "runs" / cell_id
+            metrics = _read_json(directory / "metrics.json")
+            if isinstance(metrics, dict) and _read_json(directory / PROVENANCE_FILE) == identity:
+                out.append((directory, metrics))
+        return out
+    for path in sorted((root / "runs").glob("*/metrics.json")):
+        metrics = _read_json(path)
+        if isinstance(metrics, dict):
+            out.append((path.parent, metrics))
+    return out
+
+
+def _run_dask(todo: Iterable[Cell], flown: dict[str, Scenario], root: Path, address: str, results: dict, on_done) -> None:
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError:
@@ -148,7 +198,7 @@ def _run_dask(todo: Iterable[Cell], root: Path, address: str, results: dict, on_
     except (OSError, TimeoutError) as err:
         raise InputError("--dask-scheduler", f"cannot connect to {address}: {err}") from None
     with client:
-        futures = {client.submit(run_cell, cell, str(root), pure=False): cell for cell in todo}
+        futures = {client.submit(run_cell, cell, flown[cell.id], str(root), pure=False): cell for cell in todo}
         for fut in dask_completed(list(futures)):
             cell = futures[fut]
             results[cell.id] = fut.result()

@@ -3,18 +3,38 @@ gives the same results as the local one."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from comparisons.report import write_report
 from comparisons.stats import mean_ci
-from comparisons.sweep import PROVENANCE_FILE, Cell, SweepSpec, cell_dir, run_sweep
+from comparisons.sweep import (
+    PROVENANCE_FILE,
+    SWEEP_FILE,
+    Cell,
+    SweepSpec,
+    cell_dir,
+    cell_identity,
+    flown_scenario,
+    reported_cells,
+    run_sweep,
+)
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import ConstraintMode
-from covert_nmpc.provenance import code_fingerprint
+from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
+from covert_nmpc.provenance import (
+    PACKAGES,
+    ROOT,
+    SCALING_SOURCES,
+    code_fingerprint,
+    scaling_code_fingerprint,
+    scenario_fingerprint,
+    source_fingerprint,
+)
 from covert_nmpc.sim.log import SimLog
 
 SPEC = SweepSpec(("paper-case2",), ("random",), (ConstraintMode.ROBUST,), (0, 1), slots=4)
@@ -46,15 +66,114 @@ def test_cells_of_other_code_are_rerun(tmp_path):
     first, second = SPEC.cells()
     stamp = os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns
     provenance = cell_dir(tmp_path, second) / PROVENANCE_FILE
-    assert json.loads(provenance.read_text()) == {"code": code_fingerprint()}
-    provenance.write_text(json.dumps({"code": "computed-by-other-code"}))
+    identity = json.loads(provenance.read_text())
+    assert identity == cell_identity(flown_scenario(second)) and identity["code"] == code_fingerprint()
+    provenance.write_text(json.dumps({**identity, "code": "computed-by-other-code"}))
     redone = []
     run_sweep(SPEC, tmp_path, on_done=lambda c, m: redone.append(c.id))
-    assert json.loads(provenance.read_text()) == {"code": code_fingerprint()}
+    assert json.loads(provenance.read_text()) == identity
     assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns == stamp
     (cell_dir(tmp_path, first) / PROVENANCE_FILE).unlink()  # a run from before provenance was kept
     run_sweep(SPEC, tmp_path)
     assert os.stat(cell_dir(tmp_path, first) / "log.npz").st_mtime_ns != stamp
+
+
+def _stamp(path):
+    """Which file this is: a rewritten file (atomic replace) is a new inode."""
+    st = os.stat(path)
+    return st.st_ino, st.st_mtime_ns
+
+
+def _metrics_rows(out):
+    with open(out / "tables" / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_compare_reruns_a_cell_whose_scenario_file_was_edited(tmp_path):
+    """Issue 13 (3): after C_db was changed in a scenario file, the same compare reused
+    the old cells. The cell's identity includes the scenario as flown."""
+    scenario = tmp_path / "mine.toml"
+    text = preset_text("paper-case2")
+    assert "C_db = 5.0" in text
+    scenario.write_text(text)
+    out = tmp_path / "cmp"
+    args = ["compare", "--scenarios", str(scenario), "--backends", "random", "--constraints", "robust", "--seeds", "1",
+            "--slots", "3", "--no-scaling", "--workers", "1", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    log = out / "runs" / "mine__random__robust__seed0__k3" / "log.npz"
+    first = _stamp(log)
+    assert [float(r["C_db"]) for r in _metrics_rows(out)] == [5.0]
+    assert main(args) == 0  # nothing changed: nothing reruns
+    assert _stamp(log) == first
+    scenario.write_text(text.replace("C_db = 5.0", "C_db = 4.0"))
+    assert main(args) == 0
+    assert _stamp(log) != first
+    assert [float(r["C_db"]) for r in _metrics_rows(out)] == [4.0]
+    assert "C_db = 4.0" in (log.parent / "scenario.toml").read_text()
+    again = _stamp(log)
+    assert main(args) == 0 and _stamp(log) == again
+
+
+def test_the_report_shows_only_the_cells_of_the_last_sweep(tmp_path):
+    """Run directories of other settings (here a second seed of an earlier sweep) or of
+    another identity are left on disk but out of the report."""
+    run_sweep(SPEC, tmp_path)  # seeds 0 and 1
+    one_seed = SweepSpec(SPEC.scenarios, SPEC.backends, SPEC.constraints, (0,), SPEC.slots)
+    run_sweep(one_seed, tmp_path)
+    assert (cell_dir(tmp_path, SPEC.cells()[1]) / "log.npz").exists()  # never lost
+    assert [path.name for path, _ in reported_cells(tmp_path)] == [one_seed.cells()[0].id]
+    assert "| paper-case2 | random | robust | 1 |" in write_report(tmp_path).read_text()
+    assert [r["cell"] for r in _metrics_rows(tmp_path)] == [one_seed.cells()[0].id]
+    # a listed cell whose provenance is not the listed identity (interrupted before its rerun)
+    provenance = cell_dir(tmp_path, one_seed.cells()[0]) / PROVENANCE_FILE
+    provenance.write_text(json.dumps({"code": "other", "scenario": "other"}))
+    assert reported_cells(tmp_path) == []
+    # a compare directory of an older version (no sweep file) shows every run
+    (tmp_path / SWEEP_FILE).unlink()
+    assert len(reported_cells(tmp_path)) == 2
+
+
+def test_scenario_fingerprint_is_the_scenario_as_flown():
+    base = load_scenario("paper-case2")
+    flown = base.with_backend("tree-exact", ConstraintMode.ROBUST).with_run(seed=0, slots=5)
+    same = scenario_fingerprint(flown)
+    assert scenario_fingerprint(load_scenario("paper-case2").with_backend("tree-exact", ConstraintMode.ROBUST).with_run(seed=0, slots=5)) == same
+    changed = [
+        flown.with_run(seed=1),
+        flown.with_run(slots=6),
+        base.with_backend("tree-exact", ConstraintMode.NOMINAL).with_run(seed=0, slots=5),
+        replace(flown, model=replace(flown.model, C_db=4.0)),
+        replace(flown, estimation=replace(flown.estimation, node_margin_growth=flown.estimation.node_margin_growth + 1.0)),
+        replace(flown, planner=replace(flown.planner, first_step_safe=not flown.planner.first_step_safe)),
+    ]
+    assert scenario_fingerprint(parse_scenario(scenario_to_toml(flown))) == same  # a round trip through TOML changes nothing
+    text = scenario_to_toml(flown).replace("max_nodes = 500000", "max_nodes = 1000")
+    assert "max_nodes = 1000" in text
+    changed.append(parse_scenario(text))  # the flown backend's options
+    assert len({same, *map(scenario_fingerprint, changed)}) == len(changed) + 1
+    # the option tables of backends not flown do not touch the flight
+    other = scenario_to_toml(flown).replace("[planner.random]\nkeep_altitude_band = true", "[planner.random]\nkeep_altitude_band = false")
+    assert "keep_altitude_band = false" in other
+    assert scenario_fingerprint(parse_scenario(other)) == same
+
+
+def test_fingerprints_follow_the_sources(tmp_path):
+    """The scaling study's code fingerprint also covers its instance generator."""
+    for rel in ("covert_nmpc/a.py", "tree_search/b.py", "comparisons/instances.py", "comparisons/scaling.py", "comparisons/report.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(f"# {rel}\n")
+
+    def prints():
+        return source_fingerprint(tmp_path, PACKAGES), source_fingerprint(tmp_path, PACKAGES, SCALING_SOURCES)
+
+    code, scaling = prints()
+    (tmp_path / "comparisons/report.py").write_text("# changed\n")
+    assert prints() == (code, scaling)
+    (tmp_path / "comparisons/instances.py").write_text("# changed\n")
+    assert prints()[0] == code and prints()[1] != scaling
+    (tmp_path / "covert_nmpc/a.py").write_text("# changed\n")
+    assert prints()[0] != code
+    assert scaling_code_fingerprint() == source_fingerprint(ROOT, PACKAGES, SCALING_SOURCES) != code_fingerprint()
 
 
 def test_process_pool_gives_the_same_logs(tmp_path):
@@ -157,3 +276,4 @@ def test_parquet_tables_match_the_csv(tmp_path):
     back = pq.read_table(tmp_path / "t.parquet").to_pydict()
     assert back == {"a": [1, 2], "b": [2.5, None], "c": ["x", None]}
     assert (tmp_path / "t.csv").read_text() == "a,b,c\n1,2.5,x\n2,,\n"
+
