@@ -9,24 +9,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from comparisons.stats import Interval, mean_ci
+from comparisons.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
 
 PAPER_METHOD = "tree-paper"  #: the paper's planner
+
+HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not measured"
+DIFFERS_SOME = "differs (held in some scenarios only)"
+DIFFERS_VALUES = "differs (same order, other values)"
 
 
 @dataclass(frozen=True)
 class ClaimRow:
-    claim: str
-    measured: str
+    claim: str  #: the claim in full (the report's table)
+    measured: str  #: per scenario, means with intervals
     verdict: str
+    label: str = ""  #: the claim in a few words (the line printed by ``compare``)
+    short: str = ""  #: the measured means in a few words
+
+    def line(self) -> str:
+        """One line: the claim in short, the verdict, the measured means."""
+        return f"{self.label or self.claim}: {self.verdict} ({self.short or self.measured})"
 
 
 def _select(metrics: list[dict], **where) -> list[dict]:
     return [m for m in metrics if all(m.get(k) == v for k, v in where.items())]
-
-
-def _values(rows: list[dict], key: str) -> list[float]:
-    return [r[key] for r in rows if r.get(key) is not None]
 
 
 def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[ClaimRow]:
@@ -34,87 +40,107 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
     rows: list[ClaimRow] = []
     scenarios = sorted({m["scenario"] for m in metrics})
 
-    def add(claim: str, measured: str, verdict: str) -> None:
-        rows.append(ClaimRow(claim, measured, verdict))
-
-    def per_scenario(backend: str, constraints: str, key: str) -> dict[str, Interval]:
-        return {s: mean_ci(_values(_select(metrics, scenario=s, backend=backend, constraints=constraints), key)) for s in scenarios}
+    def per_scenario(metric: Metric, **where) -> dict[str, Interval]:
+        return {s: metric.interval(_select(metrics, scenario=s, **where)) for s in scenarios}
 
     def count_text(ci: dict[str, Interval]) -> str:
-        return "; ".join(f"{s}: {v.fmt(1)}" for s, v in ci.items() if v.n)
+        return "slots below C per run, " + "; ".join(f"{s}: {v.fmt(1)}" for s, v in ci.items() if v.n)
 
-    # 1. robust: (7) holds at every slot
-    robust_below = per_scenario(method, "robust", "slots_below_C")
-    measured = [v for v in robust_below.values() if v.n]
-    verdict = _verdict(measured, lambda v: v.high == 0 and v.mean == 0)
-    add(f"With error bounds ({method}, robust) the surveillance requirement (7) holds at every slot", "slots below C per run, " + count_text(robust_below), verdict)
+    def means(ci: dict[str, Interval], digits: int = 1) -> str:
+        return ", ".join(f"{s} {v.mean:.{digits}f}" for s, v in ci.items() if v.n) or "n/a"
+
+    def measured(ci: dict[str, Interval]) -> list[Interval]:
+        return [v for v in ci.values() if v.n]
+
+    # 1. robust: (7) holds at every slot (a count: a zero mean means zero in every run)
+    robust_below = per_scenario(SLOTS_BELOW_C, backend=method, constraints="robust")
+    rows.append(
+        ClaimRow(
+            f"With error bounds ({method}, robust) the surveillance requirement (7) holds at every slot",
+            count_text(robust_below),
+            _verdict(measured(robust_below), lambda v: v.mean == 0 and v.high in (None, 0)),
+            "robust: (7) holds at every slot",
+            "slots below C: " + means(robust_below),
+        )
+    )
 
     # 2. nominal: violated several times
-    nominal_below = per_scenario(method, "nominal", "slots_below_C")
-    measured = [v for v in nominal_below.values() if v.n]
-    verdict = _verdict(measured, lambda v: v.mean >= 1)
-    add(f"Without bounds ({method}, nominal, same random errors) (7) is violated several times", "slots below C per run, " + count_text(nominal_below), verdict)
+    nominal_below = per_scenario(SLOTS_BELOW_C, backend=method, constraints="nominal")
+    rows.append(
+        ClaimRow(
+            f"Without bounds ({method}, nominal, same random errors) (7) is violated several times",
+            count_text(nominal_below),
+            _verdict(measured(nominal_below), lambda v: v.mean >= 1),
+            "nominal: (7) violated several times",
+            "slots below C: " + means(nominal_below),
+        )
+    )
 
     # 3. random baseline fails it
-    random_below = {s: mean_ci(_values(_select(metrics, scenario=s, backend="random"), "slots_below_C")) for s in scenarios}
-    measured = [v for v in random_below.values() if v.n]
-    add("The random baseline fails the surveillance requirement", "slots below C per run, " + count_text(random_below), _verdict(measured, lambda v: v.mean >= 1))
+    random_below = per_scenario(SLOTS_BELOW_C, backend="random")
+    rows.append(
+        ClaimRow(
+            "The random baseline fails the surveillance requirement",
+            count_text(random_below),
+            _verdict(measured(random_below), lambda v: v.mean >= 1),
+            "random baseline fails (7)",
+            "slots below C: " + means(random_below),
+        )
+    )
 
     # 4. disguise: nominal ~ random, robust slightly below
-    key = "disguise_mean_per_uav_per_node_per_slot"
-    d_nom = per_scenario(method, "nominal", key)
-    d_rob = per_scenario(method, "robust", key)
-    d_rand = {s: mean_ci(_values(_select(metrics, scenario=s, backend="random"), key)) for s in scenarios}
-    for claim, num, den, names, lo, hi in (
-        ("Disguise of the nominal method is close to the random baseline's (within 20%)", d_nom, d_rand, ("nominal", "random"), 0.8, 1.25),
-        ("Robust disguise is slightly below nominal (ratio in [0.8, 1])", d_rob, d_nom, ("robust", "nominal"), 0.8, 1.0),
+    d_nom = per_scenario(DISGUISE, backend=method, constraints="nominal")
+    d_rob = per_scenario(DISGUISE, backend=method, constraints="robust")
+    d_rand = per_scenario(DISGUISE, backend="random")
+    for claim, label, num, den, names, lo, hi in (
+        ("Disguise of the nominal method is close to the random baseline's (within 20%)", "nominal disguise close to random",
+         d_nom, d_rand, ("nominal", "random"), 0.8, 1.25),
+        ("Robust disguise is slightly below nominal (ratio in [0.8, 1])", "robust disguise slightly below nominal",
+         d_rob, d_nom, ("robust", "nominal"), 0.8, 1.0),
     ):
-        measured_text, verdict = _ratio_claim(scenarios, num, den, names, lo, hi)
-        add(claim, measured_text, verdict)
+        rows.append(_ratio_claim(claim, label, scenarios, num, den, names, lo, hi))
 
     # 5. case 3 vs case 2: about 11 (3 UAVs) vs about 9 (2 UAVs)
     c2, c3 = d_rob.get("paper-case2"), d_rob.get("paper-case3")
+    label = "case 3 vs case 2 disguise (about 11 vs 9)"
     if c2 is not None and c3 is not None and c2.n and c3.n:
-        measured = f"case 3: {c3.fmt()}, case 2: {c2.fmt()} (paper: about 11 and about 9)"
+        text = f"case 3: {c3.fmt()}, case 2: {c2.fmt()} (paper: about 11 and about 9)"
         if c3.mean > c2.mean:
-            verdict = "held" if abs(c3.mean - 11) <= 2.2 and abs(c2.mean - 9) <= 1.8 else "differs (same order, other values)"
+            verdict = HELD if abs(c3.mean - 11) <= 2.2 and abs(c2.mean - 9) <= 1.8 else DIFFERS_VALUES
         else:
-            verdict = "not held"
-        add("Mean disguise per UAV per node: case 3 (3 UAVs) above case 2 (2 UAVs), about 11 vs about 9", measured, verdict)
+            verdict = NOT_HELD
+        short = f"case 3 {c3.mean:.2f}, case 2 {c2.mean:.2f}"
+        rows.append(ClaimRow("Mean disguise per UAV per node: case 3 (3 UAVs) above case 2 (2 UAVs), about 11 vs about 9", text, verdict, label, short))
     else:
-        add("Mean disguise per UAV per node: case 3 about 11 vs case 2 about 9", "n/a", "not measured")
+        rows.append(ClaimRow("Mean disguise per UAV per node: case 3 about 11 vs case 2 about 9", "n/a", NOT_MEASURED, label, "n/a"))
     return rows
 
 
 def _ratio_claim(
-    scenarios: list[str], num: dict[str, Interval], den: dict[str, Interval], names: tuple[str, str], lo: float, hi: float
-) -> tuple[str, str]:
-    """'num / den in [lo, hi]' per scenario: the measured text and the verdict."""
-    parts, checks = [], []
+    claim: str, label: str, scenarios: list[str], num: dict[str, Interval], den: dict[str, Interval],
+    names: tuple[str, str], lo: float, hi: float,
+) -> ClaimRow:
+    """'num / den in [lo, hi]' in every scenario."""
+    parts, ratios, checks = [], [], []
     for s in scenarios:
         if num[s].n and den[s].n:
             ratio = num[s].mean / den[s].mean
             parts.append(f"{s}: {names[0]} {num[s].fmt()} vs {names[1]} {den[s].fmt()} (ratio {ratio:.2f})")
+            ratios.append(f"{s} {ratio:.2f}")
             checks.append(lo <= ratio <= hi)
-    return "; ".join(parts) or "n/a", _bool_verdict(checks)
+    short = f"{names[0]} / {names[1]}: " + ", ".join(ratios) if ratios else "n/a"
+    return ClaimRow(claim, "; ".join(parts) or "n/a", _bool_verdict(checks), label, short)
 
 
 def _verdict(values: list[Interval], ok: Callable[[Interval], bool]) -> str:
-    if not values:
-        return "not measured"
-    hits = [ok(v) for v in values]
-    if all(hits):
-        return "held"
-    if not any(hits):
-        return "not held"
-    return "differs (held in some scenarios only)"
+    return _bool_verdict([ok(v) for v in values])
 
 
 def _bool_verdict(checks: list[bool]) -> str:
     if not checks:
-        return "not measured"
+        return NOT_MEASURED
     if all(checks):
-        return "held"
+        return HELD
     if not any(checks):
-        return "not held"
-    return "differs (held in some scenarios only)"
+        return NOT_HELD
+    return DIFFERS_SOME

@@ -16,7 +16,7 @@ from comparisons.document import Document  # noqa: E402
 from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_min_snr, plot_tracks  # noqa: E402
 from comparisons.scaling import ScalingResult  # noqa: E402
 from comparisons.scaling_report import scaling_section  # noqa: E402
-from comparisons.stats import mean_ci  # noqa: E402
+from comparisons.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS  # noqa: E402
 from comparisons.sweep import reported_cells  # noqa: E402
 from comparisons.tidy import metrics_tables, write_tables  # noqa: E402
 from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
@@ -39,28 +39,12 @@ def summary_rows(metrics: list[dict]) -> list[list[str]]:
         groups.setdefault((m["scenario"], m["backend"], m["constraints"]), []).append(m)
     rows = []
     for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], _order(kv[0][1]), kv[0][2])):
-        rows.append(
-            [
-                scen,
-                backend,
-                mode,
-                str(len(ms)),
-                mean_ci([m["slots_below_C"] for m in ms]).fmt(1),
-                mean_ci([m["min_snr_db"] for m in ms]).fmt(2),
-                mean_ci([m["slots_below_S0"] for m in ms]).fmt(1),
-                mean_ci([m["altitude_violations"] for m in ms]).fmt(1),
-                mean_ci([100.0 * m["infeasible_slots"] / m["uav_slots"] for m in ms]).fmt(1),
-                mean_ci([m["disguise_mean_per_uav_per_node_per_slot"] for m in ms]).fmt(2),
-                f"{1e3 * float(sorted(m['solve_time']['median_s'] for m in ms)[len(ms) // 2]):.2f}",
-            ]
-        )
+        median_ms = 1e3 * float(sorted(m["solve_time"]["median_s"] for m in ms)[len(ms) // 2])
+        rows.append([scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
     return rows
 
 
-SUMMARY_HEADER = [
-    "scenario", "backend", "constraints", "seeds", "slots below C", "min F (dB)", "slots below S0",
-    "altitude viol.", "infeasible UAV-slots (%)", "disguise / UAV / node / slot", "median plan (ms)",
-]
+SUMMARY_HEADER = ["scenario", "backend", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
 
 
 def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
@@ -140,7 +124,8 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         doc.code(command)
     doc.para(
         f"{len(cells)} closed-loop runs. Every metric is judged on the true positions; intervals are 95% Student-t "
-        "intervals of the mean over seeds. The paper's method is the tree search with its pruning (tree-paper)."
+        f"intervals of the mean over seeds, clipped to the quantity's physical range, and shown from {MIN_SEEDS_FOR_INTERVAL} seeds "
+        "on (below, the mean and the number of seeds n). The paper's method is the tree search with its pruning (tree-paper)."
     )
     doc.heading("The paper's claims beside our measurements")
     doc.table(["claim (docs/model.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])

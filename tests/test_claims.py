@@ -1,0 +1,154 @@
+"""The claims' verdicts (one test per rule, on hand-built metrics) and the intervals
+of the report tables (none below 3 seeds, clipped to the physical range)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from comparisons.claims import DIFFERS_SOME, DIFFERS_VALUES, HELD, NOT_HELD, NOT_MEASURED, evaluate_claims
+from comparisons.report import SUMMARY_HEADER, summary_rows
+from comparisons.stats import (
+    INFEASIBLE_PERCENT,
+    NONNEGATIVE,
+    PERCENT,
+    SLOTS_BELOW_C,
+    SUMMARY_METRICS,
+    Bounds,
+    mean_ci,
+)
+
+T_975 = {2: 4.302652729911275, 3: 3.182446305284263}  # Student-t quantiles by degrees of freedom
+
+
+def _run(scenario: str, backend: str, constraints: str, below: int = 0, disguise: float = 1.0, seed: int = 0) -> dict:
+    return {
+        "scenario": scenario, "backend": backend, "constraints": constraints, "seed": seed,
+        "slots_below_C": below, "disguise_mean_per_uav_per_node_per_slot": disguise,
+    }
+
+
+def _verdicts(metrics: list[dict]) -> dict[str, str]:
+    return {row.label: row.verdict for row in evaluate_claims(metrics)}
+
+
+ROBUST = "robust: (7) holds at every slot"
+NOMINAL = "nominal: (7) violated several times"
+RANDOM = "random baseline fails (7)"
+NOM_VS_RANDOM = "nominal disguise close to random"
+ROB_VS_NOM = "robust disguise slightly below nominal"
+CASES = "case 3 vs case 2 disguise (about 11 vs 9)"
+
+
+def test_robust_claim_needs_zero_slots_below_c_in_every_scenario():
+    zero = [_run(s, "tree-paper", "robust", 0, seed=k) for s in ("a", "b") for k in range(3)]
+    assert _verdicts(zero)[ROBUST] == HELD
+    one_miss = zero[:-1] + [_run("b", "tree-paper", "robust", 1, seed=2)]  # b: mean 1/3
+    assert _verdicts(one_miss)[ROBUST] == DIFFERS_SOME
+    assert _verdicts([_run(s, "tree-paper", "robust", 2) for s in ("a", "b")])[ROBUST] == NOT_HELD
+    assert _verdicts([_run("a", "tree-exact", "robust", 0)])[ROBUST] == NOT_MEASURED  # not the paper's method
+    assert _verdicts([_run("a", "tree-paper", "robust", 0)])[ROBUST] == HELD  # one seed: no interval, the mean decides
+
+
+def test_nominal_claim_needs_a_mean_of_at_least_one_slot_below_c():
+    assert _verdicts([_run("a", "tree-paper", "nominal", b, seed=k) for k, b in enumerate((1, 1))])[NOMINAL] == HELD
+    assert _verdicts([_run("a", "tree-paper", "nominal", b, seed=k) for k, b in enumerate((0, 1))])[NOMINAL] == NOT_HELD
+    mixed = [_run("a", "tree-paper", "nominal", 3), _run("b", "tree-paper", "nominal", 0)]
+    assert _verdicts(mixed)[NOMINAL] == DIFFERS_SOME
+    assert _verdicts([_run("a", "tree-paper", "robust", 3)])[NOMINAL] == NOT_MEASURED
+
+
+def test_random_claim_counts_the_baseline_in_either_mode():
+    assert _verdicts([_run("a", "random", "robust", 2), _run("b", "random", "nominal", 1)])[RANDOM] == HELD
+    assert _verdicts([_run("a", "random", "robust", 0), _run("b", "random", "robust", 0)])[RANDOM] == NOT_HELD
+    assert _verdicts([_run("a", "random", "robust", 0), _run("b", "random", "robust", 5)])[RANDOM] == DIFFERS_SOME
+    assert _verdicts([_run("a", "tree-paper", "nominal", 5)])[RANDOM] == NOT_MEASURED
+
+
+def _disguise(scenario: str, nominal: float, random: float, robust: float) -> list[dict]:
+    return [
+        _run(scenario, "tree-paper", "nominal", disguise=nominal),
+        _run(scenario, "random", "robust", disguise=random),
+        _run(scenario, "tree-paper", "robust", disguise=robust),
+    ]
+
+
+def test_nominal_disguise_within_20_percent_of_random():
+    assert _verdicts(_disguise("a", 10.0, 8.0, 9.0))[NOM_VS_RANDOM] == HELD  # ratio 1.25: the bound is inside
+    assert _verdicts(_disguise("a", 10.0, 12.5, 9.0))[NOM_VS_RANDOM] == HELD  # ratio 0.8
+    assert _verdicts(_disguise("a", 10.0, 5.0, 9.0))[NOM_VS_RANDOM] == NOT_HELD  # ratio 2
+    assert _verdicts(_disguise("a", 10.0, 10.0, 9.0) + _disguise("b", 10.0, 20.0, 9.0))[NOM_VS_RANDOM] == DIFFERS_SOME
+    assert _verdicts([_run("a", "tree-paper", "nominal")])[NOM_VS_RANDOM] == NOT_MEASURED  # no random run
+
+
+def test_robust_disguise_slightly_below_nominal():
+    assert _verdicts(_disguise("a", 10.0, 10.0, 9.0))[ROB_VS_NOM] == HELD  # ratio 0.9
+    assert _verdicts(_disguise("a", 10.0, 10.0, 10.0))[ROB_VS_NOM] == HELD  # ratio 1: the bound is inside
+    assert _verdicts(_disguise("a", 10.0, 10.0, 11.0))[ROB_VS_NOM] == NOT_HELD  # above nominal
+    assert _verdicts(_disguise("a", 10.0, 10.0, 7.0))[ROB_VS_NOM] == NOT_HELD  # ratio 0.7: far below
+    assert _verdicts(_disguise("a", 10.0, 10.0, 9.0) + _disguise("b", 10.0, 10.0, 12.0))[ROB_VS_NOM] == DIFFERS_SOME
+
+
+def test_case_3_above_case_2_near_11_and_9():
+    def cases(c3: float, c2: float) -> list[dict]:
+        return [_run("paper-case3", "tree-paper", "robust", disguise=c3), _run("paper-case2", "tree-paper", "robust", disguise=c2)]
+
+    assert _verdicts(cases(11.0, 9.0))[CASES] == HELD
+    assert _verdicts(cases(13.2, 7.2))[CASES] == HELD  # at the 20% edges
+    assert _verdicts(cases(20.0, 10.0))[CASES] == DIFFERS_VALUES  # same order, other values
+    assert _verdicts(cases(8.0, 9.0))[CASES] == NOT_HELD
+    assert _verdicts(cases(11.0, 9.0)[:1])[CASES] == NOT_MEASURED
+
+
+def test_a_claim_line_gives_the_claim_the_verdict_and_the_means():
+    rows = evaluate_claims([_run("a", "random", "robust", 2, seed=0), _run("a", "random", "robust", 3, seed=1)])
+    line = next(r for r in rows if r.label == RANDOM).line()
+    assert line == "random baseline fails (7): held (slots below C: a 2.5)"
+    assert next(r for r in rows if r.label == RANDOM).measured == "slots below C per run, a: 2.5 (n = 2)"
+
+
+def test_no_interval_below_three_seeds():
+    """Issue 13 (11): two seeds gave '74.2 % [21.2, 127.1]' (a t factor of 12.7)."""
+    two = [70.04, 78.36]
+    ci = mean_ci(two, PERCENT)
+    assert ci.n == 2 and ci.low is None and ci.high is None
+    assert ci.fmt(1) == "74.2 (n = 2)"
+    assert mean_ci([3.0]).fmt(1) == "3.0 (n = 1)"
+    three = mean_ci([1.0, 2.0, 3.0])
+    assert three.high - three.mean == pytest.approx(T_975[2] / np.sqrt(3))  # s = 1
+    assert three.fmt(1) == f"2.0 [{2 - T_975[2] / np.sqrt(3):.1f}, {2 + T_975[2] / np.sqrt(3):.1f}]"
+
+
+def test_intervals_are_clipped_to_the_physical_range():
+    pct = mean_ci([90.0, 99.0, 100.0, 100.0], PERCENT)  # unclipped high: 104.8
+    s = np.std([90.0, 99.0, 100.0, 100.0], ddof=1)
+    assert 97.25 + T_975[3] * s / 2 > 100
+    assert pct.high == 100.0 and pct.low == pytest.approx(97.25 - T_975[3] * s / 2)
+    counts = mean_ci([0, 0, 3], NONNEGATIVE)  # unclipped low: -2.48
+    assert counts.low == 0.0 and counts.high == pytest.approx(1 + T_975[2] * math.sqrt(3) / math.sqrt(3))
+    free = mean_ci([0, 0, 3])
+    assert free.low < 0
+    assert Bounds(-1.0, 1.0).clip(5.0) == 1.0 and Bounds(-1.0, 1.0).clip(-5.0) == -1.0
+    # the ranges of the report's metrics, given once with the metric
+    assert INFEASIBLE_PERCENT.bounds == PERCENT and SLOTS_BELOW_C.bounds == NONNEGATIVE
+    assert SUMMARY_HEADER[4:-1] == [m.label for m in SUMMARY_METRICS]
+
+
+def _cell(infeasible: int, below: int, seed: int) -> dict:
+    return {
+        "scenario": "a", "backend": "nmpc", "constraints": "robust", "seed": seed, "slots_below_C": below,
+        "min_snr_db": 6.0 + seed, "slots_below_S0": 0, "altitude_violations": 0, "infeasible_slots": infeasible,
+        "uav_slots": 100, "disguise_mean_per_uav_per_node_per_slot": 1.0, "solve_time": {"median_s": 0.01},
+    }
+
+
+def test_summary_table_with_two_and_three_seeds():
+    two = summary_rows([_cell(70, 0, 0), _cell(78, 1, 1)])[0]
+    assert two[4] == "0.5 (n = 2)" and two[8] == "74.0 (n = 2)"
+    three = summary_rows([_cell(98, 0, 0), _cell(100, 0, 1), _cell(100, 3, 2)])[0]
+    col = dict(zip(SUMMARY_HEADER, three))
+    low, high = col["infeasible UAV-slots (%)"].split("[")[1].rstrip("]").split(", ")
+    assert float(high) == 100.0 and float(low) > 90
+    assert col["slots below C"].startswith("1.0 [0.0, ")
