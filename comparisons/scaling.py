@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from covert_nmpc.io_utils import atomic_write_text
-from covert_nmpc.provenance import code_fingerprint
+from covert_nmpc.provenance import scaling_code_fingerprint
 from covert_nmpc.model import ControlGrid, ModelParams
 
 SCALING_FORMAT = "covert-scaling/1"
@@ -275,24 +275,32 @@ def _team_sizes(spec: ScalingSpec) -> range:
 
 
 def total_cells(spec: ScalingSpec) -> int:
-    """Cells of the grid plus the most the team search can add (for progress bars)."""
+    """Cells of the grid plus the most the team search can add: what the progress
+    reports of :func:`run_scaling` and :func:`ensure_scaling` add up to."""
     return len(spec.backends) * (len(spec.n_uavs) * len(spec.n_nodes) + len(_team_sizes(spec)))
 
 
 def run_scaling(
     spec: ScalingSpec,
     params: ModelParams | None = None,
-    on_cell: Callable[[CellResult], None] | None = None,
+    on_progress: Callable[[int], None] | None = None,
 ) -> ScalingResult:
     """Run the study (serially: one worker process at a time, so plans do not compete).
 
     Per backend: the grid n_uavs x n_nodes, then the team search at M = team_nodes with
     N = max(n_uavs) + 1, ... while the previous N planned within tau (median), up to
-    team_max_uavs.
+    team_max_uavs. ``on_progress(k)``: k more of the :func:`total_cells` are done (1 per
+    cell planned, refused, timed out or skipped; the sizes a team search did not need
+    when it stops), so the reports add up to ``total_cells(spec)``.
     """
     params = params or ModelParams()
     started = time.perf_counter()
     cells: list[CellResult] = []
+
+    def progress(k: int) -> None:
+        if on_progress is not None and k:
+            on_progress(k)
+
     for backend in spec.backends:
         done: list[CellResult] = []
         worker: _Worker | None = None
@@ -312,8 +320,7 @@ def run_scaling(
                     worker = None
             done.append(cell)
             cells.append(cell)
-            if on_cell is not None:
-                on_cell(cell)
+            progress(1)
             return cell
 
         try:
@@ -321,10 +328,13 @@ def run_scaling(
                 for m in sorted(spec.n_nodes):
                     measure(n, m)
             last = next(c for c in done if c.n_uavs == max(spec.n_uavs) and c.n_nodes == spec.team_nodes)
+            searched = 0
             for n in _team_sizes(spec):
                 if last.state != MEASURED or not last.median_s <= params.tau:
                     break
                 last = measure(n, spec.team_nodes)
+                searched += 1
+            progress(len(_team_sizes(spec)) - searched)  # the sizes the search did not need
         finally:
             if worker is not None:
                 worker.close()
@@ -343,10 +353,13 @@ def ensure_scaling(
     out_dir: Path,
     spec: ScalingSpec,
     params: ModelParams | None = None,
-    on_cell: Callable[[CellResult], None] | None = None,
+    on_progress: Callable[[int], None] | None = None,
 ) -> tuple[ScalingResult, bool]:
     """The study saved in ``out_dir/scaling.json`` if it has this spec and parameters
-    and was made by this code (:func:`~covert_nmpc.provenance.code_fingerprint`), else a new one (run and saved). Returns (result, whether it was run now)."""
+    and was made by this code (:func:`~covert_nmpc.provenance.scaling_code_fingerprint`:
+    the run and plan code, the instance generator and this module), else a new one
+    (run and saved). Returns (result, whether it was run now). ``on_progress`` as in
+    :func:`run_scaling` (a reused study reports all its cells at once)."""
     params = params or ModelParams()
     path = Path(out_dir) / "scaling.json"
     if path.exists():
@@ -354,9 +367,11 @@ def ensure_scaling(
             saved = ScalingResult.load(path)
         except (OSError, ValueError, KeyError, TypeError):
             saved = None
-        if saved is not None and saved.spec == spec and saved.params == params and saved.meta.get("code") == code_fingerprint():
+        if saved is not None and saved.spec == spec and saved.params == params and saved.meta.get("code") == scaling_code_fingerprint():
+            if on_progress is not None:
+                on_progress(total_cells(spec))
             return saved, False
-    result = run_scaling(spec, params, on_cell)
-    result.meta["code"] = code_fingerprint()
+    result = run_scaling(spec, params, on_progress)
+    result.meta["code"] = scaling_code_fingerprint()
     result.save(path)
     return result, True

@@ -279,14 +279,15 @@ def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: li
 
 
 def _compare_scaling(args: argparse.Namespace, spec) -> None:
-    """The scaling study of ``compare`` (kept in <out>/scaling/, reused when unchanged)."""
+    """The scaling study of ``compare`` (kept in <out>/scaling/, reused when unchanged);
+    the bar reaches its total whether cells are planned, skipped or reused."""
     from tqdm import tqdm
 
     from comparisons.scaling import ensure_scaling, total_cells
 
     bar = tqdm(total=total_cells(spec), unit="cell", disable=args.quiet, desc="scaling", file=sys.stderr)
     try:
-        ensure_scaling(args.out / "scaling", spec, on_cell=lambda cell: bar.update(1))
+        ensure_scaling(args.out / "scaling", spec, on_progress=bar.update)
     finally:
         bar.close()
 

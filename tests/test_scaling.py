@@ -19,6 +19,7 @@ from comparisons.scaling import (
     ensure_scaling,
     operation_count,
     run_scaling,
+    total_cells,
 )
 from comparisons.scaling_report import largest_team_rows, scaling_table
 from comparisons.tidy import csv_text
@@ -118,3 +119,20 @@ def test_compare_quick_runs_the_reduced_study_into_the_report(tmp_path):
     assert "--scaling-backends random" in text and "--quick" in text
     assert main(args + ["--scaling-backends", "simplex", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_progress_reaches_the_total_when_cells_are_skipped_or_reused(tmp_path):
+    """Issue 13 (11): the bar stopped at 69/72 (the team sizes a search did not need
+    were not counted)."""
+    stopped = ScalingSpec(("random",), (1, 2), (1, 2), repeats=1, setup_timeout_s=1e-4, team_nodes=1, team_max_uavs=4)
+    steps: list[int] = []
+    result = run_scaling(stopped, on_progress=steps.append)
+    assert len(result.cells) == 4 and total_cells(stopped) == 6  # the team search (N = 3, 4) stopped at once
+    assert sum(steps) == 6 and steps == [1, 1, 1, 1, 2]
+    searched = ScalingSpec(("random",), (1,), (1,), repeats=1, team_nodes=1, team_max_uavs=3)
+    steps = []
+    result, ran = ensure_scaling(tmp_path, searched, on_progress=steps.append)
+    assert ran and len(result.cells) == 3 and steps == [1, 1, 1] == [1] * total_cells(searched)
+    steps = []
+    assert not ensure_scaling(tmp_path, searched, on_progress=steps.append)[1]
+    assert steps == [3]  # a reused study counts all its cells
