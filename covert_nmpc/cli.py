@@ -225,8 +225,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from comparisons.claims import evaluate_claims
     from comparisons.report import write_report
-    from comparisons.sweep import SweepSpec, run_sweep
+    from comparisons.sweep import SweepSpec, reported_cells, run_sweep
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.registry import backend_names
 
@@ -263,6 +264,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     path = write_report(args.out, command=command + (" --quick" if args.quick else ""))
     if not args.quiet:
         print(f"report: {path}")
+        print("the paper's claims (verdicts computed from the runs; details in the report):")
+        for row in evaluate_claims([m for _, m in reported_cells(args.out)]):
+            print(f"  {row.line()}")
     return EXIT_OK
 
 
@@ -297,6 +301,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from comparisons.report import write_report
 
     directory = args.directory
+    if not directory.exists():
+        raise InputError("directory", f"{directory} does not exist")
     options = None
     if args.animate:
         try:

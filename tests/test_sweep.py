@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from comparisons.claims import evaluate_claims
 from comparisons.report import write_report
 from comparisons.stats import mean_ci
 from comparisons.sweep import (
@@ -277,3 +278,25 @@ def test_parquet_tables_match_the_csv(tmp_path):
     assert back == {"a": [1, 2], "b": [2.5, None], "c": ["x", None]}
     assert (tmp_path / "t.csv").read_text() == "a,b,c\n1,2.5,x\n2,,\n"
 
+
+def test_compare_prints_the_claims_verdicts(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    args = ["compare", "--scenarios", "paper-case2", "--backends", "random", "--constraints", "robust", "--seeds", "1",
+            "--slots", "3", "--no-scaling", "--workers", "1", "--out", str(out)]
+    assert main(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"report: {out / 'report.md'}"
+    rows = evaluate_claims([m for _, m in reported_cells(out)])
+    assert lines[2:] == [f"  {row.line()}" for row in rows] and len(rows) == 6
+    below = json.loads((out / "runs" / "paper-case2__random__robust__seed0__k3" / "metrics.json").read_text())["slots_below_C"]
+    verdict = "held" if below >= 1 else "not held"
+    assert f"  random baseline fails (7): {verdict} (slots below C: paper-case2 {below:.1f})" in lines
+    assert "  robust: (7) holds at every slot: not measured (slots below C: n/a)" in lines
+
+
+def test_report_of_a_missing_directory(tmp_path, capsys):
+    missing = tmp_path / "nosuchdir"
+    assert main(["report", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [f"covert-nmpc: error: directory: {missing} does not exist"]
+    assert not missing.exists()
