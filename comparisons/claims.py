@@ -102,7 +102,7 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
 
     # 5. case 3 vs case 2: about 11 (3 UAVs) vs about 9 (2 UAVs)
     c2, c3 = d_rob.get("paper-case2"), d_rob.get("paper-case3")
-    label = "case 3 vs case 2 disguise (about 11 vs 9)"
+    label = "case 3 vs case 2 (about 11 vs 9)"
     if c2 is not None and c3 is not None and c2.n and c3.n:
         text = f"case 3: {c3.fmt()}, case 2: {c2.fmt()} (paper: about 11 and about 9)"
         if c3.mean > c2.mean:

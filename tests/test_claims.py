@@ -39,7 +39,7 @@ NOMINAL = "nominal: (7) violated several times"
 RANDOM = "random baseline fails (7)"
 NOM_VS_RANDOM = "nominal disguise close to random"
 ROB_VS_NOM = "robust disguise slightly below nominal"
-CASES = "case 3 vs case 2 disguise (about 11 vs 9)"
+CASES = "case 3 vs case 2 (about 11 vs 9)"
 
 
 def test_robust_claim_needs_zero_slots_below_c_in_every_scenario():
