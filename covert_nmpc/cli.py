@@ -249,8 +249,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from comparisons.claims import evaluate_claims
     from comparisons.report import write_report
-    from comparisons.sweep import SweepSpec, run_sweep
+    from comparisons.sweep import SweepSpec, reported_cells, run_sweep
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.registry import backend_names
 
@@ -287,6 +288,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     path = write_report(args.out, command=command + (" --quick" if args.quick else ""))
     if not args.quiet:
         print(f"report: {path}")
+        print("the paper's claims (verdicts computed from the runs; details in the report):")
+        for row in evaluate_claims([m for _, m in reported_cells(args.out)]):
+            print(f"  {row.line()}")
     return EXIT_OK
 
 
@@ -303,14 +307,15 @@ def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: li
 
 
 def _compare_scaling(args: argparse.Namespace, spec) -> None:
-    """The scaling study of ``compare`` (kept in <out>/scaling/, reused when unchanged)."""
+    """The scaling study of ``compare`` (kept in <out>/scaling/, reused when unchanged);
+    the bar reaches its total whether cells are planned, skipped or reused."""
     from tqdm import tqdm
 
     from comparisons.scaling import ensure_scaling, total_cells
 
     bar = tqdm(total=total_cells(spec), unit="cell", disable=args.quiet, desc="scaling", file=sys.stderr)
     try:
-        ensure_scaling(args.out / "scaling", spec, on_cell=lambda cell: bar.update(1))
+        ensure_scaling(args.out / "scaling", spec, on_progress=bar.update)
     finally:
         bar.close()
 
@@ -320,6 +325,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from comparisons.report import write_report
 
     directory = args.directory
+    if not directory.exists():
+        raise InputError("directory", f"{directory} does not exist")
     options = None
     if args.animate:
         try:
