@@ -36,8 +36,12 @@ class Cell:
 
     @property
     def id(self) -> str:
-        name = Path(self.scenario).stem if self.scenario.endswith(".toml") else self.scenario
-        return f"{name}__{self.backend}__{self.constraints.value}__seed{self.seed}__k{self.slots}"
+        return f"{scenario_label(self.scenario)}__{self.backend}__{self.constraints.value}__seed{self.seed}__k{self.slots}"
+
+
+def scenario_label(scenario: str) -> str:
+    """The name a scenario's cells are filed under: a preset's name, a file's stem."""
+    return Path(scenario).stem if scenario.endswith(".toml") else scenario
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,17 @@ class SweepSpec:
     constraints: tuple[ConstraintMode, ...]
     seeds: tuple[int, ...]
     slots: int | None = None  #: None: each scenario's own
+
+    def __post_init__(self) -> None:
+        seen: dict[str, str] = {}
+        for scen in self.scenarios:
+            label = scenario_label(scen)
+            if label in seen:
+                raise InputError(
+                    "--scenarios",
+                    f"{seen[label]!r} and {scen!r} would share the run directories {label}__*; rename one of the files",
+                )
+            seen[label] = scen
 
     def cells(self) -> list[Cell]:
         out = []

@@ -300,3 +300,13 @@ def test_report_of_a_missing_directory(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.splitlines() == [f"covert-nmpc: error: directory: {missing} does not exist"]
     assert not missing.exists()
+
+
+def test_two_scenario_files_with_one_name_are_refused(tmp_path):
+    """Cells are filed under a file's stem: a/x.toml and b/x.toml would overwrite each
+    other's run directories, so the sweep refuses them and names both."""
+    from covert_nmpc.errors import InputError
+
+    with pytest.raises(InputError, match="rename one") as err:
+        SweepSpec(("a/x.toml", "b/x.toml"), ("random",), (ConstraintMode.ROBUST,), (0,), 3)
+    assert err.value.field == "--scenarios" and "a/x.toml" in str(err.value) and "b/x.toml" in str(err.value)
