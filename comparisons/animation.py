@@ -1,51 +1,66 @@
 """An animated GIF of a run, drawn only from its saved log (matplotlib's PillowWriter).
 
 Each frame shows, at instant t_k, in the horizontal plane: the nodes and the UAVs with
-their tracks so far; around every node the SNR band at the UAVs' mean altitude z, as
-circles of horizontal radius sqrt(d^2 - z^2) where d is the range at which one UAV
-alone (solid) or the whole team at equal distances (dashed) reaches C
-(:func:`~covert_nmpc.model.range_for_threshold`, eqs. (5)-(7)); in robust runs the
-same circles shrunk by the largest node margin Delta^n_ij any UAV used (thin, the
-worst case of (18) for the planning UAV itself); the smallest average-distance
-threshold S_h (dotted, (12)); and each UAV's planned horizon, its own sequence of
-``log.plans`` rolled out from its own state by :func:`~covert_nmpc.model.rollout`.
-A side panel shows the altitudes with the band [Z_min, Z_max].
+their tracks so far; each UAV's planned horizon, its own sequence of ``log.plans``
+rolled out from its own state by :func:`~covert_nmpc.model.rollout`; and around every
+node circles at the UAVs' mean altitude z of horizontal radius sqrt(d^2 - z^2)
+(:class:`Circles` chooses which): by default the range d at which the whole team at
+equal distances reaches C (:func:`~covert_nmpc.model.range_for_threshold`, eqs.
+(5)-(7)), lightly filled, in robust runs shrunk by the largest node margin
+Delta^n_ij any UAV used (the worst case of (18)), and the smallest average-distance
+threshold S_h (dotted, (12)); ``Circles.ALL`` adds the one-UAV range and both
+unshrunk circles. A side panel shows the altitudes with the band [Z_min, Z_max]; the
+legend is below both panels. The GIF is written atomically with the mode of every
+other output file.
 """
 
 from __future__ import annotations
 
+import enum
 import math
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import PillowWriter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import PillowWriter  # noqa: E402
-
-from covert_nmpc.errors import InputError  # noqa: E402
-from covert_nmpc.model import ModelParams, range_for_threshold, rollout  # noqa: E402
-from covert_nmpc.sim.log import SimLog  # noqa: E402
+from comparisons import plot_style as ps
+from covert_nmpc.errors import InputError
+from covert_nmpc.io_utils import atomic_write_bytes
+from covert_nmpc.model import ModelParams, range_for_threshold, rollout
+from covert_nmpc.sim.log import SimLog
 
 _CIRCLE = np.stack([np.cos(np.linspace(0, 2 * np.pi, 73)), np.sin(np.linspace(0, 2 * np.pi, 73))], axis=-1)
+
+
+class Circles(enum.Enum):
+    """Which circles are drawn around each node."""
+
+    TEAM = "team"  #: C reached by the whole team (robust runs: shrunk by the margin), and S_min
+    ALL = "all"  #: also the one-UAV range and, in robust runs, the unshrunk circles
+    NONE = "none"  #: no circles
+
+
+#: Size of a frame (inches); at the default dpi, 1296 x 729 pixels.
+FRAME_INCHES = (9.6, 5.4)
 
 
 @dataclass(frozen=True)
 class AnimationOptions:
     """How a run is animated. ``every``: draw every k-th instant; ``max_frames``: at most
     this many frames (``every`` is raised to fit; None: no limit); ``fps``: frames per
-    second of the GIF; ``dpi``: resolution; ``team_plans``: also draw what each UAV
-    planned for the other UAVs (thin dotted lines)."""
+    second of the GIF; ``dpi``: resolution (a frame is 9.6 x 5.4 in, so 1296 x 729 px
+    at the default 135); ``team_plans``: also draw what each UAV planned for the other
+    UAVs (thin dotted lines); ``circles``: which circles around the nodes."""
 
     every: int = 1
     max_frames: int | None = 120
     fps: float = 6.0
-    dpi: int = 70
+    dpi: int = 135
     team_plans: bool = False
+    circles: Circles = Circles.TEAM
 
     def __post_init__(self) -> None:
         if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
@@ -56,6 +71,8 @@ class AnimationOptions:
             raise InputError("fps", f"must be > 0, got {self.fps!r}")
         if not isinstance(self.dpi, int) or self.dpi < 10:
             raise InputError("dpi", f"must be an integer >= 10, got {self.dpi!r}")
+        if not isinstance(self.circles, Circles):
+            raise InputError("circles", f"must be one of {[c.value for c in Circles]}, got {self.circles!r}")
 
 
 def frame_slots(log: SimLog, options: AnimationOptions = AnimationOptions()) -> list[int]:
@@ -92,52 +109,86 @@ def _limits(log: SimLog, horizons: np.ndarray, reach: float) -> tuple[tuple[floa
     return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
 
 
+@dataclass(frozen=True)
+class _Circle:
+    """One circle drawn around every node: the 3-D range ``d`` (m), whether it is
+    shrunk by the node margin, how it is drawn."""
+
+    label: str
+    d: float
+    shrunk: bool
+    style: dict
+    filled: bool = False
+
+
+def _circles(options: AnimationOptions, p: ModelParams, n: int, s_min: float, robust: bool) -> list[_Circle]:
+    one, team = range_for_threshold(1, p), range_for_threshold(n, p)
+    green = "#1B7837"
+    if options.circles is Circles.NONE:
+        return []
+    if options.circles is Circles.TEAM:
+        out = [_Circle(f"$C$ reached by the team of {n}" + (" (robust: shrunk by the node margin)" if robust else ""),
+                       team, robust, dict(color=green, lw=0.8, alpha=0.5), filled=True)]
+    else:
+        out = []
+        for label, d, ls in (("one UAV", one, "-"), (f"team of {n}", team, "--")):
+            out.append(_Circle(f"$C$ reached: {label}", d, False, dict(color=green, lw=0.8, ls=ls, alpha=0.6)))
+            if robust:
+                out.append(_Circle(f"robust: {label}", d, True, dict(color=green, lw=0.6, ls=ls, alpha=0.35)))
+    return out + [_Circle(f"$S_{{\\min}}$ = {s_min:g} m (average distance)", s_min, False, dict(color="0.45", lw=0.8, ls=":"))]
+
+
 def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOptions()) -> Path:
-    """Write the GIF of ``log`` to ``path`` (atomically) and return the path."""
+    """Write the GIF of ``log`` to ``path`` (atomically, with the mode of the other
+    output files) and return the path."""
     if log.slots_done < 1:
         raise InputError(str(path), "the run has no flown slot to animate")
     p = ModelParams(**log.meta["params"])
     K, n, m = log.slots_done, log.uav_states.shape[1], log.node_positions.shape[1]
     horizons = planned_horizons(log)
-    ranges = {"one UAV": range_for_threshold(1, p), f"team of {n}": range_for_threshold(n, p)}
     s_min = float(np.min(log.meta["uav_S"]))
     robust = bool(np.any(log.node_margins[:K] > 0))
+    circles = _circles(options, p, n, s_min, robust)
     slots = frame_slots(log, options)
 
-    fig, (ax, az) = plt.subplots(1, 2, figsize=(9.6, 5.4), gridspec_kw={"width_ratios": [1.6, 1]})
-    xlim, ylim = _limits(log, horizons, max(ranges.values()))
+    fig, (ax, az) = ps.new_figure(*FRAME_INCHES, ncols=2, gridspec_kw={"width_ratios": [1.5, 1]})
+    xlim, ylim = _limits(log, horizons, max([c.d for c in circles], default=0.0))
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    colours = [f"C{h % 10}" for h in range(n)]
-    band = {}
-    for j in range(m):
-        for label, style in zip(ranges, ("-", "--")):
-            band[j, label] = ax.plot([], [], style, color="tab:green", lw=1.0, alpha=0.7, label=f"C reached: {label}" if j == 0 else None)[0]
-            if robust:
-                band[j, label, "robust"] = ax.plot([], [], style, color="tab:green", lw=0.6, alpha=0.45, label=f"robust: {label}" if j == 0 else None)[0]
-        band[j, "S"] = ax.plot([], [], ":", color="0.5", lw=0.8, label=f"S_min = {s_min:g} m" if j == 0 else None)[0]
-    node_trail = [ax.plot([], [], "-", color="0.55", lw=0.8)[0] for _ in range(m)]
-    node_dot = ax.plot([], [], "s", color="0.3", ms=5, label="nodes")[0]
-    uav_trail = [ax.plot([], [], "-", color=colours[h], lw=1.0, alpha=0.6)[0] for h in range(n)]
-    uav_dot = [ax.plot([], [], "o", color=colours[h], ms=6, label=log.meta["uav_names"][h])[0] for h in range(n)]
-    plan_line = [ax.plot([], [], ".-", color=colours[h], lw=1.8, ms=4)[0] for h in range(n)]
+    ax.set_xlabel(ps.X_LABEL)
+    ax.set_ylabel(ps.Y_LABEL)
+    colours = [ps.uav_colour(h) for h in range(n)]
+    drawn = {}
+    for c in circles:
+        for j in range(m):
+            if c.filled:
+                drawn[c.label, j] = ax.fill([], [], fc=c.style["color"], alpha=0.045, ec="none")[0]
+            drawn[c.label, j, "edge"] = ax.plot([], [], label=c.label if j == 0 else None, **c.style)[0]
+    node_trail = [ax.plot([], [], color=ps.NODE_COLOUR, ls=ps.node_linestyle(j), lw=1.0)[0] for j in range(m)]
+    node_dot = ax.plot([], [], "s", color=ps.NODE_COLOUR, ms=6, label=f"nodes ({m}): " + ", ".join(log.meta["node_names"]))[0]
+    uav_trail = [ax.plot([], [], "-", color=colours[h], lw=1.2, alpha=0.7)[0] for h in range(n)]
+    uav_dot = [ax.plot([], [], "o", color=colours[h], ms=7, label=log.meta["uav_names"][h])[0] for h in range(n)]
+    plan_line = [ax.plot([], [], ".-", color=colours[h], lw=2.0, ms=5)[0] for h in range(n)]
     team_line = [[ax.plot([], [], ":", color=colours[h], lw=0.8)[0] for h in range(n)] for _ in range(n)] if options.team_plans else []
-    ax.legend(fontsize=6, loc="upper right")
 
     t = log.t[: K + 1]
     az.set_xlim(t[0], t[-1] + p.L * p.tau)
     z_all = np.concatenate([log.uav_states[: K + 1, :, 2].ravel(), horizons[..., 2].ravel(), [p.Z_min, p.Z_max]])
-    az.set_ylim(np.nanmin(z_all) - 10, np.nanmax(z_all) + 10)
-    for zb in (p.Z_min, p.Z_max):
-        az.axhline(zb, color="k", ls=":", lw=0.8)
-    az.set_xlabel("t (s)")
-    az.set_ylabel("altitude z (m)")
-    alt_line = [az.plot([], [], "-", color=colours[h], lw=1.0)[0] for h in range(n)]
-    alt_plan = [az.plot([], [], ".-", color=colours[h], lw=1.6, ms=3)[0] for h in range(n)]
-    title = fig.suptitle("")
+    lo, hi = np.nanmin(z_all), np.nanmax(z_all)
+    az.set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))
+    ps.altitude_band(az, p.Z_min, p.Z_max)
+    az.set_xlabel(ps.T_LABEL)
+    az.set_ylabel(ps.Z_LABEL)
+    alt_line = [az.plot([], [], "-", color=colours[h], lw=1.4)[0] for h in range(n)]
+    alt_plan = [az.plot([], [], ".-", color=colours[h], lw=2.0, ms=4)[0] for h in range(n)]
+    handles = [h for h in ax.get_legend_handles_labels()[0]]
+    handles += [
+        plt.Line2D([], [], color="k", lw=1.2, alpha=0.7, label="track so far"),
+        plt.Line2D([], [], color="k", marker=".", ms=5, lw=2.0, label=f"planned horizon ({p.L} slots)"),
+    ]
+    ps.legend_below(fig, handles, ncol=min(len(handles), 4))
+    title = fig.suptitle(" ", fontsize=11)
 
     def draw(k: int):
         z_mean = float(np.mean(log.uav_states[k, :, 2]))
@@ -145,14 +196,11 @@ def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOp
         for j in range(m):
             centre = log.node_positions[k, j, :2]
             shrink = float(np.max(log.node_margins[kk, :, j]))
-            for label, d in ranges.items():
-                xy = centre + _horizontal(d, z_mean) * _CIRCLE
-                band[j, label].set_data(xy[:, 0], xy[:, 1])
-                if robust:
-                    xy = centre + _horizontal(d - shrink, z_mean) * _CIRCLE
-                    band[j, label, "robust"].set_data(xy[:, 0], xy[:, 1])
-            xy = centre + _horizontal(s_min, z_mean) * _CIRCLE
-            band[j, "S"].set_data(xy[:, 0], xy[:, 1])
+            for c in circles:
+                xy = centre + _horizontal(c.d - (shrink if c.shrunk else 0.0), z_mean) * _CIRCLE
+                drawn[c.label, j, "edge"].set_data(xy[:, 0], xy[:, 1])
+                if c.filled:
+                    drawn[c.label, j].set_xy(xy)
             node_trail[j].set_data(log.node_positions[: k + 1, j, 0], log.node_positions[: k + 1, j, 1])
         node_dot.set_data(log.node_positions[k, :, 0], log.node_positions[k, :, 1])
         for h in range(n):
@@ -165,24 +213,23 @@ def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOp
             for g, line in enumerate(team_line[h] if team_line else []):
                 other = horizons[k, h, g] if k < K and g != h else np.full((p.L + 1, 5), np.nan)
                 line.set_data(other[:, 0], other[:, 1])
-        title.set_text(f"{log.meta['scenario']}: {log.meta['backend']} ({log.meta['constraints']}), t = {t[k]:.0f} s")
+        title.set_text(f"{log.meta['scenario']}: {ps.series_label(log.meta['backend'], log.meta['constraints'])}, "
+                       f"seed {log.meta['seed']}, t = {t[k]:.0f} s")
 
+    draw(slots[0])
+    fig.canvas.draw()  # lay out once; later frames keep these positions (no jitter, no re-layout per frame)
+    fig.set_layout_engine("none")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".gif", dir=path.parent)
-    os.close(fd)
     writer = PillowWriter(fps=options.fps)
     try:
-        # the writer's own loop draws each frame once (FuncAnimation.save draws it twice)
-        with writer.saving(fig, tmp, options.dpi):
-            for k in slots:
-                draw(k)
-                writer.grab_frame()
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with tempfile.TemporaryDirectory() as scratch:
+            tmp = Path(scratch) / path.name
+            # the writer's own loop draws each frame once (FuncAnimation.save draws it twice)
+            with writer.saving(fig, str(tmp), options.dpi):
+                for k in slots:
+                    draw(k)
+                    writer.grab_frame()
+            atomic_write_bytes(path, tmp.read_bytes())
     finally:
         plt.close(fig)
     return path

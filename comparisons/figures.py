@@ -1,98 +1,316 @@
-"""Figures of one run, drawn only from its saved log (the form of the paper's Figs. 5-7).
+"""Figures of runs, drawn only from their saved logs (the form of the paper's Figs. 5-7).
 
-Every function takes logs (or series derived from them) and a matplotlib Axes or an
-output path; nothing here runs a simulation.
+The drawing functions take logs (or groups of logs of the same cell over seeds) and a
+matplotlib Axes; nothing here runs a simulation. Styles, labels and file writing come
+from :mod:`comparisons.plot_style`. Time series over seeds are drawn as the mean with a
+95 % Student-t band of the mean (:func:`comparisons.stats.mean_ci`) when there are at
+least :data:`BAND_MIN_SEEDS` seeds; with fewer the legend says which seed, or how many.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from comparisons import plot_style as ps
+from comparisons.stats import mean_ci
+from covert_nmpc.model import ModelParams
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics import series
 
-from covert_nmpc.model import ModelParams  # noqa: E402
-from covert_nmpc.sim.log import SimLog  # noqa: E402
-from covert_nmpc.sim.metrics import series  # noqa: E402
+#: A band is drawn from this many seeds on (with fewer, no interval is meaningful).
+BAND_MIN_SEEDS = 3
+#: Candidate spacings (s) of the time marks along tracks; the smallest giving at most
+#: :data:`MAX_TIME_MARKS` marks is used.
+TIME_MARK_STEPS = (1, 2, 5, 10, 15, 20, 30, 60, 120, 300, 600)
+MAX_TIME_MARKS = 8
 
 
 def label_of(log: SimLog) -> str:
     return f"{log.meta['backend']} ({log.meta['constraints']})"
 
 
-def plot_tracks(ax, log: SimLog, title: str | None = None) -> None:
-    """Horizontal tracks of the UAVs (solid) and the nodes (dashed)."""
+@dataclass(frozen=True)
+class RunGroup:
+    """The runs of one (backend, constraints) cell, one per seed."""
+
+    backend: str
+    constraints: str
+    logs: tuple[SimLog, ...]
+
+    @classmethod
+    def of(cls, logs: Sequence[SimLog]) -> "RunGroup":
+        return cls(logs[0].meta["backend"], logs[0].meta["constraints"], tuple(logs))
+
+    @property
+    def seeds(self) -> list[int]:
+        return [int(log.meta["seed"]) for log in self.logs]
+
+    def seed_note(self) -> str:
+        """What a line of this group is: a seed, or a mean of n seeds (with or without a band)."""
+        n = len(self.logs)
+        if n == 1:
+            return f"seed {self.seeds[0]}"
+        if n < BAND_MIN_SEEDS:
+            return f"mean of n = {n} seeds, no band"
+        return f"mean of n = {n} seeds, shaded: 95 % t-interval of the mean"
+
+    def label(self, with_seeds: bool = True) -> str:
+        text = ps.series_label(self.backend, self.constraints)
+        return f"{text} ({self.seed_note()})" if with_seeds else text
+
+
+# ----------------------------------------------------------------------------- tracks
+
+
+def time_mark_step(duration: float) -> float:
+    """Spacing of the time marks for a run of ``duration`` seconds."""
+    for step in TIME_MARK_STEPS:
+        if duration / step <= MAX_TIME_MARKS:
+            return float(step)
+    return float(TIME_MARK_STEPS[-1])
+
+
+def track_limits(logs: Sequence[SimLog], margin: float = 0.06) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Bounding box of every UAV and node position of ``logs`` with a margin (a share of its larger side)."""
+    pts = []
+    for log in logs:
+        K = log.slots_done
+        pts += [log.uav_states[: K + 1, :, :2].reshape(-1, 2), log.node_positions[: K + 1, :, :2].reshape(-1, 2)]
+    xy = np.concatenate(pts)
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = margin * max(float(np.max(hi - lo)), 1.0)
+    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
+
+
+def _aspect(limits) -> float:
+    (x0, x1), (y0, y1) = limits
+    return (y1 - y0) / (x1 - x0)
+
+
+def _node_label(name: str) -> str:
+    return name if "node" in name.lower() else f"node {name}"
+
+
+def _spaced(xy: np.ndarray, marks: Sequence[int], gap: float) -> list[int]:
+    """The marks at least ``gap`` away from the start and from the last one kept (their
+    labels would overlap otherwise)."""
+    kept, last = [], xy[0]
+    for k in marks:
+        if np.all(np.isfinite(xy[k])) and np.hypot(*(xy[k] - last)) >= gap:
+            kept.append(k)
+            last = xy[k]
+    return kept
+
+
+def plot_tracks(ax, log: SimLog, title: str | None = None, limits=None) -> list:
+    """Horizontal tracks of the UAVs (a colour each) and the nodes (grey, a dash
+    pattern each), start and end markers, time marks with their times; equal aspect on
+    the data's bounding box. Returns the legend handles (every UAV and node, the markers)."""
     K = log.slots_done
+    t = log.t[: K + 1]
+    handles = []
     for j, name in enumerate(log.meta["node_names"]):
         xy = log.node_positions[: K + 1, j]
-        ax.plot(xy[:, 0], xy[:, 1], "--", color="0.4", lw=1, label=name if j == 0 else None)
-        ax.plot(xy[-1, 0], xy[-1, 1], "s", color="0.4", ms=3)
+        handles.append(ax.plot(xy[:, 0], xy[:, 1], color=ps.NODE_COLOUR, ls=ps.node_linestyle(j), lw=1.1, label=_node_label(name))[0])
+        ax.plot(xy[:1, 0], xy[:1, 1], color=ps.NODE_COLOUR, **ps.START_MARKER)
+        ax.plot(xy[-1:, 0], xy[-1:, 1], color=ps.NODE_COLOUR, **ps.END_MARKER)
+    (x0, x1), (y0, y1) = limits or track_limits([log])
+    span = max(x1 - x0, y1 - y0)
+    step = time_mark_step(float(t[-1] - t[0]))
+    marks = [k for k in range(1, K) if abs((t[k] - t[0]) / step - round((t[k] - t[0]) / step)) < 1e-9]
     for h, name in enumerate(log.meta["uav_names"]):
         xy = log.uav_states[: K + 1, h]
-        line = ax.plot(xy[:, 0], xy[:, 1], lw=1.2, label=name)[0]
-        ax.plot(xy[0, 0], xy[0, 1], "o", color=line.get_color(), ms=4)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title or label_of(log))
-    ax.legend(fontsize=7, loc="best")
+        colour = ps.uav_colour(h)
+        handles.append(ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.5, label=name, zorder=3)[0])
+        ax.plot(xy[:1, 0], xy[:1, 1], color=colour, zorder=4, **ps.START_MARKER)
+        ax.plot(xy[-1:, 0], xy[-1:, 1], color=colour, zorder=4, **ps.END_MARKER)
+        ax.plot(xy[marks, 0], xy[marks, 1], "o", color=colour, ms=2.6, zorder=4)
+        for k in _spaced(xy[:, :2], marks, 0.05 * span):
+            ax.annotate(f"{t[k]:g}", xy[k, :2], xytext=(3, 3), textcoords="offset points", fontsize=ps.NOTE_FONTSIZE, color=colour)
+    handles += ps.marker_handles()
+    handles.append(Line2D([], [], color="k", marker="o", ms=2.6, ls="none", label=f"every {step:g} s (labels: $t$ [s])"))
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel(ps.X_LABEL)
+    ax.set_ylabel(ps.Y_LABEL)
+    ax.set_title(title or label_of(log), fontsize=9)
+    return handles
 
 
-def plot_altitudes(ax, log: SimLog, title: str | None = None) -> None:
+def plot_altitudes(ax, log: SimLog, title: str | None = None) -> list:
+    """Altitudes of the UAVs with the band [Z_min, Z_max] labelled, inside the frame."""
     params = ModelParams(**log.meta["params"])
     K = log.slots_done
-    for h, name in enumerate(log.meta["uav_names"]):
-        ax.plot(log.t[: K + 1], log.uav_states[: K + 1, h, 2], lw=1.2, label=name)
-    for z in (params.Z_min, params.Z_max):
-        ax.axhline(z, color="k", lw=0.8, ls=":")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("altitude z (m)")
-    ax.set_title(title or label_of(log))
-    ax.legend(fontsize=7)
+    handles = [
+        ax.plot(log.t[: K + 1], log.uav_states[: K + 1, h, 2], color=ps.uav_colour(h), lw=1.5, label=name)[0]
+        for h, name in enumerate(log.meta["uav_names"])
+    ]
+    z = log.uav_states[: K + 1, :, 2]
+    z = z[np.isfinite(z)]
+    lo = min(params.Z_min, float(np.min(z)) if z.size else params.Z_min)
+    hi = max(params.Z_max, float(np.max(z)) if z.size else params.Z_max)
+    pad = 0.08 * (hi - lo)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlim(log.t[0], log.t[K])
+    ps.altitude_band(ax, params.Z_min, params.Z_max)
+    ax.set_xlabel(ps.T_LABEL)
+    ax.set_ylabel(ps.Z_LABEL)
+    ax.set_title(label_of(log) if title is None else title, fontsize=9)
+    return handles
 
 
-def plot_min_snr(ax, logs: Sequence[SimLog], labels: Sequence[str] | None = None) -> None:
-    """min_j F_j(t) in dB against the threshold C (Fig. 5g)."""
-    params = ModelParams(**logs[0].meta["params"])
-    for k, log in enumerate(logs):
-        s = series(log)
-        ax.plot(s.t[1:], s.min_snr_db[1:], lw=1.2, label=labels[k] if labels else label_of(log))
-    ax.axhline(params.C_db, color="r", lw=1, ls="--", label=f"C = {params.C_db:g} dB")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("min_j F_j (dB)")
-    ax.legend(fontsize=7)
+# ----------------------------------------------------------------------- seed means
 
 
-def plot_cumulative_disguise(ax, logs: Sequence[SimLog], labels: Sequence[str] | None = None) -> None:
-    """Cumulative disguise sum_h sum_j g_hj over time (Fig. 5h)."""
-    for k, log in enumerate(logs):
-        s = series(log)
-        cumulative = np.concatenate([[0.0], np.cumsum(np.sum(s.disguise, axis=(1, 2)))])
-        ax.plot(s.t, cumulative, lw=1.2, label=labels[k] if labels else label_of(log))
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("cumulative disguise")
-    ax.legend(fontsize=7)
+def stack_over_seeds(logs: Sequence[SimLog], values: Callable[[SimLog], tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, Y)``: ``values(log)`` gives ``(t, y)`` per log; Y is (seeds, T) on the
+    longest t, NaN where a (shorter, partial) run has no value."""
+    per = [values(log) for log in logs]
+    t = max((tt for tt, _ in per), key=len)
+    Y = np.full((len(per), len(t)), np.nan)
+    for s, (_, y) in enumerate(per):
+        Y[s, : len(y)] = y
+    return t, Y
+
+
+def mean_band(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of ``Y`` (seeds x instants): mean, low, high of the 95 % t-interval and n."""
+    cols = [mean_ci(Y[:, k]) for k in range(Y.shape[1])]
+    return tuple(np.array([getattr(c, a) for c in cols], dtype=float) for a in ("mean", "low", "high", "n"))
+
+
+def draw_group(ax, group: RunGroup, t: np.ndarray, Y: np.ndarray, with_seeds: bool = True) -> Line2D:
+    """The mean line of a group over seeds, with its band from :data:`BAND_MIN_SEEDS` seeds on."""
+    mean, low, high, n = mean_band(Y)
+    kw = ps.line_kwargs(group.backend, group.constraints, len(t))
+    line = ax.plot(t, mean, label=group.label(with_seeds), **kw)[0]
+    if len(group.logs) >= BAND_MIN_SEEDS:
+        ok = n >= BAND_MIN_SEEDS
+        ax.fill_between(t, low, high, where=ok, color=kw["color"], alpha=0.15, lw=0, zorder=kw["zorder"] - 1)
+    return line
+
+
+def min_snr_of(log: SimLog) -> tuple[np.ndarray, np.ndarray]:
+    s = series(log)
+    return s.t[1:], s.min_snr_db[1:]
+
+
+def cumulative_disguise_of(log: SimLog) -> tuple[np.ndarray, np.ndarray]:
+    """Cumulative sum over slots of the mean over UAVs and nodes of g_hj (0 at t_0);
+    a slot where no UAV flew adds nothing."""
+    d = series(log).disguise  # (K, N, M), NaN where a UAV was not flying
+    g = d.reshape(d.shape[0], -1)
+    count = np.sum(np.isfinite(g), axis=1)
+    per_slot = np.where(count > 0, np.nansum(g, axis=1) / np.maximum(count, 1), 0.0)
+    return log.t[: len(g) + 1], np.concatenate([[0.0], np.cumsum(per_slot)])
+
+
+def _with_seeds(groups: Sequence[RunGroup]) -> bool:
+    """Whether each legend entry must say its seeds (they differ between groups)."""
+    return len({tuple(g.seeds) for g in groups}) > 1 or len(groups[0].logs) < BAND_MIN_SEEDS
+
+
+def seeds_title(groups: Sequence[RunGroup]) -> str:
+    """The line a figure's title gives about seeds when every group has the same ones."""
+    if _with_seeds(groups):
+        return ""
+    seeds = groups[0].seeds
+    return f"seeds {min(seeds)}-{max(seeds)}, {groups[0].seed_note()}"
+
+
+def plot_min_snr(ax, groups: Sequence[RunGroup]) -> list:
+    """min_j F_j(t) in dB against the threshold C (Fig. 5g): a line per group."""
+    params = ModelParams(**groups[0].logs[0].meta["params"])
+    with_seeds = _with_seeds(groups)
+    handles = [draw_group(ax, g, *stack_over_seeds(g.logs, min_snr_of), with_seeds) for g in groups]
+    handles.append(ax.axhline(params.C_db, color=ps.THRESHOLD_COLOUR, lw=1.1, ls="-.", zorder=2, label=f"threshold $C$ = {params.C_db:g} dB"))
+    lo, hi = ax.get_ylim()
+    pad = 0.08 * (hi - lo)
+    ax.set_ylim(min(lo, params.C_db - pad), max(hi, params.C_db + pad))  # C inside the frame, with its label
+    ax.annotate(f"$C$ = {params.C_db:g} dB", (0.0, params.C_db), xycoords=("axes fraction", "data"), xytext=(3, -2),
+                textcoords="offset points", va="top", fontsize=ps.NOTE_FONTSIZE + 1, color=ps.THRESHOLD_COLOUR)
+    ax.set_xlabel(ps.T_LABEL)
+    ax.set_ylabel(ps.MIN_SNR_LABEL)
+    return handles
+
+
+def plot_cumulative_disguise(ax, groups: Sequence[RunGroup]) -> list:
+    """Cumulative disguise per UAV and node over time (Fig. 5h): a line per group."""
+    with_seeds = _with_seeds(groups)
+    handles = [draw_group(ax, g, *stack_over_seeds(g.logs, cumulative_disguise_of), with_seeds) for g in groups]
+    ax.set_xlabel(ps.T_LABEL)
+    ax.set_ylabel(ps.DISGUISE_LABEL, fontsize=8.5)
+    return handles
+
+
+# ----------------------------------------------------------------------- figures
+
+
+def series_figure(groups: Sequence[RunGroup], draw, path: Path, title: str) -> list[Path]:
+    """One time-series figure (min SNR or disguise) with the legend below the axes."""
+    fig, ax = ps.new_figure(6.8, 4.0)
+    handles = draw(ax, groups)
+    note = seeds_title(groups)
+    ax.set_title(title + (f"\n{note}" if note else ""), fontsize=9)
+    ax.grid(alpha=0.25, lw=0.5)
+    ps.legend_below(fig, handles, ncol=2 if any(len(h.get_label()) > 28 for h in handles) else 3)
+    return ps.save_figure(fig, path)
+
+
+def tracks_figure(runs: Sequence[tuple[str, SimLog]], path: Path, title: str = "") -> list[Path]:
+    """A column per (label, log): horizontal tracks above, altitudes below; one legend
+    below the figure."""
+    limits = [track_limits([log]) for _, log in runs]
+    width = 2.9  # per column; the axes get about 1 in less (tick labels, the altitude band's labels)
+    top = min(max(max((width - 1.0) * _aspect(lim) for lim in limits), 1.2), 4.2)
+    fig, axes = ps.new_figure(
+        width * len(runs), top + 1.75 + 1.9, nrows=2, ncols=len(runs), squeeze=False,
+        gridspec_kw={"height_ratios": [top, 1.75]},
+    )
+    handles = []
+    for col, ((label, log), lim) in enumerate(zip(runs, limits)):
+        handles = plot_tracks(axes[0, col], log, label, lim)
+        plot_altitudes(axes[1, col], log, "")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    ps.legend_below(fig, handles, ncol=min(len(handles), 5))
+    return ps.save_figure(fig, path)
 
 
 def save_run_figures(log: SimLog, out_dir: Path) -> list[Path]:
-    """The four figures of one run, as PNG files in ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, draw in (
-        ("tracks", lambda ax: plot_tracks(ax, log)),
-        ("altitudes", lambda ax: plot_altitudes(ax, log)),
-        ("min_snr", lambda ax: plot_min_snr(ax, [log])),
-        ("cumulative_disguise", lambda ax: plot_cumulative_disguise(ax, [log])),
+    """The four figures of one run in ``out_dir``: each a PNG (returned) with its PDF beside it."""
+    out_dir = Path(out_dir)
+    name = f"{log.meta['scenario']}: {ps.series_label(log.meta['backend'], log.meta['constraints'])}, seed {log.meta['seed']}"
+    group = [RunGroup.of([log])]
+    pngs = []
+    for stem, save in (
+        ("tracks", lambda p: _single_tracks(log, p, name)),
+        ("altitudes", lambda p: _single_altitudes(log, p, name)),
+        ("min_snr", lambda p: series_figure(group, plot_min_snr, p, f"{name}: eavesdropping performance")),
+        ("cumulative_disguise", lambda p: series_figure(group, plot_cumulative_disguise, p, f"{name}: cumulative disguise")),
     ):
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        draw(ax)
-        fig.tight_layout()
-        path = out_dir / f"{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+        pngs.append(save(out_dir / f"{stem}.png")[0])
+    return pngs
+
+
+def _single_tracks(log: SimLog, path: Path, title: str) -> list[Path]:
+    lim = track_limits([log])
+    width = 5.6
+    fig, ax = ps.new_figure(width, min(max(width * _aspect(lim), 2.2), 7.0) + 1.2)
+    handles = plot_tracks(ax, log, title, lim)
+    ps.legend_below(fig, handles, ncol=min(len(handles), 4))
+    return ps.save_figure(fig, path)
+
+
+def _single_altitudes(log: SimLog, path: Path, title: str) -> list[Path]:
+    fig, ax = ps.new_figure(6.0, 3.6)
+    handles = plot_altitudes(ax, log, title)
+    ps.legend_below(fig, handles, ncol=min(len(handles), 4))
+    return ps.save_figure(fig, path)

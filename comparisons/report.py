@@ -7,20 +7,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from comparisons.claims import PAPER_METHOD, evaluate_claims  # noqa: E402
-from comparisons.document import Document  # noqa: E402
-from comparisons.figures import plot_altitudes, plot_cumulative_disguise, plot_min_snr, plot_tracks  # noqa: E402
-from comparisons.scaling import ScalingResult  # noqa: E402
-from comparisons.scaling_report import scaling_section  # noqa: E402
-from comparisons.stats import mean_ci  # noqa: E402
-from comparisons.tidy import metrics_tables, write_tables  # noqa: E402
-from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
-from covert_nmpc.sim.log import SimLog  # noqa: E402
+from comparisons.claims import PAPER_METHOD, evaluate_claims
+from comparisons.document import Document
+from comparisons.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
+from comparisons.plot_style import DISGUISE_NOTE
+from comparisons.scaling import ScalingResult
+from comparisons.scaling_report import scaling_section
+from comparisons.stats import mean_ci
+from comparisons.tidy import metrics_tables, write_tables
+from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.sim.log import SimLog
 
 
 def load_cells(root: Path) -> list[tuple[Path, dict]]:
@@ -68,17 +64,25 @@ SUMMARY_HEADER = [
 
 
 def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
+    runs = _runs(cells, scenario, backend, constraints)
+    return runs[0] if runs else None
+
+
+def _runs(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
+    """The run directories of one cell, by seed."""
     seeds = sorted(
         (m["seed"], path)
         for path, m in cells
         if m["scenario"] == scenario and m["backend"] == backend and (constraints is None or m["constraints"] == constraints)
     )
-    return seeds[0][1] if seeds else None
+    return [path for _, path in seeds]
 
 
 def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[tuple[str, str]]:
     """Figures in the form of the paper's Fig. 5: tracks and altitudes for nominal,
-    robust and the random baseline; min_j F_j against C; cumulative disguise."""
+    robust and the random baseline (the first seed of each); min_j F_j against C and
+    the cumulative disguise, the mean over seeds of every (backend, constraints) cell.
+    Each is a PNG with a PDF beside it; returns (PNG name, caption) pairs."""
     picks = [
         ("no error bounds", _pick(cells, scenario, method, "nominal")),
         ("with error bounds", _pick(cells, scenario, method, "robust")),
@@ -87,40 +91,31 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
     picks = [(label, path) for label, path in picks if path is not None]
     made = []
     if picks:
-        logs = [(label, SimLog.load(path / "log.npz")) for label, path in picks]
-        fig, axes = plt.subplots(len(logs), 2, figsize=(11, 4.2 * len(logs)), squeeze=False)
-        for row, (label, log) in enumerate(logs):
-            plot_tracks(axes[row, 0], log, f"{scenario}: {label} ({log.meta['backend']}), horizontal")
-            plot_altitudes(axes[row, 1], log, f"{scenario}: {label}, altitude")
-        fig.tight_layout()
+        rows = []
+        for label, path in picks:
+            log = SimLog.load(path / "log.npz")
+            rows.append((f"{label} ({log.meta['backend']}, seed {log.meta['seed']})", log))
         name = f"{scenario}_tracks.png"
-        fig.savefig(fig_dir / name, dpi=90)
-        plt.close(fig)
-        made.append((name, f"{scenario}: UAV tracks (a-f of the paper's figure), seed of the first run"))
-    # SNR and disguise: every backend, robust, plus the nominal method and random
-    compare = []
-    for _, m in cells:
-        if m["scenario"] == scenario:
-            compare.append((m["backend"], m["constraints"]))
-    compare = sorted(set(compare), key=lambda bc: (_order(bc[0]), bc[1]))
-    logs, labels = [], []
-    for backend, mode in compare:
-        path = _pick(cells, scenario, backend, mode)
-        logs.append(SimLog.load(path / "log.npz"))
-        labels.append(f"{backend} ({mode})")
-    if logs:
-        for kind, draw, caption in (
-            ("min_snr", plot_min_snr, "eavesdropping performance: min_j F_j against C (g)"),
-            ("disguise", plot_cumulative_disguise, "cumulative disguise (h)"),
+        tracks_figure(rows, fig_dir / name, f"{scenario}: UAV and node tracks")
+        seeds = ", ".join(label for label, _ in rows)
+        made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy {Path(name).with_suffix('.pdf')}"))
+    # SNR and disguise: every backend and constraint mode, the mean over seeds
+    compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (_order(bc[0]), bc[1]))
+    groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
+    if groups:
+        n = sorted({len(g.logs) for g in groups})
+        band = (
+            f"lines: mean over seeds; shaded: 95 % Student-t interval of the mean (drawn from {BAND_MIN_SEEDS} seeds on)"
+            if n[-1] >= BAND_MIN_SEEDS else f"lines: mean over {' or '.join(map(str, n))} seed(s), no interval band (fewer than {BAND_MIN_SEEDS} seeds)"
+        )
+        styles = "marker and colour: backend; line style: robust solid, nominal dashed (hollow markers), random baseline dotted"
+        for kind, draw, title, caption in (
+            ("min_snr", plot_min_snr, "eavesdropping performance", "min_j F_j against the threshold C (g)"),
+            ("disguise", plot_cumulative_disguise, "cumulative disguise", f"cumulative disguise (h): {DISGUISE_NOTE}"),
         ):
-            fig, ax = plt.subplots(figsize=(9, 4.5))
-            draw(ax, logs, labels)
-            ax.set_title(f"{scenario}: {caption}")
-            fig.tight_layout()
             name = f"{scenario}_{kind}.png"
-            fig.savefig(fig_dir / name, dpi=90)
-            plt.close(fig)
-            made.append((name, f"{scenario}: {caption}"))
+            series_figure(groups, draw, fig_dir / name, f"{scenario}: {title}")
+            made.append((name, f"{scenario}: {caption}. {band}; {styles}; vector copy {Path(name).with_suffix('.pdf')}"))
     return made
 
 

@@ -5,15 +5,32 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from comparisons import plot_style as ps
+from comparisons.document import Document
+from comparisons.scaling import CRASHED, MEASURED, REFUSED, SKIPPED, TIMEOUT, ScalingResult, operation_count
+from comparisons.tidy import Table, write_tables
 
-from comparisons.document import Document  # noqa: E402
-from comparisons.scaling import MEASURED, TIMEOUT, ScalingResult, operation_count  # noqa: E402
-from comparisons.tidy import Table, write_tables  # noqa: E402
+#: How a cell without a time is marked at the top of its panel, and its legend entry.
+STATE_MARKERS = {
+    REFUSED: dict(marker="x", ms=6, mew=1.6, ls="none"),
+    TIMEOUT: dict(marker="^", ms=6, ls="none"),
+    CRASHED: dict(marker="*", ms=7, ls="none"),
+    SKIPPED: dict(marker="o", ms=5, mfc="none", mew=1.1, ls="none"),
+}
+#: Cells without a time sit in the band above this axes fraction (shaded), a row per line.
+MARK_BAND = 0.78
+STATE_LABELS = {
+    REFUSED: "refused (beyond the backend's limit)",
+    TIMEOUT: "timed out (a plan over {timeout:g} s)",
+    CRASHED: "crashed (the worker died)",
+    SKIPPED: "skipped (a smaller cell over {slow:g} s)",
+}
 
 CELL_COLUMNS = (
     "backend", "n_uavs", "n_nodes", "state", "repeats", "median_s", "q25_s", "q75_s", "min_s", "max_s", "setup_s",
@@ -95,59 +112,91 @@ def largest_team_rows(result: ScalingResult) -> tuple[list[str], list[list[str]]
     return header, rows
 
 
+def _state_marks(ax, points: list[tuple[float, str]], row: int, rows: int, colour: str) -> None:
+    """Cells without a time, at the top of ``ax`` (a row per line, so lines do not
+    cover each other), marked by their state."""
+    if points and not any(isinstance(p, Rectangle) and p.get_gid() == "no-time" for p in ax.patches):
+        ax.add_patch(Rectangle((0, MARK_BAND), 1, 1 - MARK_BAND, transform=ax.transAxes, color="0.93", lw=0, zorder=0, gid="no-time"))
+    for x, state in points:
+        y = 1 - (1 - MARK_BAND) * (row + 0.7) / (max(rows, 3) + 0.4)
+        ax.plot([x], [y], transform=ax.get_xaxis_transform(), color=colour, **STATE_MARKERS[state])
+
+
 def plot_scaling(result: ScalingResult, path: Path) -> Path:
     """Fig. 8's form: median plan time against M, a line per N, one panel per backend;
     a panel of the time against N at M = team_nodes (the team search), a line per
-    backend; and a last panel with the operation counts of section IV-A."""
+    backend; and a panel with the operation counts of section IV-A. Cells without a
+    time are marked at the top of their panel by state; an unused grid slot holds the
+    legend (else it is below the figure). Writes the PNG and its PDF; returns the PNG."""
     spec, tau = result.spec, result.params.tau
     against_n = f"against N at M = {spec.team_nodes}"
     panels = list(spec.backends) + [against_n, "operation count"]
     ncols = min(3, len(panels))
     nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.6 * nrows), squeeze=False)
+    fig, axes = ps.new_figure(3.3 * ncols, 2.7 * nrows + 0.9, nrows=nrows, ncols=ncols, squeeze=False)
     M = np.array(spec.n_nodes)
+    n_colour = {n: plt.cm.viridis(k / max(len(spec.n_uavs) - 1, 1) * 0.85) for k, n in enumerate(spec.n_uavs)}
+    n_marker = dict(zip(spec.n_uavs, "osD^vP*h"))
+    finite = [c.median_s for c in result.cells if c.state == MEASURED and np.isfinite(c.median_s)]
+    lo, hi = min(finite + [tau]) / 2, max(finite + [tau]) * 1.5
+    ylim = (lo, 10 ** (math.log10(lo) + (math.log10(hi) - math.log10(lo)) / (MARK_BAND - 0.02)))  # the top band is left to the marks
+    handles: dict[str, object] = {}
+    states = set()
     for k, name in enumerate(panels):
         ax = axes[k // ncols, k % ncols]
-        if name == against_n:
-            for b in spec.backends:
-                cells = sorted((c for c in result.cells if c.backend == b and c.n_nodes == spec.team_nodes), key=lambda c: c.n_uavs)
-                y = [c.median_s if c.state == MEASURED else np.nan for c in cells]
-                if np.any(np.isfinite(y)):
-                    line = ax.plot([c.n_uavs for c in cells], y, "o-", ms=3, lw=1.2, label=b)[0]
-                    late = [c.n_uavs for c in cells if c.state == TIMEOUT]
-                    ax.plot(late, [spec.plan_timeout_s] * len(late), "x", ms=7, color=line.get_color())
-            ax.axhline(tau, color="r", ls=":", lw=1, label=f"tau = {tau:g} s (x: a plan over {spec.plan_timeout_s:g} s)")
-            ax.set_yscale("log")
-            ax.set_xlabel("N (UAVs)")
-            ax.set_ylabel("median plan time (s)")
-            ax.set_title(name, fontsize=10)
-            ax.legend(fontsize=6, loc="best")
-            continue
-        for n in spec.n_uavs:
-            if name == "operation count":
-                y = [operation_count(result.params, n, m) for m in M]
-            else:
-                cells = [result.cell(name, n, m) for m in M]
-                y = [c.median_s if c is not None and c.state == MEASURED else np.nan for c in cells]
-            if np.any(np.isfinite(y)):
-                ax.plot(M, y, "o-", ms=3, lw=1.2, label=f"N = {n}")
-        if name != "operation count":
-            ax.axhline(tau, color="r", ls=":", lw=1, label=f"tau = {tau:g} s")
-            ax.set_ylabel("median plan time (s)")
-        else:
-            ax.set_ylabel("operations (unit constants)")
         ax.set_yscale("log")
-        ax.set_xlabel("M (nodes)")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.25, lw=0.5, which="major")
+        if name == "operation count":
+            for n in spec.n_uavs:
+                line = ax.plot(M, [operation_count(result.params, n, m) for m in M], color=n_colour[n], marker=n_marker[n], ms=4, lw=1.3, label=f"$N$ = {n}")[0]
+                handles.setdefault(line.get_label(), line)
+            ax.set_xlabel(r"nodes $M$")
+            ax.set_xticks(M)
+            ax.set_ylabel("operations (unit constants)")
+            continue
+        tau_line = ax.axhline(tau, color=ps.THRESHOLD_COLOUR, ls=":", lw=1.1, label=rf"$\tau$ = {tau:g} s (slot length)")
+        handles.setdefault("tau", tau_line)
+        ax.set_ylim(*ylim)
+        ax.set_yticks([10.0**e for e in range(math.ceil(math.log10(lo)), math.floor(math.log10(hi)) + 1)])  # none in the band
+        ax.set_ylabel(ps.PLAN_TIME_LABEL)
+        if name == against_n:
+            for row, b in enumerate(spec.backends):
+                cells = sorted((c for c in result.cells if c.backend == b and c.n_nodes == spec.team_nodes), key=lambda c: c.n_uavs)
+                st = ps.backend_style(b)
+                y = [c.median_s if c.state == MEASURED else np.nan for c in cells]
+                line = ax.plot([c.n_uavs for c in cells], y, color=st.colour, marker=st.marker, ms=4, lw=1.3, zorder=st.zorder, label=b)[0]
+                handles.setdefault(b, line)
+                _state_marks(ax, [(c.n_uavs, c.state) for c in cells if c.state != MEASURED], row, len(spec.backends), st.colour)
+                states.update(c.state for c in cells if c.state != MEASURED)
+            ax.set_xlabel(r"UAVs $N$")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            continue
+        for row, n in enumerate(spec.n_uavs):
+            cells = {m: result.cell(name, n, m) for m in M}
+            y = [c.median_s if c is not None and c.state == MEASURED else np.nan for c in cells.values()]
+            line = ax.plot(M, y, color=n_colour[n], marker=n_marker[n], ms=4, lw=1.3, label=f"$N$ = {n}")[0]
+            handles.setdefault(line.get_label(), line)
+            missing = [(m, c.state) for m, c in cells.items() if c is not None and c.state != MEASURED]
+            _state_marks(ax, missing, row, len(spec.n_uavs), n_colour[n])
+            states.update(state for _, state in missing)
+        ax.set_xlabel(r"nodes $M$")
         ax.set_xticks(M)
-        ax.set_title(name, fontsize=10)
-        ax.legend(fontsize=7)
-    for k in range(len(panels), nrows * ncols):
-        axes[k // ncols, k % ncols].axis("off")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    entries = [h for key, h in handles.items() if key != "tau"] + [handles["tau"]]
+    entries += [
+        Line2D([], [], color="0.3", label=STATE_LABELS[state].format(timeout=spec.plan_timeout_s, slow=spec.slow_limit_s), **STATE_MARKERS[state])
+        for state in STATE_MARKERS if state in states
+    ]
+    if states:
+        entries.append(Rectangle((0, 0), 1, 1, color="0.93", label="shaded: cells without a time"))
+    spare = [axes[k // ncols, k % ncols] for k in range(len(panels), nrows * ncols)]
+    for ax in spare:
+        ax.axis("off")
+    if spare:  # the unused slot holds the legend: no empty panel
+        spare[0].legend(handles=entries, loc="center", fontsize=ps.LEGEND_FONTSIZE, frameon=False, ncol=1 if len(spare) == 1 else 2)
+    else:
+        ps.legend_below(fig, entries, ncol=min(len(entries), 4))
+    return ps.save_figure(fig, path)[0]
 
 
 def scaling_section(doc: Document, result: ScalingResult, root: Path) -> None:

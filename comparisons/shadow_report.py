@@ -2,23 +2,24 @@
 
 ``shadow.csv`` is tidy: one row per (slot, UAV, lane). ``shadow.md``/``.html`` hold a
 table per UAV (one row per lane), ``figures/shadow_objective.png`` and
-``figures/shadow_solve_time.png`` plot J and plan time over the run per lane.
+``figures/shadow_solve_time.png`` (each with a PDF beside it) plot J and plan time over
+the run per lane, with the fallback slots marked.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from comparisons import plot_style as ps
+from comparisons.document import Document
+from comparisons.shadow import ShadowData
+from comparisons.tidy import Table, write_tables
+from covert_nmpc.io_utils import atomic_write_text
 
-from comparisons.document import Document  # noqa: E402
-from comparisons.shadow import ShadowData  # noqa: E402
-from comparisons.tidy import Table, write_tables  # noqa: E402
-from covert_nmpc.io_utils import atomic_write_text  # noqa: E402
+#: Shading of the slots where the flying lane flew the fallback plan.
+FALLBACK_COLOUR = "#F4A582"
 
 #: Columns of ``shadow.csv`` before the worst margins (one ``worst_<constraint>_<unit>``
 #: column per constraint follows).
@@ -117,28 +118,46 @@ def uav_summary(data: ShadowData, uav: int) -> list[list[str]]:
     return rows
 
 
-def plot_lanes(data: ShadowData, values: np.ndarray, ylabel: str, path: Path, log: bool = False) -> Path:
-    """One panel per UAV: ``values (K, N, B)`` over time, a line per lane."""
+def plot_lanes(data: ShadowData, values: np.ndarray, ylabel: str, path: Path, log: bool = False) -> list[Path]:
+    """One panel per UAV: ``values (K, N, B)`` over time, a line per lane (the flying
+    lane wide and grey, the shadows in their backends' colours and markers); slots where
+    the flying lane flew the fallback plan are shaded, and a shadow lane's fallback
+    plans are marked by a cross on its line. One legend below the panels. Writes the
+    PNG and its PDF; returns both paths."""
     K, N, _ = values.shape
     t = np.arange(K) * float(data.meta["tau"])
-    fig, axes = plt.subplots(N, 1, figsize=(9, 2.8 * N), squeeze=False, sharex=True)
+    fig, axes = ps.new_figure(6.8, 2.0 * N + 1.3, nrows=N, ncols=1, squeeze=False, sharex=True)
+    handles: dict[str, object] = {}
     for i in range(N):
         ax = axes[i, 0]
         for b, label in enumerate(data.lanes):
-            style = {"lw": 2.2, "color": "k", "alpha": 0.35} if b == 0 else {"lw": 1.1, "ls": "--" if b % 2 else "-"}
-            ax.plot(t, values[:, i, b], label=label, **style)
+            if b == 0:
+                style = dict(lw=3.0, color="0.2", alpha=0.3, zorder=2)
+            else:
+                st = ps.backend_style(_backend(label))
+                style = dict(lw=1.2, color=st.colour, marker=st.marker, ms=3.5, zorder=st.zorder,
+                             markevery=(int(st.phase * max(K // 10, 1)), max(K // 10, 1)))
+            handles.setdefault(label, ax.plot(t, values[:, i, b], label=label, **style)[0])
+        for k in np.flatnonzero(data.fallback[:, i, 0]):
+            span = ax.axvspan(t[k] - 0.5 * (t[1] - t[0] if K > 1 else 1.0), t[k] + 0.5 * (t[1] - t[0] if K > 1 else 1.0),
+                              color=FALLBACK_COLOUR, alpha=0.35, lw=0, zorder=0, label="flying lane flew the fallback plan")
+            handles.setdefault("fallback span", span)
+        for b in range(1, len(data.lanes)):
+            k = np.flatnonzero(data.fallback[:, i, b])
+            if k.size:
+                colour = ps.backend_style(_backend(data.lanes[b])).colour
+                marks = ax.plot(t[k], values[k, i, b], ls="none", marker="X", ms=7, mfc="white", mec=colour, mew=1.3, zorder=5,
+                                label="a shadow lane returned the fallback plan")[0]
+                handles.setdefault("fallback mark", marks)
         if log:
             ax.set_yscale("log")
-        ax.set_ylabel(ylabel)
+        ax.set_ylabel(ylabel, fontsize=9)
+        ax.grid(alpha=0.25, lw=0.5)
         ax.set_title(f"{data.meta['uav_names'][i]}: its own instance each slot", fontsize=9)
-        ax.legend(fontsize=7, loc="best")
-    axes[-1, 0].set_xlabel("t (s)")
-    fig.suptitle(f"{data.meta['scenario']}: {data.meta['fly']} flies ({data.meta['constraints']})", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    axes[-1, 0].set_xlabel(ps.T_LABEL)
+    fig.suptitle(f"{data.meta['scenario']}: {data.meta['fly']} flies ({data.meta['constraints']}), seed {data.meta['seed']}", fontsize=10)
+    ps.legend_below(fig, list(handles.values()), ncol=3)
+    return ps.save_figure(fig, path)
 
 
 def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) -> list[Path]:
@@ -148,8 +167,8 @@ def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) 
     paths, parquet = write_tables([shadow_table(data)], out_dir)
     fig_dir = out_dir / "figures"
     if figures:
-        paths.append(plot_lanes(data, data.objective, "exact J (13)", fig_dir / "shadow_objective.png"))
-        paths.append(plot_lanes(data, np.maximum(data.solve_time, 1e-6), "plan time (s)", fig_dir / "shadow_solve_time.png", log=True))
+        paths += plot_lanes(data, data.objective, r"exact $J$ (13)", fig_dir / "shadow_objective.png")
+        paths += plot_lanes(data, np.maximum(data.solve_time, 1e-6), "plan time [s]", fig_dir / "shadow_solve_time.png", log=True)
     m = data.meta
     doc = Document(f"Shadow run: {m['scenario']}, {m['fly']} flies")
     doc.para(
@@ -168,8 +187,9 @@ def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) 
         doc.table(SUMMARY_HEADER, uav_summary(data, i))
     if figures:
         doc.heading("Over the run")
-        doc.image("figures/shadow_objective.png", "exact J of each lane's plan on the same instance, per UAV")
-        doc.image("figures/shadow_solve_time.png", "plan time per call, per UAV (log scale)")
+        marks = "shaded: the flying lane flew the fallback plan; crosses: a shadow lane returned it"
+        doc.image("figures/shadow_objective.png", f"exact J of each lane's plan on the same instance, per UAV ({marks}; PDF beside it)")
+        doc.image("figures/shadow_solve_time.png", f"plan time per call, per UAV, log scale ({marks}; PDF beside it)")
     atomic_write_text(out_dir / "shadow.md", doc.markdown())
     atomic_write_text(out_dir / "shadow.html", doc.html())
     return paths + [out_dir / "shadow.md", out_dir / "shadow.html"]
