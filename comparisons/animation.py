@@ -21,10 +21,12 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import PillowWriter
+from matplotlib.figure import Figure
 
 from comparisons import plot_style as ps
 from covert_nmpc.errors import InputError
@@ -138,11 +140,9 @@ def _circles(options: AnimationOptions, p: ModelParams, n: int, s_min: float, ro
     return out + [_Circle(f"$S_{{\\min}}$ = {s_min:g} m (average distance)", s_min, False, dict(color="0.45", lw=0.8, ls=":"))]
 
 
-def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOptions()) -> Path:
-    """Write the GIF of ``log`` to ``path`` (atomically, with the mode of the other
-    output files) and return the path."""
-    if log.slots_done < 1:
-        raise InputError(str(path), "the run has no flown slot to animate")
+def animation_frames(log: SimLog, options: AnimationOptions = AnimationOptions()) -> tuple[Figure, Callable[[int], None], list[int]]:
+    """The figure of the animation, the function that draws instant k on it, and the
+    instants drawn. The first frame is drawn and the layout fixed."""
     p = ModelParams(**log.meta["params"])
     K, n, m = log.slots_done, log.uav_states.shape[1], log.node_positions.shape[1]
     horizons = planned_horizons(log)
@@ -219,6 +219,15 @@ def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOp
     draw(slots[0])
     fig.canvas.draw()  # lay out once; later frames keep these positions (no jitter, no re-layout per frame)
     fig.set_layout_engine("none")
+    return fig, draw, slots
+
+
+def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOptions()) -> Path:
+    """Write the GIF of ``log`` to ``path`` (atomically, with the mode of the other
+    output files) and return the path."""
+    if log.slots_done < 1:
+        raise InputError(str(path), "the run has no flown slot to animate")
+    fig, draw, slots = animation_frames(log, options)
     path = Path(path)
     writer = PillowWriter(fps=options.fps)
     try:

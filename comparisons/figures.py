@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from comparisons import plot_style as ps
@@ -253,18 +254,19 @@ def plot_cumulative_disguise(ax, groups: Sequence[RunGroup]) -> list:
 # ----------------------------------------------------------------------- figures
 
 
-def series_figure(groups: Sequence[RunGroup], draw, path: Path, title: str) -> list[Path]:
-    """One time-series figure (min SNR or disguise) with the legend below the axes."""
+def series_figure(groups: Sequence[RunGroup], draw, title: str) -> Figure:
+    """One time-series figure (``draw`` is :func:`plot_min_snr` or
+    :func:`plot_cumulative_disguise`) with the legend below the axes."""
     fig, ax = ps.new_figure(6.8, 4.0)
     handles = draw(ax, groups)
     note = seeds_title(groups)
     ax.set_title(title + (f"\n{note}" if note else ""), fontsize=9)
     ax.grid(alpha=0.25, lw=0.5)
     ps.legend_below(fig, handles, ncol=2 if any(len(h.get_label()) > 28 for h in handles) else 3)
-    return ps.save_figure(fig, path)
+    return fig
 
 
-def tracks_figure(runs: Sequence[tuple[str, SimLog]], path: Path, title: str = "") -> list[Path]:
+def tracks_figure(runs: Sequence[tuple[str, SimLog]], title: str = "") -> Figure:
     """A column per (label, log): horizontal tracks above, altitudes below; one legend
     below the figure."""
     limits = [track_limits([log]) for _, log in runs]
@@ -281,36 +283,33 @@ def tracks_figure(runs: Sequence[tuple[str, SimLog]], path: Path, title: str = "
     if title:
         fig.suptitle(title, fontsize=10)
     ps.legend_below(fig, handles, ncol=min(len(handles), 5))
-    return ps.save_figure(fig, path)
+    return fig
+
+
+#: The figures of one run, by file stem.
+RUN_FIGURES = ("tracks", "altitudes", "min_snr", "cumulative_disguise")
+
+
+def run_figure(log: SimLog, stem: str) -> Figure:
+    """Figure ``stem`` (one of :data:`RUN_FIGURES`) of one run."""
+    name = f"{log.meta['scenario']}: {ps.series_label(log.meta['backend'], log.meta['constraints'])}, seed {log.meta['seed']}"
+    if stem == "tracks":
+        lim = track_limits([log])
+        fig, ax = ps.new_figure(5.6, min(max(5.6 * _aspect(lim), 2.2), 7.0) + 1.2)
+        handles = plot_tracks(ax, log, name, lim)
+    elif stem == "altitudes":
+        fig, ax = ps.new_figure(6.0, 3.6)
+        handles = plot_altitudes(ax, log, name)
+    elif stem == "min_snr":
+        return series_figure([RunGroup.of([log])], plot_min_snr, f"{name}: eavesdropping performance")
+    elif stem == "cumulative_disguise":
+        return series_figure([RunGroup.of([log])], plot_cumulative_disguise, f"{name}: cumulative disguise")
+    else:
+        raise ValueError(f"no run figure {stem!r}; one of {RUN_FIGURES}")
+    ps.legend_below(fig, handles, ncol=4)
+    return fig
 
 
 def save_run_figures(log: SimLog, out_dir: Path) -> list[Path]:
-    """The four figures of one run in ``out_dir``: each a PNG (returned) with its PDF beside it."""
-    out_dir = Path(out_dir)
-    name = f"{log.meta['scenario']}: {ps.series_label(log.meta['backend'], log.meta['constraints'])}, seed {log.meta['seed']}"
-    group = [RunGroup.of([log])]
-    pngs = []
-    for stem, save in (
-        ("tracks", lambda p: _single_tracks(log, p, name)),
-        ("altitudes", lambda p: _single_altitudes(log, p, name)),
-        ("min_snr", lambda p: series_figure(group, plot_min_snr, p, f"{name}: eavesdropping performance")),
-        ("cumulative_disguise", lambda p: series_figure(group, plot_cumulative_disguise, p, f"{name}: cumulative disguise")),
-    ):
-        pngs.append(save(out_dir / f"{stem}.png")[0])
-    return pngs
-
-
-def _single_tracks(log: SimLog, path: Path, title: str) -> list[Path]:
-    lim = track_limits([log])
-    width = 5.6
-    fig, ax = ps.new_figure(width, min(max(width * _aspect(lim), 2.2), 7.0) + 1.2)
-    handles = plot_tracks(ax, log, title, lim)
-    ps.legend_below(fig, handles, ncol=min(len(handles), 4))
-    return ps.save_figure(fig, path)
-
-
-def _single_altitudes(log: SimLog, path: Path, title: str) -> list[Path]:
-    fig, ax = ps.new_figure(6.0, 3.6)
-    handles = plot_altitudes(ax, log, title)
-    ps.legend_below(fig, handles, ncol=min(len(handles), 4))
-    return ps.save_figure(fig, path)
+    """The figures of one run in ``out_dir``: each a PNG (returned) with its PDF beside it."""
+    return [ps.save_figure(run_figure(log, stem), Path(out_dir) / f"{stem}.png")[0] for stem in RUN_FIGURES]

@@ -10,7 +10,7 @@ from pathlib import Path
 from comparisons.claims import PAPER_METHOD, evaluate_claims
 from comparisons.document import Document
 from comparisons.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
-from comparisons.plot_style import DISGUISE_NOTE
+from comparisons.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.scaling import ScalingResult
 from comparisons.scaling_report import scaling_section
 from comparisons.stats import mean_ci
@@ -96,7 +96,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
             log = SimLog.load(path / "log.npz")
             rows.append((f"{label} ({log.meta['backend']}, seed {log.meta['seed']})", log))
         name = f"{scenario}_tracks.png"
-        tracks_figure(rows, fig_dir / name, f"{scenario}: UAV and node tracks")
+        save_figure(tracks_figure(rows, f"{scenario}: UAV and node tracks"), fig_dir / name)
         seeds = ", ".join(label for label, _ in rows)
         made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy {Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
@@ -114,7 +114,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
             ("disguise", plot_cumulative_disguise, "cumulative disguise", f"cumulative disguise (h): {DISGUISE_NOTE}"),
         ):
             name = f"{scenario}_{kind}.png"
-            series_figure(groups, draw, fig_dir / name, f"{scenario}: {title}")
+            save_figure(series_figure(groups, draw, f"{scenario}: {title}"), fig_dir / name)
             made.append((name, f"{scenario}: {caption}. {band}; {styles}; vector copy {Path(name).with_suffix('.pdf')}"))
     return made
 

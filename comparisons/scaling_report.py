@@ -7,6 +7,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
@@ -123,11 +124,16 @@ def _state_marks(ax, points: list[tuple[float, str]], row: int, rows: int, colou
 
 
 def plot_scaling(result: ScalingResult, path: Path) -> Path:
+    """Write :func:`scaling_figure` to ``path`` (PNG) and its PDF; returns the PNG."""
+    return ps.save_figure(scaling_figure(result), path)[0]
+
+
+def scaling_figure(result: ScalingResult) -> Figure:
     """Fig. 8's form: median plan time against M, a line per N, one panel per backend;
     a panel of the time against N at M = team_nodes (the team search), a line per
     backend; and a panel with the operation counts of section IV-A. Cells without a
     time are marked at the top of their panel by state; an unused grid slot holds the
-    legend (else it is below the figure). Writes the PNG and its PDF; returns the PNG."""
+    legend (else it is below the figure)."""
     spec, tau = result.spec, result.params.tau
     against_n = f"against N at M = {spec.team_nodes}"
     panels = list(spec.backends) + [against_n, "operation count"]
@@ -196,7 +202,7 @@ def plot_scaling(result: ScalingResult, path: Path) -> Path:
         spare[0].legend(handles=entries, loc="center", fontsize=ps.LEGEND_FONTSIZE, frameon=False, ncol=1 if len(spare) == 1 else 2)
     else:
         ps.legend_below(fig, entries, ncol=min(len(entries), 4))
-    return ps.save_figure(fig, path)[0]
+    return fig
 
 
 def scaling_section(doc: Document, result: ScalingResult, root: Path) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from comparisons import plot_style as ps
 from comparisons.document import Document
@@ -119,11 +120,15 @@ def uav_summary(data: ShadowData, uav: int) -> list[list[str]]:
 
 
 def plot_lanes(data: ShadowData, values: np.ndarray, ylabel: str, path: Path, log: bool = False) -> list[Path]:
+    """Write :func:`lanes_figure` to ``path`` (PNG) and its PDF; returns both paths."""
+    return ps.save_figure(lanes_figure(data, values, ylabel, log), path)
+
+
+def lanes_figure(data: ShadowData, values: np.ndarray, ylabel: str, log: bool = False) -> Figure:
     """One panel per UAV: ``values (K, N, B)`` over time, a line per lane (the flying
     lane wide and grey, the shadows in their backends' colours and markers); slots where
     the flying lane flew the fallback plan are shaded, and a shadow lane's fallback
-    plans are marked by a cross on its line. One legend below the panels. Writes the
-    PNG and its PDF; returns both paths."""
+    plans are marked by a cross on its line. One legend below the panels."""
     K, N, _ = values.shape
     t = np.arange(K) * float(data.meta["tau"])
     fig, axes = ps.new_figure(6.8, 2.0 * N + 1.3, nrows=N, ncols=1, squeeze=False, sharex=True)
@@ -157,7 +162,7 @@ def plot_lanes(data: ShadowData, values: np.ndarray, ylabel: str, path: Path, lo
     axes[-1, 0].set_xlabel(ps.T_LABEL)
     fig.suptitle(f"{data.meta['scenario']}: {data.meta['fly']} flies ({data.meta['constraints']}), seed {data.meta['seed']}", fontsize=10)
     ps.legend_below(fig, list(handles.values()), ncol=3)
-    return ps.save_figure(fig, path)
+    return fig
 
 
 def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) -> list[Path]:

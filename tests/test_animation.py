@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import stat
+
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from PIL import Image
@@ -12,6 +16,7 @@ from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.log import SimLog
+from tests.figure_checks import assert_legends_outside, legend_texts
 
 
 @pytest.fixture(scope="module")
@@ -60,3 +65,42 @@ def test_report_animate(run_dir, tmp_path, capsys):
     (tmp_path / "runs").mkdir()
     assert main(["report", str(tmp_path), "--animate"]) == 2
     assert "--animate: needs a run directory" in capsys.readouterr().err
+
+
+def test_gif_is_wide_enough_to_read_and_has_the_mode_of_the_other_outputs(run_dir, tmp_path):
+    log = SimLog.load(run_dir / "log.npz")
+    path = animate_run(log, tmp_path / "a.gif", AnimationOptions(max_frames=2))
+    with Image.open(path) as im:
+        assert im.size[0] >= 1200 and im.size[1] >= 675
+    mode = stat.S_IMODE(os.stat(run_dir / "log.npz").st_mode)
+    assert stat.S_IMODE(os.stat(path).st_mode) == mode == stat.S_IMODE(os.stat(run_dir / "metrics.json").st_mode)
+    assert AnimationOptions().dpi >= 100
+
+
+def _circle_lines(ax) -> int:
+    return sum(len(line.get_xdata()) == 73 for line in ax.get_lines())  # the circles are drawn with 73 points
+
+
+def test_legend_is_outside_the_map_and_circles_are_few(run_dir):
+    from comparisons.animation import Circles, animation_frames
+
+    log = SimLog.load(run_dir / "log.npz")
+    m = log.node_positions.shape[1]
+    fig, draw, slots = animation_frames(log, AnimationOptions(max_frames=2))
+    assert len(fig.legends) == 1 and all(ax.get_legend() is None for ax in fig.axes)
+    assert_legends_outside(fig)
+    texts = legend_texts(fig)
+    assert all(name in texts for name in log.meta["uav_names"])
+    assert any(t.startswith(f"nodes ({m})") for t in texts)
+    assert min(t.get_fontsize() for t in fig.legends[0].get_texts()) >= 8
+    map_ax = fig.axes[0]
+    assert _circle_lines(map_ax) == 2 * m  # the team's C circle and S_min per node
+    plt.close(fig)
+    fig, _, _ = animation_frames(log, AnimationOptions(max_frames=2, circles=Circles.ALL))
+    assert _circle_lines(fig.axes[0]) == 5 * m  # one UAV and team, each also shrunk (robust run), and S_min
+    plt.close(fig)
+    fig, _, _ = animation_frames(log, AnimationOptions(max_frames=2, circles=Circles.NONE))
+    assert _circle_lines(fig.axes[0]) == 0
+    plt.close(fig)
+    with pytest.raises(InputError, match="circles"):
+        AnimationOptions(circles="team")

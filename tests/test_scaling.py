@@ -118,3 +118,68 @@ def test_compare_quick_runs_the_reduced_study_into_the_report(tmp_path):
     assert "--scaling-backends random" in text and "--quick" in text
     assert main(args + ["--scaling-backends", "simplex", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def _study(backends=("tree-paper", "tree-exact", "tree-brute")) -> ScalingResult:
+    """A saved-looking study: tree-brute refused at N = 2, tree-exact timed out at N = 2, M = 2
+    (and so skipped N = 3 at M = 2), the team search at M = 2 up to N = 3."""
+    spec = ScalingSpec(backends, (1, 2), (1, 2), repeats=1, team_nodes=2, team_max_uavs=3, plan_timeout_s=10.0)
+    states = {("tree-brute", 2, 1): REFUSED, ("tree-brute", 2, 2): REFUSED, ("tree-exact", 2, 2): TIMEOUT, ("tree-exact", 3, 2): SKIPPED}
+    cells = []
+    for b in backends:
+        for n, m in ((1, 1), (1, 2), (2, 1), (2, 2), (3, 2)):
+            state = states.get((b, n, m), MEASURED)
+            cells.append(CellResult(b, n, m, state, [0.001 * n * m] if state == MEASURED else [], ["optimal"] if state == MEASURED else []))
+    return ScalingResult(spec, ModelParams(), cells)
+
+
+def _marks(ax, marker: str) -> list[float]:
+    """x of the points drawn with ``marker`` and no line (the state marks)."""
+    return sorted(x for line in ax.get_lines() if line.get_marker() == marker and line.get_linestyle() == "None" for x in line.get_xdata())
+
+
+def test_scaling_figure_marks_cells_without_a_time_and_has_no_empty_panel():
+    import matplotlib.pyplot as plt
+
+    from comparisons.scaling_report import scaling_figure
+    from tests.figure_checks import assert_legends_outside, legend_texts
+
+    fig = scaling_figure(_study())
+    panels = {ax.get_title(): ax for ax in fig.axes if ax.get_title()}
+    assert set(panels) == {"tree-paper", "tree-exact", "tree-brute", "against N at M = 2", "operation count"}
+    assert _marks(panels["tree-brute"], "x") == [1, 2]  # refused at N = 2 for M = 1, 2
+    assert _marks(panels["tree-exact"], "^") == [2]  # timed out at N = 2, M = 2
+    assert _marks(panels["against N at M = 2"], "x") == [2]
+    assert _marks(panels["against N at M = 2"], "^") == [2] and _marks(panels["against N at M = 2"], "o") == [3]
+    assert _marks(panels["tree-paper"], "x") == [] and _marks(panels["tree-paper"], "^") == []
+    texts = legend_texts(fig)
+    assert "refused (beyond the backend's limit)" in texts and "timed out (a plan over 10 s)" in texts
+    assert "skipped (a smaller cell over 5 s)" in texts and "$N$ = 1" in texts and "tree-brute" in texts
+    # six grid slots for five panels: the spare one holds the legend, none is left empty
+    assert len([ax for ax in fig.axes if not ax.get_title()]) == 1
+    spare = next(ax for ax in fig.axes if not ax.get_title())
+    assert spare.get_legend() is not None and not spare.axison
+    for ax in fig.axes:
+        assert ax.get_lines() or ax.get_legend() is not None
+    legend = spare.get_legend()
+    assert min(t.get_fontsize() for t in legend.get_texts()) >= 8
+    assert_legends_outside(fig)
+    plt.close(fig)
+
+
+def test_scaling_figure_with_every_slot_used_has_its_legend_below(tmp_path):
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from comparisons.scaling_report import plot_scaling, scaling_figure
+    from tests.figure_checks import assert_legends_outside
+
+    result = _study(("tree-paper", "tree-exact", "tree-brute", "random"))
+    fig = scaling_figure(result)
+    assert len(fig.axes) == 6 and len(fig.legends) == 1
+    assert_legends_outside(fig)
+    plt.close(fig)
+    png = plot_scaling(result, tmp_path / "fig8_scaling.png")
+    assert png.with_suffix(".pdf").exists()
+    with Image.open(png) as im:
+        assert im.info["dpi"][0] == pytest.approx(300, abs=0.5)

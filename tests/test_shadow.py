@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.planners import PlanStatus
 from covert_nmpc.sim.log import SimLog
+from tests.figure_checks import assert_legends_outside, legend_texts
 
 SLOTS = 4
 
@@ -125,3 +127,37 @@ def test_shadow_cli(tmp_path, capsys):
     assert "--shadow: unknown backend 'simplex'" in capsys.readouterr().err
     assert main(["shadow", "paper-case2", "--fly", "random", "--shadow", "random,random", "--out", str(bad)]) == 2
     assert not bad.exists()
+
+
+def test_fallback_slots_are_marked_and_the_legend_is_outside(exact_run, tmp_path):
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from comparisons.shadow_report import lanes_figure, write_shadow_outputs
+
+    d = exact_run.data
+    fallback = np.zeros_like(d.fallback)
+    fallback[1, 0, 0] = fallback[2, 0, 0] = True  # UAV1 flew the fallback at slots 1 and 2
+    fallback[3, 1, 2] = True  # UAV2's tree-paper lane returned it at slot 3
+    data = dataclasses.replace(d, fallback=fallback)
+    fig = lanes_figure(data, data.objective, "J")
+    top, bottom = fig.axes[:2]
+    tau = float(d.meta["tau"])
+
+    def spans(ax):
+        return sorted(round(p.get_x() + p.get_width() / 2, 9) for p in ax.patches if isinstance(p, Rectangle))
+
+    def crosses(ax):
+        return [(x, y) for line in ax.get_lines() if line.get_marker() == "X" for x, y in zip(line.get_xdata(), line.get_ydata())]
+
+    assert spans(top) == [1 * tau, 2 * tau] and spans(bottom) == []
+    assert crosses(top) == [] and crosses(bottom) == [(3 * tau, data.objective[3, 1, 2])]
+    texts = legend_texts(fig)
+    assert "flying lane flew the fallback plan" in texts and "a shadow lane returned the fallback plan" in texts
+    assert texts[: len(d.lanes)] == d.lanes
+    assert_legends_outside(fig)
+    plt.close(fig)
+    # every PNG has a PDF beside it
+    paths = write_shadow_outputs(data, tmp_path / "s")
+    pngs = [p for p in paths if p.suffix == ".png"]
+    assert len(pngs) == 2 and all(p.with_suffix(".pdf") in paths and p.with_suffix(".pdf").exists() for p in pngs)
