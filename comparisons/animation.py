@@ -151,8 +151,11 @@ def animation_frames(log: SimLog, options: AnimationOptions = AnimationOptions()
     circles = _circles(options, p, n, s_min, robust)
     slots = frame_slots(log, options)
 
-    fig, (ax, az) = ps.new_figure(*FRAME_INCHES, ncols=2, gridspec_kw={"width_ratios": [1.5, 1]})
     xlim, ylim = _limits(log, horizons, max([c.d for c in circles], default=0.0))
+    # the map gets the width its aspect needs at the frame's height (about 3.8 in), within bounds
+    aspect = (ylim[1] - ylim[0]) / (xlim[1] - xlim[0])
+    map_width = min(max(3.8 / aspect, 3.6), 5.8)
+    fig, (ax, az) = ps.new_figure(*FRAME_INCHES, ncols=2, gridspec_kw={"width_ratios": [map_width, FRAME_INCHES[0] - 1.6 - map_width]})
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal", adjustable="box")

@@ -215,7 +215,7 @@ def cumulative_disguise_of(log: SimLog) -> tuple[np.ndarray, np.ndarray]:
 
 def _with_seeds(groups: Sequence[RunGroup]) -> bool:
     """Whether each legend entry must say its seeds (they differ between groups)."""
-    return len({tuple(g.seeds) for g in groups}) > 1 or len(groups[0].logs) < BAND_MIN_SEEDS
+    return len({tuple(g.seeds) for g in groups}) > 1
 
 
 def seeds_title(groups: Sequence[RunGroup]) -> str:
@@ -223,7 +223,9 @@ def seeds_title(groups: Sequence[RunGroup]) -> str:
     if _with_seeds(groups):
         return ""
     seeds = groups[0].seeds
-    return f"seeds {min(seeds)}-{max(seeds)}, {groups[0].seed_note()}"
+    if len(seeds) == 1:
+        return groups[0].seed_note()
+    return f"seeds {', '.join(map(str, seeds)) if len(seeds) < BAND_MIN_SEEDS else f'{min(seeds)}-{max(seeds)}'}: {groups[0].seed_note()}"
 
 
 def plot_min_snr(ax, groups: Sequence[RunGroup]) -> list:

@@ -98,24 +98,24 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         name = f"{scenario}_tracks.png"
         save_figure(tracks_figure(rows, f"{scenario}: UAV and node tracks"), fig_dir / name)
         seeds = ", ".join(label for label, _ in rows)
-        made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy {Path(name).with_suffix('.pdf')}"))
+        made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
     compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (_order(bc[0]), bc[1]))
     groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
     if groups:
         n = sorted({len(g.logs) for g in groups})
         band = (
-            f"lines: mean over seeds; shaded: 95 % Student-t interval of the mean (drawn from {BAND_MIN_SEEDS} seeds on)"
-            if n[-1] >= BAND_MIN_SEEDS else f"lines: mean over {' or '.join(map(str, n))} seed(s), no interval band (fewer than {BAND_MIN_SEEDS} seeds)"
+            f"Lines: mean over seeds; shaded: 95 % Student-t interval of the mean (drawn from {BAND_MIN_SEEDS} seeds on)"
+            if n[-1] >= BAND_MIN_SEEDS else f"Lines: mean over {' or '.join(map(str, n))} seed(s), no interval band (fewer than {BAND_MIN_SEEDS} seeds)"
         )
-        styles = "marker and colour: backend; line style: robust solid, nominal dashed (hollow markers), random baseline dotted"
+        styles = "marker and colour: backend (markers of coinciding lines alternate); line style: robust solid, nominal dashed (hollow markers), random baseline dotted"
         for kind, draw, title, caption in (
             ("min_snr", plot_min_snr, "eavesdropping performance", "min_j F_j against the threshold C (g)"),
             ("disguise", plot_cumulative_disguise, "cumulative disguise", f"cumulative disguise (h): {DISGUISE_NOTE}"),
         ):
             name = f"{scenario}_{kind}.png"
             save_figure(series_figure(groups, draw, f"{scenario}: {title}"), fig_dir / name)
-            made.append((name, f"{scenario}: {caption}. {band}; {styles}; vector copy {Path(name).with_suffix('.pdf')}"))
+            made.append((name, f"{scenario}: {caption}. {band}; {styles}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     return made
 
 

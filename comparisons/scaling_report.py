@@ -222,7 +222,12 @@ def scaling_section(doc: Document, result: ScalingResult, root: Path) -> None:
         + (f", load average at the end {load}" if load else "") + "."
     )
     plot_scaling(result, root / "figures" / "fig8_scaling.png")
-    doc.image("figures/fig8_scaling.png", "median plan time against M per N and backend, against N at fixed M, and the operation count (Fig. 8)")
+    doc.image(
+        "figures/fig8_scaling.png",
+        "median plan time against M per N and backend, against N at fixed M, and the operation count (Fig. 8); "
+        "cells without a time are marked in the shaded band at the top of their panel (x refused, triangle timed out, "
+        "star crashed, circle skipped); vector copy figures/fig8_scaling.pdf",
+    )
     for caption, header, rows in time_tables(result):
         doc.para(caption)
         doc.table(header, rows)
