@@ -159,7 +159,8 @@ def plot_altitudes(ax, log: SimLog, title: str | None = None) -> list:
     hi = max(params.Z_max, float(np.max(z)) if z.size else params.Z_max)
     pad = 0.08 * (hi - lo)
     ax.set_ylim(lo - pad, hi + pad)
-    ax.set_xlim(log.t[0], log.t[K])
+    if K > 0:
+        ax.set_xlim(log.t[0], log.t[K])
     ps.altitude_band(ax, params.Z_min, params.Z_max)
     ax.set_xlabel(ps.T_LABEL)
     ax.set_ylabel(ps.Z_LABEL)
@@ -207,7 +208,7 @@ def cumulative_disguise_of(log: SimLog) -> tuple[np.ndarray, np.ndarray]:
     """Cumulative sum over slots of the mean over UAVs and nodes of g_hj (0 at t_0);
     a slot where no UAV flew adds nothing."""
     d = series(log).disguise  # (K, N, M), NaN where a UAV was not flying
-    g = d.reshape(d.shape[0], -1)
+    g = d.reshape(d.shape[0], d.shape[1] * d.shape[2])
     count = np.sum(np.isfinite(g), axis=1)
     per_slot = np.where(count > 0, np.nansum(g, axis=1) / np.maximum(count, 1), 0.0)
     return log.t[: len(g) + 1], np.concatenate([[0.0], np.cumsum(per_slot)])
