@@ -71,7 +71,7 @@ def _edit(old: str, new: str, name: str = "paper-case1") -> str:
         ("kappa = 100.0", "kappa = 100.0\nkapa = 3", "model.kapa", "unknown key"),
         ("slots = 90", "slots = 0", "scenario.slots", "0"),
         ("slots = 90", "slots = 9.5", "scenario.slots", "9.5"),
-        ('backend = "random"', 'backend = "simplex"', "planner.backend", "simplex"),
+        ('backend = "tree-paper"', 'backend = "simplex"', "planner.backend", "simplex"),
         ('constraints = "robust"', 'constraints = "loose"', "planner.constraints", "loose"),
         ('mode = "bounded"', 'mode = "oracle"', "estimation.mode", "oracle"),
         ("uav_bounds = [[0.0, 10.0], [20.0, 0.0]]", "uav_bounds = [[0.0, -10.0], [20.0, 0.0]]", "estimation.uav_bounds", "-10"),

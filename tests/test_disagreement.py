@@ -12,10 +12,10 @@ from covert_nmpc.sim.simulator import Simulation
 
 
 def test_equal_information_gives_every_uav_the_same_combination():
-    text = preset_text("paper-case3").replace('backend = "random"', 'backend = "tree-exact"')
+    text = preset_text("paper-case3")
     text = text.replace("uav_bounds = [[0.0, 10.0, 10.0], [20.0, 0.0, 20.0], [15.0, 15.0, 0.0]]", "uav_bounds = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]")
     text = text.replace("node_bounds = [[20.0, 25.0], [10.0, 15.0], [10.0, 10.0]]", "node_bounds = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]")
-    s = parse_scenario(text).with_run(slots=8)
+    s = parse_scenario(text).with_backend("tree-exact").with_run(slots=8)
     log = Simulation(s).run()
     for i in (1, 2):
         np.testing.assert_array_equal(log.plans[:, i], log.plans[:, 0])

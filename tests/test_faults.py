@@ -13,11 +13,11 @@ from covert_nmpc.sim.simulator import Simulation
 
 
 def scenario_with(faults: str, name: str = "paper-case3", backend: str = "tree-exact", slots: int = 12, extra: str = "", extra_edit=None):
-    text = preset_text(name).replace('backend = "random"', f'backend = "{backend}"')
+    text = preset_text(name)
     if extra_edit is not None:
         text = extra_edit(text)
     text = text.replace("seed = ", f"{extra}\nseed = ", 1) if extra else text
-    return parse_scenario(text + "\n" + faults).with_run(slots=slots)
+    return parse_scenario(text + "\n" + faults).with_backend(backend).with_run(slots=slots)
 
 
 def test_lost_node_measurements_keep_predicting_with_growing_margins():
