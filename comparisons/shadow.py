@@ -26,7 +26,7 @@ import numpy as np
 
 from covert_nmpc.config.scenario import Scenario
 from covert_nmpc.errors import InputError
-from covert_nmpc.io_utils import load_npz, save_npz, staged_directory
+from covert_nmpc.io_utils import StagedDirectory, load_npz, save_npz
 from covert_nmpc.model import Constraint, PlanningInstance, score_plan
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.registry import backend_names
@@ -184,6 +184,7 @@ class ShadowOutcome:
     data: ShadowData
     metrics: dict
     error: str | None
+    interrupted: bool = False  #: the flight was stopped by Ctrl-C
 
 
 def check_backends(fly: str, shadows: Sequence[str]) -> None:
@@ -224,8 +225,10 @@ def run_shadow(
         if on_slot is not None:
             on_slot(record)
 
-    with staged_directory(out_dir) as tmp:
+    with StagedDirectory(out_dir) as stage:
+        tmp = stage.path
         outcome = run_scenario(scenario, tmp / "run", force=True, plots=plots, on_slot=callback)
+        stage.keep()  # from here on, an interrupt (while saving, of the figures) keeps the run
         # a slot interrupted inside the callback is flown but not fully shadowed: drop it
         data = recorder.data.truncated(min(outcome.log.slots_done, recorder.data.slots_done))
         # the flying lane's time is the simulator's wall clock of the same call
@@ -235,5 +238,5 @@ def run_shadow(
         if error:
             data.meta["error"] = error
         data.save(tmp / "shadow.npz")
-        write_shadow_outputs(data, tmp, figures=plots)
-    return ShadowOutcome(out_dir, data, outcome.metrics, error)
+        write_shadow_outputs(data, tmp, figures=plots and not outcome.interrupted)
+    return ShadowOutcome(out_dir, data, outcome.metrics, error, outcome.interrupted)

@@ -43,7 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
     run.add_argument("--slots", type=int, help="override [scenario] slots")
     run.add_argument("--seed", type=int, help="override [scenario] seed")
-    run.add_argument("--out", type=Path, help="run directory (default runs/<scenario>-<backend>-<constraints>-seed<seed>)")
+    run.add_argument(
+        "--out", type=Path,
+        help="run directory (default runs/<file stem or preset>-<backend>-<constraints>-seed<seed>-<hash>, "
+        "hash: 8 hex digits of the SHA-256 of the scenario flown)",
+    )
     run.add_argument("--force", action="store_true", help="replace an existing run directory")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--dump-instances", action="store_true", help="save every planning step as an instance file")
@@ -133,7 +137,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     if changes:
         scenario = scenario.with_run(**changes)
-    out = args.out or default_run_dir(scenario)
+    out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
+    if not args.quiet:
+        p, r = scenario.planner, scenario.run
+        print(f"{r.name}: backend {p.backend}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}", flush=True)
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
@@ -142,21 +149,79 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    m = outcome.metrics
     if not args.quiet:
-        print(f"run directory: {outcome.out_dir}")
-        print(
-            f"slots {m['slots']}{'' if m['complete'] else ' (partial)'}: min F = {_fmt(m['min_snr_db'])} dB "
-            f"(C = {m['C_db']:g} dB, {m['slots_below_C']} slots below), min separation {_fmt(m['min_separation_m'])} m "
-            f"(S0 = {m['S0_m']:g} m, {m['slots_below_S0']} slots below), altitude violations {m['altitude_violations']}, "
-            f"infeasible UAV-slots {m['infeasible_slots']}/{m['uav_slots']}, "
-            f"disguise {_fmt(m['disguise_mean_per_uav_per_node_per_slot'])} per UAV per node per slot, "
-            f"median plan {1e3 * m['solve_time']['median_s']:.2f} ms"
-        )
+        _print_run_summary(outcome)
+    _warn_fallback(outcome.metrics, scenario.planner.backend)
     if outcome.error is not None:
-        print(f"covert-nmpc: run stopped after {m['slots']} slots: {outcome.log.meta.get('error')}; partial log kept", file=sys.stderr)
+        print(f"covert-nmpc: {_stopped(outcome, plots=not args.no_plots)}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+#: a plan's message is cut to this many characters in the run summary (whole in log.npz and metrics.json)
+SUMMARY_MESSAGE_CHARS = 240
+
+
+def _print_run_summary(outcome) -> None:
+    from covert_nmpc.planners import PlanStatus
+
+    m = outcome.metrics
+    print(f"run directory: {outcome.out_dir}")
+    print(
+        f"{_count(m['slots'], 'slot')}{'' if m['complete'] else ' (partial)'}: min F = {_fmt(m['min_snr_db'])} dB "
+        f"(C = {m['C_db']:g} dB, {_count(m['slots_below_C'], 'slot')} below), min separation {_fmt(m['min_separation_m'])} m "
+        f"(S0 = {m['S0_m']:g} m, {_count(m['slots_below_S0'], 'slot')} below), altitude violations {m['altitude_violations']}, "
+        f"disguise {_fmt(m['disguise_mean_per_uav_per_node_per_slot'])} per UAV per node per slot, "
+        f"median plan {1e3 * m['solve_time']['median_s']:.2f} ms"
+    )
+    counts = m["status_counts"]
+    share = m["fallback_share"]
+    print(
+        f"plans of {_count(m['uav_slots'], 'UAV-slot')}: "
+        + ", ".join(f"{counts[st.value]} {st.value}" for st in PlanStatus)
+        + f"; fallback flown in {m['fallback_slots']}"
+        + (f" ({100 * share:.1f} %)" if share is not None else "")
+    )
+    for status, first in m["first_messages"].items():
+        text = first["message"]
+        if len(text) > SUMMARY_MESSAGE_CHARS:
+            text = text[: SUMMARY_MESSAGE_CHARS - 3] + "..."
+        print(f"  first {status} (slot {first['slot']}, {first['uav_name']}): {text}")
+
+
+def _warn_fallback(metrics: dict, backend: str) -> None:
+    """One line on stderr when most UAV-slots flew the fallback (even with --quiet)."""
+    from covert_nmpc.sim.metrics import FALLBACK_WARN_SHARE
+
+    share = metrics["fallback_share"]
+    if share is not None and share > FALLBACK_WARN_SHARE:
+        print(
+            f"covert-nmpc: warning: {metrics['fallback_slots']} of {_count(metrics['uav_slots'], 'UAV-slot')} "
+            f"({100 * share:.0f} %, more than {100 * FALLBACK_WARN_SHARE:.0f} %) flew the fallback plan, not {backend}'s; "
+            "the first message of each status is in metrics.json (first_messages)",
+            file=sys.stderr,
+        )
+
+
+def _stopped(outcome, plots: bool) -> str:
+    """Why and where a run stopped early, and what was kept."""
+    from covert_nmpc.runs import RunStage
+
+    k, where = outcome.log.slots_done, outcome.out_dir
+    if not outcome.interrupted:
+        return f"run stopped after {_count(k, 'slot')}: {outcome.log.meta.get('error')}; partial log kept in {where}"
+    if outcome.stage is RunStage.FLIGHT:
+        text = f"interrupted after {_count(k, 'slot')}; partial log kept in {where}"
+    else:
+        doing = "while drawing the figures" if outcome.stage is RunStage.FIGURES else "while saving"
+        text = f"interrupted {doing}, after all {_count(k, 'slot')}; log kept in {where}"
+    if plots and not outcome.plots and k > 0:
+        text += f" (no figures: 'covert-nmpc report {where}' draws them)"
+    return text
 
 
 def _fmt(value) -> str:
@@ -362,8 +427,11 @@ def cmd_shadow(args: argparse.Namespace) -> int:
                 for b, label in enumerate(data.lanes)
             ] if data.slots_done else ["no slot flown"]
             print(f"{name}: " + "; ".join(parts))
+    if outcome.interrupted:
+        print(f"covert-nmpc: interrupted after {_count(data.slots_done, 'slot')}; partial results kept in {outcome.out_dir}", file=sys.stderr)
+        return EXIT_FAILED
     if outcome.error is not None:
-        print(f"covert-nmpc: run stopped after {data.slots_done} slots: {outcome.error}; partial results kept", file=sys.stderr)
+        print(f"covert-nmpc: run stopped after {_count(data.slots_done, 'slot')}: {outcome.error}; partial results kept in {outcome.out_dir}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 

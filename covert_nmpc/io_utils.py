@@ -8,9 +8,8 @@ import json
 import os
 import shutil
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -44,23 +43,63 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-@contextmanager
-def staged_directory(target: Path) -> Iterator[Path]:
-    """Build a directory under a hidden temporary name beside ``target``; when the
-    block succeeds, put it in place of ``target`` (replacing an old one), else remove
-    it. Readers see the old directory or the whole new one, never half of it."""
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
-    os.chmod(tmp, 0o777 & ~_umask())
-    try:
-        yield tmp
-        if target.exists():
-            shutil.rmtree(target)
-        tmp.rename(target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+class StagedDirectory:
+    """A directory built under a hidden temporary name beside ``target`` (``path``) and
+    put in place of ``target`` (replacing an old one) when the ``with`` block ends.
+    Readers see the old directory or the whole new one, never half of it.
+
+    If the block raises, the temporary directory is removed, unless :meth:`keep` was
+    called: from then on what it holds (a run's log) is worth more than atomicity, and
+    it is put in place all the same before the error goes on. Ctrl-C while the old
+    directory is swapped for the new one is held until the swap is done (then raised),
+    so the swap never loses both.
+    """
+
+    def __init__(self, target: Path) -> None:
+        self.target = Path(target)
+        self._tmp: Path | None = None
+        self.kept = False
+        self.committed = False  #: the directory is in place of ``target``
+
+    @property
+    def path(self) -> Path:
+        """The temporary directory to write into (inside the ``with`` block)."""
+        if self._tmp is None:
+            raise RuntimeError("StagedDirectory.path exists inside its with block only")
+        return self._tmp
+
+    def __enter__(self) -> "StagedDirectory":
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", suffix=".partial", dir=self.target.parent))
+        os.chmod(self._tmp, 0o777 & ~_umask())
+        return self
+
+    def keep(self) -> None:
+        """Put the directory in place even if the rest of the block fails."""
+        self.kept = True
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None and not self.kept:
+            shutil.rmtree(self.path, ignore_errors=True)
+            return False
+        try:
+            self._commit()
+        except BaseException:
+            if not self.kept and not self.committed:
+                shutil.rmtree(self.path, ignore_errors=True)
+            raise
+        return False
+
+    def _commit(self) -> None:
+        from covert_nmpc.interrupts import holding_interrupts
+
+        with holding_interrupts() as held:
+            if self.target.exists():
+                shutil.rmtree(self.target)
+            self.path.rename(self.target)
+            self.committed = True
+        if held.received:
+            raise KeyboardInterrupt
 
 
 def save_npz(path: Path, fmt: str, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
@@ -70,8 +109,11 @@ def save_npz(path: Path, fmt: str, meta: dict[str, Any], arrays: dict[str, np.nd
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 
-def load_npz(path: Path, fmt: str, names: Iterable[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Read what :func:`save_npz` wrote; a wrong format or a broken file is an InputError."""
+def load_npz(
+    path: Path, fmt: str, names: Iterable[str], optional: Iterable[str] = ()
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read what :func:`save_npz` wrote: the arrays ``names`` and those of ``optional``
+    the file has; a wrong format or a broken file is an InputError."""
     from covert_nmpc.errors import InputError
 
     path = Path(path)
@@ -81,6 +123,7 @@ def load_npz(path: Path, fmt: str, names: Iterable[str]) -> tuple[dict[str, Any]
             if meta.get("format") != fmt:
                 raise InputError(str(path), f"not a {fmt} file (format {meta.get('format')!r})")
             arrays = {name: data[name] for name in names}
+            arrays.update({name: data[name] for name in optional if name in data.files})
     except InputError:
         raise
     except (OSError, KeyError, ValueError) as err:

@@ -73,7 +73,7 @@ def test_bad_input_exit_code_2_without_traceback(tmp_path, capsys):
 def test_solve_prints_the_shared_models_objective(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "paper-case1", "--backend", "random", "--slots", "2", "--out", str(out), "--quiet", "--dump-instances", "--no-plots"]) == 0
-    path = out / "instances" / "slot0001_uav1.json"
+    path = out / "instances" / "slot0001_uav0.json"  # slot 1, UAV 0 (both counted from 0)
     assert main(["solve", str(path), "--backend", "random", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result) >= {"status", "objective", "sequences", "controls", "first_control", "solve_time_s"}
@@ -82,3 +82,119 @@ def test_solve_prints_the_shared_models_objective(tmp_path, capsys):
     assert result["objective"] == pytest.approx(score.objective, rel=1e-12)
     assert result["first_control"] == result["controls"][0][0]
     assert result["status"] == ("feasible" if score.feasible else "infeasible")
+
+
+SOLVER_ERROR = '\n[[faults]]\nkind = "solver_error"\nuav = 0\nstart = 2\nduration = 3\n'
+
+
+def test_run_says_what_flies_and_counts_every_status_with_its_first_message(tmp_path, capsys):
+    from covert_nmpc.config.scenario import preset_text
+    from covert_nmpc.planners import PlanStatus
+
+    path = tmp_path / "faulty.toml"
+    path.write_text(preset_text("paper-case1") + SOLVER_ERROR)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--slots", "12", "--no-plots", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "paper-case1: backend tree-paper, robust constraints, 12 slots, seed 1"
+    log = SimLog.load(out / "log.npz")
+    n = {st: int(np.sum(log.status == st.code)) for st in PlanStatus}
+    fallback = int(np.sum(log.fallback))
+    assert n[PlanStatus.FAILED] == 3 and n[PlanStatus.INFEASIBLE] >= 1 and fallback == n[PlanStatus.FAILED] + n[PlanStatus.INFEASIBLE]
+    assert (
+        f"plans of 24 UAV-slots: {n[PlanStatus.OPTIMAL]} optimal, {n[PlanStatus.FEASIBLE]} feasible, "
+        f"{n[PlanStatus.INFEASIBLE]} infeasible, 3 failed; fallback flown in {fallback} ({100 * fallback / 24:.1f} %)"
+    ) in lines
+    injected = "backend raised RuntimeError: injected solver error (fault solver_error)"
+    assert f"  first failed (slot 2, UAV1): {injected}" in lines
+    k, h = np.argwhere(log.status == PlanStatus.INFEASIBLE.code)[0]
+    assert log.message[k, h] and f"  first infeasible (slot {k}, UAV{h + 1}): {log.message[k, h]}" in lines
+    assert all(log.message[s, 0] == injected for s in (2, 3, 4))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status_counts"] == {st.value: n[st] for st in PlanStatus}
+    assert metrics["first_messages"]["failed"] == {"slot": 2, "uav": 0, "uav_name": "UAV1", "message": injected}
+    assert metrics["fallback_share"] == fallback / 24
+
+
+def test_run_warns_when_most_uav_slots_flew_the_fallback(tmp_path, capsys):
+    from covert_nmpc.config.scenario import preset_text
+
+    path = tmp_path / "no_time.toml"
+    text = preset_text("paper-case2").replace("seed = 2\n", "seed = 2\nplan_time_budget = 1e-9\n", 1)
+    path.write_text(text)
+    assert main(["run", str(path), "--slots", "5", "--no-plots", "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("covert-nmpc: warning: 10 of 10 UAV-slots (100 %, more than 50 %) flew the fallback plan, not tree-paper's")
+    # a run below the threshold says nothing
+    assert main(["run", "paper-case2", "--slots", "5", "--no-plots", "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert json.loads((tmp_path / "b" / "metrics.json").read_text())["fallback_share"] <= 0.5
+    assert capsys.readouterr().err == ""
+
+
+def test_fallback_warning_threshold_is_a_strict_share(capsys):
+    from covert_nmpc.cli import _warn_fallback
+    from covert_nmpc.sim.metrics import FALLBACK_WARN_SHARE
+
+    _warn_fallback({"fallback_share": FALLBACK_WARN_SHARE, "fallback_slots": 5, "uav_slots": 10}, "nmpc")
+    assert capsys.readouterr().err == ""
+    _warn_fallback({"fallback_share": 0.6, "fallback_slots": 6, "uav_slots": 10}, "nmpc")
+    assert "6 of 10 UAV-slots (60 %" in capsys.readouterr().err
+
+
+def test_run_summary_counts_in_the_singular(tmp_path, capsys):
+    out = tmp_path / "one"
+    assert main(["run", "paper-case1", "--backend", "random", "--slots", "1", "--no-plots", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "random, robust constraints, 1 slot, seed 1" in text
+    assert "\n1 slot: min F" in text and "plans of 2 UAV-slots:" in text
+    assert "slots 1" not in text
+
+
+def test_presets_fly_the_papers_method():
+    from covert_nmpc.config.scenario import load_scenario, preset_names
+
+    assert sorted(preset_names()) == ["paper-case1", "paper-case2", "paper-case3", "paper-literal"]
+    for name in preset_names():
+        assert load_scenario(name).planner.backend == "tree-paper", name
+
+
+def test_default_run_directories_of_different_scenarios_never_collide(tmp_path, monkeypatch, capsys):
+    import hashlib
+
+    from covert_nmpc.config.scenario import preset_text
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "edited").mkdir()
+    edited = tmp_path / "edited" / "paper-case2.toml"  # an edited copy: same file stem, same [scenario] name
+    edited.write_text(preset_text("paper-case2").replace("S = 160.0", "S = 150.0", 1))
+    args = ["--backend", "random", "--slots", "2", "--no-plots", "--quiet"]
+    assert main(["run", "paper-case2", *args]) == 0
+    assert main(["run", str(edited), *args]) == 0
+    assert main(["run", str(edited), "--seed", "5", *args]) == 0
+    dirs = sorted((tmp_path / "runs").iterdir())
+    assert len(dirs) == 3
+    for d in dirs:  # <stem>-<backend>-<constraints>-seed<seed>-<8 hex digits of the scenario flown>
+        digest = hashlib.sha256((d / "scenario.toml").read_bytes()).hexdigest()[:8]
+        seed = SimLog.load(d / "log.npz").meta["seed"]
+        assert d.name == f"paper-case2-random-robust-seed{seed}-{digest}"
+    # the same scenario again finds its own directory
+    assert main(["run", "paper-case2", *args]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    # a file is named by its stem
+    (tmp_path / "mine.toml").write_text(preset_text("paper-case2"))
+    assert main(["run", "mine.toml", *args]) == 0
+    assert len(list((tmp_path / "runs").glob("mine-random-robust-seed2-*"))) == 1
+
+
+def test_dumped_instances_count_slots_and_uavs_from_0(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "paper-case3", "--backend", "random", "--slots", "2", "--out", str(out), "--quiet", "--dump-instances", "--no-plots"]) == 0
+    files = sorted(p.name for p in (out / "instances").iterdir())
+    assert files == [f"slot{k:04d}_uav{i}.json" for k in range(2) for i in range(3)]
+    log = SimLog.load(out / "log.npz")
+    for k in range(2):
+        for i in range(3):
+            instance = PlanningInstance.load(out / "instances" / f"slot{k:04d}_uav{i}.json")
+            assert instance.meta["slot"] == k and instance.meta["uav_ids"][instance.planner] == i
+            np.testing.assert_array_equal(instance.uav_states, log.est_uav_states[k, i])

@@ -29,7 +29,7 @@ def test_short_run_per_preset(name, tmp_path):
     # every planning step was dumped and loads back with the logged estimates
     files = sorted((tmp_path / "inst").glob("*.json"))
     assert len(files) == 6 * n
-    inst = PlanningInstance.load(tmp_path / "inst" / "slot0003_uav2.json")
+    inst = PlanningInstance.load(tmp_path / "inst" / "slot0003_uav1.json")
     np.testing.assert_array_equal(inst.uav_states, log.est_uav_states[3, 1])
     np.testing.assert_array_equal(inst.node_trajectories, log.est_node_trajectories[3, 1])
     assert inst.planner == 1 and inst.meta["slot"] == 3
@@ -127,3 +127,22 @@ def test_a_backend_that_raises_flies_the_fallback(monkeypatch):
     assert log.complete and calls["n"] == 8
     assert log.status[2, 0] == PlanStatus.FAILED.code and log.fallback[2, 0]
     assert not log.fallback[1, 0] and not log.fallback[2, 1]
+
+
+def test_plan_messages_are_logged_and_logs_without_them_still_load(tmp_path):
+    s = load_scenario("paper-case2").with_backend("tree-paper").with_run(slots=4)
+    log = Simulation(s).run()
+    assert log.message[0, 0] == "paper's procedure: best surviving combination, optimality not claimed"
+    log.save(tmp_path / "log.npz")
+    back = SimLog.load(tmp_path / "log.npz")
+    assert back.message.dtype == object and back.message.tolist() == log.message.tolist()
+    assert back.content_hash() == log.content_hash()
+    # a log written before the messages were logged
+    with np.load(tmp_path / "log.npz") as data:
+        arrays = {name: data[name] for name in data.files if name != "message"}
+    np.savez_compressed(tmp_path / "old.npz", **arrays)
+    old = SimLog.load(tmp_path / "old.npz")
+    assert old.message.shape == (4, 2) and set(old.message.ravel()) == {""}
+    m_old, m_new = compute_metrics(old), compute_metrics(back)
+    assert m_old["first_messages"] == {} and m_new["first_messages"]["feasible"]["slot"] == 0
+    assert m_old["status_counts"] == m_new["status_counts"]

@@ -30,6 +30,9 @@ Statuses (always with a plan, never an exception):
   altitude band is empty. The shared fallback plan is returned.
 - ``failed``: no candidate passes and the solver broke down (iteration or time
   budget, evaluation error, non-finite numbers). The shared fallback plan is returned.
+
+Ctrl-C is not a breakdown: it stops IPOPT within an iteration and leaves plan() as
+KeyboardInterrupt (no further start, no retry).
 """
 
 from __future__ import annotations

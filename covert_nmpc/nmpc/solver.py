@@ -6,9 +6,11 @@ barrier parameter ``mu_init`` = 0.1) and, built on first use, the warm one for a
 primal-dual start from a previous solve's multipliers (IPOPT
 ``warm_start_init_point``, a small ``mu_init`` and small pushes away from the
 bounds). With ``jit`` the NLP's functions are compiled C (:mod:`covert_nmpc.nmpc.compiled`)
-shared by both. :meth:`BuiltSolver.solve` never raises: a CasADi error comes back
-as an outcome with ``converged = False`` and the error text as its status, so the
-backend can fall back and report it.
+shared by both. :meth:`BuiltSolver.solve` raises only KeyboardInterrupt: a CasADi
+error comes back as an outcome with ``converged = False`` and the error text as its
+status, so the backend can fall back and report it. Ctrl-C stops IPOPT within an
+iteration; CasADi would report it as a failed solve (``NonIpopt_Exception_Thrown``),
+so the solve raises KeyboardInterrupt instead (:mod:`covert_nmpc.interrupts`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.nmpc.compiled import compiled_library
 from covert_nmpc.nmpc.constraints import RowKind, equality_flags
 from covert_nmpc.nmpc.nlp import NlpProblem, build_problem
@@ -203,7 +206,8 @@ class BuiltSolver:
         function = self._functions[self._key(warm, wall_limit_s)]
         kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g} if warm else {}
         try:
-            res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
+            with surfacing_interrupts():  # CasADi stops on Ctrl-C but swallows it
+                res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)
             stats = function.stats()
         except RuntimeError as err:  # CasADi reports evaluation and solver errors this way
             return SolveOutcome(None, f"solver error: {str(err).splitlines()[-1] if str(err) else err!r}", False, 0, time.perf_counter() - started, warm=warm)

@@ -43,6 +43,7 @@ class SimLog:
     solve_time: np.ndarray  #: (K, N) wall-clock seconds of UAV i's planning call
     fallback: np.ndarray  #: (K, N) the plan came from the fallback rule
     total_violation: np.ndarray  #: (K, N) weighted violation of the plan as planned
+    message: np.ndarray  #: (K, N) the plan's message (object array of str, "" for none)
 
     @property
     def slots_done(self) -> int:
@@ -73,18 +74,20 @@ class SimLog:
             solve_time=np.full((slots, n), np.nan),
             fallback=np.zeros((slots, n), dtype=bool),
             total_violation=np.zeros((slots, n)),
+            message=np.full((slots, n), "", dtype=object),
         )
 
     def content_hash(self) -> str:
         """SHA-256 of everything the run decided (all arrays and meta but the wall-clock
-        ``solve_time``): equal for the same scenario, backend and seed on any machine
-        and process that computes bit for bit alike."""
+        ``solve_time`` and the plans' ``message``, which may quote times): equal for the
+        same scenario, backend and seed on any machine and process that computes bit for
+        bit alike."""
         import hashlib
 
         meta = {k: v for k, v in self.meta.items() if k != "format"}
         digest = hashlib.sha256(json.dumps(meta, sort_keys=True).encode())
         for f in fields(self):
-            if f.name in ("meta", "solve_time"):
+            if f.name in _UNDECIDED:
                 continue
             array = np.ascontiguousarray(getattr(self, f.name))
             digest.update(f.name.encode() + str(array.dtype).encode() + str(array.shape).encode())
@@ -93,9 +96,21 @@ class SimLog:
 
     def save(self, path: str | Path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
+        arrays["message"] = np.asarray(self.message, dtype=str)  # fixed-width unicode: no pickle
         save_npz(Path(path), LOG_FORMAT, self.meta, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> "SimLog":
-        meta, arrays = load_npz(Path(path), LOG_FORMAT, [f.name for f in fields(cls) if f.name != "meta"])
+        names = [f.name for f in fields(cls) if f.name not in ("meta", *_ADDED)]
+        meta, arrays = load_npz(Path(path), LOG_FORMAT, names, optional=_ADDED)
+        message = arrays.get("message")
+        if message is None:  # a log written before messages were logged
+            message = np.full(arrays["status"].shape, "")
+        arrays["message"] = message.astype(object)
         return cls(meta=meta, **arrays)
+
+
+#: Not part of :meth:`SimLog.content_hash`: meta is hashed apart, the rest may hold wall-clock numbers.
+_UNDECIDED = ("meta", "solve_time", "message")
+#: Arrays added to the format after its first version: older logs load without them.
+_ADDED = ("message",)

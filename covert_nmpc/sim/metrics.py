@@ -19,6 +19,15 @@ from covert_nmpc.sim.log import SimLog
 #: Tolerance when judging the truth (m, dB).
 JUDGE_TOL = 1e-6
 
+#: ``covert-nmpc run`` warns when more than this share of the UAV-slots flew the
+#: fallback plan: the flight was then more the fallback rule's than the backend's.
+#: Normal runs stay well below it: over the 540 runs of the comparison report
+#: (docs/report/), the tree search flew the fallback in at most 33 % of the UAV-slots
+#: with robust constraints (mean 19 %) and at most 8 % nominal; the NMPC and the hybrid
+#: in at most 56 % (case 3 robust, mean 43-47 %). A threshold of 20 % would warn on
+#: about half of the paper's method's robust runs, so users would learn to ignore it.
+FALLBACK_WARN_SHARE = 0.5
+
 
 @dataclass(frozen=True)
 class RunSeries:
@@ -113,6 +122,21 @@ def _estimation_errors(log: SimLog, i: int) -> dict[str, float | None]:
     }
 
 
+def _first_messages(log: SimLog) -> dict[str, dict]:
+    """Per plan status: the first UAV-slot (in slot, then team order) of that status
+    whose plan has a message, with the message."""
+    K = log.slots_done
+    names = log.meta["uav_names"]
+    has_message = log.message[:K] != ""
+    out = {}
+    for st in PlanStatus:
+        hits = np.argwhere((log.status[:K] == st.code) & has_message)
+        if hits.size:
+            k, h = (int(v) for v in hits[0])
+            out[st.value] = {"slot": k, "uav": h, "uav_name": names[h], "message": str(log.message[k, h])}
+    return out
+
+
 def compute_metrics(log: SimLog) -> dict:
     """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
@@ -170,6 +194,9 @@ def compute_metrics(log: SimLog) -> dict:
         "infeasible_slots": int(np.sum(infeasible)),
         "fallback_slots": int(np.sum(log.fallback[:K])),
         "uav_slots": int(K * n),
+        "fallback_share": float(np.sum(log.fallback[:K]) / (K * n)) if K * n else None,
+        "status_counts": {st.value: int(np.sum(status == st.code)) for st in PlanStatus},
+        "first_messages": _first_messages(log),
         "solve_time": _time_stats(log.solve_time[:K].ravel()),
         "per_uav": per_uav,
     }

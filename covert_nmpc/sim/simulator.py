@@ -18,6 +18,7 @@ import numpy as np
 import covert_nmpc
 from covert_nmpc.config.faults import TargetKind
 from covert_nmpc.config.scenario import Scenario, scenario_to_toml
+from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.model import PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.base import PlanResult, finish_plan
@@ -113,17 +114,24 @@ class Simulation:
             first_step_safe=s.planner.first_step_safe,
         )
 
+    def new_log(self) -> SimLog:
+        """An empty log of this run, for :meth:`run` to fill."""
+        s = self.scenario
+        return SimLog.empty(self._meta(), s.run.slots, s.n_uavs, s.n_nodes, s.model.L)
+
     def run(self, on_slot: Callable[[SlotRecord], None] | None = None, log: SimLog | None = None) -> SimLog:
         """Fly the whole scenario. ``on_slot`` is called after every slot.
 
-        The log is filled in place as the run goes (``meta["slots_done"]``), so a caller
-        that catches an interruption can still save the slots already flown.
+        The log (``log``, else a :meth:`new_log`) is filled in place as the run goes
+        (``meta["slots_done"]``), so a caller that catches an interruption
+        (KeyboardInterrupt, raised from inside any backend) can still save the slots
+        already flown.
         """
         s = self.scenario
         p = s.model
         faults = s.fault_schedule
         n, m, L, slots = s.n_uavs, s.n_nodes, p.L, s.run.slots
-        log = log if log is not None else SimLog.empty(self._meta(), slots, n, m, L)
+        log = log if log is not None else self.new_log()
         self.log = log
         true = np.array([u.state for u in s.uavs], dtype=float)
         alive = np.ones(n, dtype=bool)
@@ -154,7 +162,7 @@ class Simulation:
                 self._record(log, k, i, instance, result, elapsed)
                 self._previous[i] = (instance.meta["uav_ids"], result.controls)
                 if self.dump_dir is not None:
-                    instance.save(self.dump_dir / f"slot{k:04d}_uav{i + 1}.json")
+                    instance.save(self.dump_dir / f"slot{k:04d}_uav{i}.json")  # both from 0, like the log
                 instances.append(instance)
                 results.append(result)
                 planners.append(int(i))
@@ -195,11 +203,14 @@ class Simulation:
 
     def _plan_safely(self, i: int, k: int, instance: PlanningInstance, started: float) -> PlanResult:
         """Call UAV i's backend; an exception inside it is caught here, at the backend
-        boundary, and the UAV flies the shared fallback (status ``failed``)."""
+        boundary, and the UAV flies the shared fallback (status ``failed``). Ctrl-C is
+        not an exception of the backend: it ends the run as KeyboardInterrupt, even if
+        the backend (or a solver library in it) caught it."""
         try:
             if self.scenario.fault_schedule.solver_error(i, k):
                 raise RuntimeError("injected solver error (fault solver_error)")
-            return self.planners[i].plan(instance)
+            with surfacing_interrupts():
+                return self.planners[i].plan(instance)
         except Exception as err:  # a backend bug must not end the mission
             return finish_plan(
                 instance,
@@ -226,3 +237,4 @@ class Simulation:
         log.solve_time[k, i] = elapsed
         log.fallback[k, i] = result.fallback
         log.total_violation[k, i] = result.total_violation
+        log.message[k, i] = result.message
