@@ -91,7 +91,7 @@ def test_a_mistyped_backend_table_is_named():
     assert err.value.field == "planner.nmcp"
     assert "'nmcp' is not a known backend" in err.value.message and "did you mean 'nmpc'?" in err.value.message
     with pytest.raises(InputError) as err:
-        parse_scenario(preset_text("paper-case1").replace('backend = "random"', 'backend = "tree-exat"'))
+        parse_scenario(preset_text("paper-case1").replace('backend = "tree-paper"', 'backend = "tree-exat"'))
     assert err.value.field == "planner.backend" and "did you mean 'tree-exact'?" in err.value.message
 
 

@@ -153,8 +153,8 @@ def test_scenario_fingerprint_is_the_scenario_as_flown():
     changed.append(parse_scenario(text))  # the flown backend's options
     assert len({same, *map(scenario_fingerprint, changed)}) == len(changed) + 1
     # the option tables of backends not flown do not touch the flight
-    other = scenario_to_toml(flown).replace("[planner.random]\nkeep_altitude_band = true", "[planner.random]\nkeep_altitude_band = false")
-    assert "keep_altitude_band = false" in other
+    other = scenario_to_toml(flown).replace('[planner.tree-paper]\ncollision_tie = "later"', '[planner.tree-paper]\ncollision_tie = "earlier"')
+    assert 'collision_tie = "earlier"' in other
     assert scenario_fingerprint(parse_scenario(other)) == same
 
 
