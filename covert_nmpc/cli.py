@@ -164,14 +164,30 @@ def _fmt(value) -> str:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    """``solve``, with everything caught at its boundary: bad input (an InputError, for
+    example a problem beyond the backend's memory limit) exits 2 with one line, any
+    other error exits 1 with one line, never a traceback."""
+    try:
+        return _solve(args)
+    except (InputError, KeyboardInterrupt):
+        raise  # main() turns them into one line
+    except Exception as err:
+        print(f"covert-nmpc: error: solve failed: {type(err).__name__}: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _solve(args: argparse.Namespace) -> int:
     from covert_nmpc.model import PlanningInstance
     from covert_nmpc.planners import PlannerContext, make_planner
+    from covert_nmpc.planners.budget import ProblemSize
+    from covert_nmpc.planners.registry import get_backend
 
     instance = PlanningInstance.load(args.instance)
     options = None
     if args.config:
         scenario = _load(args.config, args.backend)
         options = scenario.planner.options
+    get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
     planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
     started = time.perf_counter()
     result = planner.plan(instance)
@@ -188,13 +204,14 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from covert_nmpc.feasibility import check_scenario
+    from covert_nmpc.feasibility import check_scenario, other_backends_memory
 
     scenario = _load(args.scenario, None, args.constraints)
     report = check_scenario(scenario)
     verdict = "feasible as far as the closed-form check can tell" if report.feasible else "REFUSED"
     print(f"{scenario.run.name}: {verdict}")
     print(report.text())
+    print(f"  {other_backends_memory(scenario)}")
     return EXIT_OK if report.feasible else EXIT_BAD_INPUT
 
 

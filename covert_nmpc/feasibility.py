@@ -11,6 +11,12 @@ that make infeasible steps likely but do not prove them.
 * The initial true state must satisfy (2) and (8).
 * Warning: the average-distance thresholds (12)/(20) against the range at which N
   UAVs at equal distance reach C.
+* Memory of the scenario's backend (:mod:`covert_nmpc.planners.budget`): its estimate
+  for N, M, L and K is always reported; beyond the backend's ``memory_limit_gib`` the
+  scenario is refused (a run would be refused before its first slot, so ``check``
+  says so too); above half of it, a warning.
+
+A reason that holds for several UAVs or nodes is reported once, naming them.
 """
 
 from __future__ import annotations
@@ -20,30 +26,68 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from covert_nmpc.config.scenario import MAX_DISTANCE, ConstraintMode, Scenario
-from covert_nmpc.errors import InfeasibleScenarioError
+from covert_nmpc.config.tables import load_table
+from covert_nmpc.errors import InfeasibleScenarioError, InputError
 from covert_nmpc.model import range_for_threshold, snr
 from covert_nmpc.model.params import linear_to_db
+from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
+from covert_nmpc.planners.registry import backend_names, get_backend
 
 
 @dataclass(frozen=True)
 class FeasibilityReport:
+    """``refusals``: certain infeasibilities; ``over_budget``: the backend's memory
+    estimate is beyond its limit (the option's field and the one-line reason)."""
+
     refusals: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     facts: list[str] = field(default_factory=list)
+    over_budget: tuple[str, str] | None = None
 
     @property
     def feasible(self) -> bool:
-        return not self.refusals
+        return not self.refusals and self.over_budget is None
 
     def text(self) -> str:
         lines = [f"  {f}" for f in self.facts]
         lines += [f"  REFUSED: {r}" for r in self.refusals]
+        if self.over_budget is not None:
+            lines.append(f"  REFUSED: {self.over_budget[1]}")
         lines += [f"  warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
     def raise_if_refused(self, name: str) -> None:
         if self.refusals:
             raise InfeasibleScenarioError(name, "cannot be feasible: " + "; ".join(self.refusals))
+        if self.over_budget is not None:
+            raise InputError(*self.over_budget)
+
+
+def _numbers(items: list[int]) -> str:
+    """1-based indices as "1", "1 and 2" or "1, 2 and 3"."""
+    names = [str(i + 1) for i in items]
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _budget(s: Scenario, facts: list[str], warnings: list[str]) -> tuple[str, str] | None:
+    """The backend's memory estimate: a fact, a warning above half the limit, the
+    refusal beyond it."""
+    spec = get_backend(s.planner.backend)
+    size = ProblemSize.of(s.model, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    estimate = spec.work_estimate(size, s.planner.options)
+    if estimate is None:
+        return None
+    limits = ResourceLimits.from_options(s.planner.options if s.planner.options is not None else spec.options_type())
+    facts.append(f"memory: {estimate.describe()}; limit {format_bytes(limits.memory_bytes)}")
+    reason = over_limit(estimate, limits)
+    if reason is not None:
+        return limit_field(estimate), reason
+    if estimate.bytes > limits.memory_bytes / 2:
+        warnings.append(
+            f"{spec.name} may need {format_bytes(estimate.bytes)} per plan ({estimate.dominant}), more than half its "
+            f"memory limit of {format_bytes(limits.memory_bytes)} ([planner.{spec.name}] memory_limit_gib)"
+        )
+    return None
 
 
 def check_scenario(s: Scenario) -> FeasibilityReport:
@@ -64,15 +108,18 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
     if dn < p.Z_min:
         refusals.append(f"C = {p.C_db:g} dB needs d <= {dn:.1f} m with {n} UAVs, but Z_min = {p.Z_min:g} m (model.C_db, model.Z_min, model.P0_db)")
     else:
+        short = []  # per planning UAV i: the nodes it cannot plan and the best SNR among them
         for i in range(n):
-            for j in range(m):
-                with np.errstate(over="ignore"):
-                    best = float(np.sum(snr(p.Z_min + 2 * D[i] + E[i, j], p)))
-                if best < p.C:
-                    refusals.append(
-                        f"UAV {i + 1} cannot plan node {j + 1}: even with every UAV at its lowest robust altitude the "
-                        f"robust combined SNR is {linear_to_db(best):.1f} dB < C = {p.C_db:g} dB (model.C_db, estimation.uav_bounds, estimation.node_bounds)"
-                    )
+            with np.errstate(over="ignore"):
+                best = np.array([float(np.sum(snr(p.Z_min + 2 * D[i] + E[i, j], p))) for j in range(m)])
+            nodes = [int(j) for j in np.flatnonzero(best < p.C)]
+            if nodes:
+                short.append(f"UAV {i + 1} for node{'s' if len(nodes) > 1 else ''} {_numbers(nodes)} (at best {linear_to_db(float(np.max(best[nodes]))):.1f} dB)")
+        if short:
+            refusals.append(
+                f"even with every UAV at its lowest robust altitude the robust combined SNR stays below C = {p.C_db:g} dB as planned by "
+                + "; ".join(short) + " (model.C_db, estimation.uav_bounds, estimation.node_bounds)"
+            )
     for i in range(n):
         worst = float(np.max(D[i]))
         if p.Z_min + worst > p.Z_max - worst:
@@ -96,12 +143,35 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
             sep = float(np.linalg.norm(states[h, :3] - states[g, :3]))
             if sep < p.S0:
                 refusals.append(f"UAVs {h + 1} and {g + 1} start {sep:.1f} m apart (uavs[].state), closer than S_0 = {p.S0:g} m (model.S0)")
+    far = []  # per UAV h: the largest average distance it must keep, as planned by any UAV
     for h, u in enumerate(s.uavs):
-        for i in range(n):
-            need = u.S + float(np.max(D[i, h] + E[i]))
-            if need > dn:
-                warnings.append(
-                    f"UAV {h + 1} must average >= {need:.1f} m from the nodes (as planned by UAV {i + 1}), beyond the "
-                    f"{dn:.1f} m at which {n} UAVs at equal range reach C"
-                )
-    return FeasibilityReport(refusals, warnings, facts)
+        needs = np.array([u.S + float(np.max(D[i, h] + E[i])) for i in range(n)])
+        if np.any(needs > dn):
+            far.append(f"UAV {h + 1} >= {float(np.max(needs)):.1f} m")
+    if far:
+        warnings.append(
+            f"average distance from the nodes (uavs[].S plus the robust margins) beyond the {dn:.1f} m at which {n} UAVs at "
+            f"equal range reach C: " + ", ".join(far)
+        )
+    over_budget = _budget(s, facts, warnings)
+    return FeasibilityReport(refusals, warnings, facts, over_budget)
+
+
+def other_backends_memory(s: Scenario) -> str:
+    """One line: the memory estimate of every other backend for the scenario's size
+    (with the options the scenario gives it, else its defaults), marked where it is
+    beyond the limit, so that a change of ``--backend`` holds no surprise."""
+    size = ProblemSize.of(s.model, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    parts = []
+    for name in backend_names():
+        if name == s.planner.backend:
+            continue
+        spec = get_backend(name)
+        table = s.planner.other_options.get(name)
+        options = load_table(spec.options_type, table, f"planner.{name}") if table else spec.options_type()
+        estimate = spec.work_estimate(size, options)
+        if estimate is None:
+            continue
+        refused = over_limit(estimate, ResourceLimits.from_options(options)) is not None
+        parts.append(f"{name} {format_bytes(estimate.bytes)}{' (refused)' if refused else ''}")
+    return "memory of the other backends per plan: " + ", ".join(parts)

@@ -6,6 +6,12 @@ through the shared :func:`~covert_nmpc.planners.finish_plan`, and a thin
 :class:`~covert_nmpc.planners.Planner` around it for the registry. They never raise
 for an instance that cannot be solved: no feasible combination gives status
 ``infeasible`` with the shared fallback plan.
+
+Before anything is allocated each solve function estimates its memory from N, M, L
+and K (:mod:`tree_search.estimate`); beyond the options' ``memory_limit_gib`` it returns
+status ``failed`` with the one-line reason and the fallback plan, and an allocation
+that fails all the same (a ``MemoryError``) gives status ``failed`` and the fallback
+too, never an exception.
 """
 
 from __future__ import annotations
@@ -18,9 +24,11 @@ import numpy as np
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.model.plan import check_controls
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
 from covert_nmpc.planners.registry import BackendSpec
 from tree_search.brute import TooManyCombinations, enumerate_all
 from tree_search.candidates import SearchProblem, build_problem
+from tree_search.estimate import brute_estimate, exact_estimate, paper_estimate
 from tree_search.exact import Budget, SearchOutcome, branch_and_bound
 from tree_search.options import TreeBruteOptions, TreeExactOptions, TreePaperOptions
 from tree_search.paper import paper_collision_rule
@@ -73,6 +81,26 @@ def _finish(
     return finish_plan(instance, None, PlanStatus.INFEASIBLE, started, stats=stats, message="; ".join(notes), fallback_start=seed_controls)
 
 
+def _bounded(
+    instance: PlanningInstance,
+    seed_controls: np.ndarray | None,
+    options: object,
+    estimate: Callable[[ProblemSize, object], WorkEstimate],
+    solve: Callable[[], PlanResult],
+) -> PlanResult:
+    """``solve()`` unless the estimate is beyond the memory limit; either refusal and a
+    ``MemoryError`` give status ``failed`` with the message and the fallback plan."""
+    started = time.perf_counter()
+    reason = over_limit(estimate(ProblemSize.of_instance(instance), options), ResourceLimits.from_options(options))
+    if reason is None:
+        try:
+            return solve()
+        except MemoryError as err:
+            reason = f"out of memory: {type(err).__name__}: {err}"
+    seed = seed_controls if seed_controls is not None and np.shape(seed_controls) == (instance.n_uavs, instance.L, 3) else None
+    return finish_plan(instance, None, PlanStatus.FAILED, started, message=reason, fallback_start=seed)
+
+
 def solve_exact(
     instance: PlanningInstance,
     incumbent_controls: np.ndarray | None = None,
@@ -84,8 +112,13 @@ def solve_exact(
     grid and, if that combination is feasible, used as the first incumbent; the answer
     is the same with or without it. Status ``optimal`` when the search completed,
     ``feasible`` when the budget ran out with an incumbent, ``infeasible`` (with the
-    shared fallback) when no combination is feasible or none was found in the budget.
+    shared fallback) when no combination is feasible or none was found in the budget;
+    ``failed`` (with the fallback) beyond the memory limit (:func:`_bounded`).
     """
+    return _bounded(instance, incumbent_controls, options, exact_estimate, lambda: _solve_exact(instance, incumbent_controls, options))
+
+
+def _solve_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | None, options: TreeExactOptions) -> PlanResult:
     started = time.perf_counter()
     codes, note = _seed_codes(instance, incumbent_controls)
     problem = build_problem(instance, prefilter=options.snr_prefilter, aggregate=options.aggregate_bounds)
@@ -107,6 +140,10 @@ def solve_paper(
     removal rule is a heuristic), so a success is reported ``feasible``, never
     ``optimal``; ``seed_controls`` only seeds the fallback.
     """
+    return _bounded(instance, seed_controls, options, paper_estimate, lambda: _solve_paper(instance, seed_controls, options))
+
+
+def _solve_paper(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreePaperOptions) -> PlanResult:
     started = time.perf_counter()
     problem = build_problem(instance, prefilter=False)
     reduced, removed = paper_collision_rule(problem, options.collision_tie)
@@ -129,6 +166,10 @@ def solve_brute(
     """Plain enumeration; refuses (status ``failed``, the count in the message) above
     ``max_combinations``. For direct use that raises instead, see
     :func:`tree_search.brute.enumerate_all`."""
+    return _bounded(instance, seed_controls, options, brute_estimate, lambda: _solve_brute(instance, seed_controls, options))
+
+
+def _solve_brute(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreeBruteOptions) -> PlanResult:
     started = time.perf_counter()
     timings: dict[str, float] = {}
     try:
@@ -157,10 +198,10 @@ class TreePlanner(Planner):
         return self._solve(instance, seed_controls, self.options)
 
 
-def _spec(name: str, options_type: type, solve: Callable[..., PlanResult], summary: str) -> BackendSpec:
-    return BackendSpec(name, options_type, lambda context, options: TreePlanner(context, options, solve, name), summary)
+def _spec(name: str, options_type: type, solve: Callable[..., PlanResult], summary: str, estimate: Callable[..., WorkEstimate]) -> BackendSpec:
+    return BackendSpec(name, options_type, lambda context, options: TreePlanner(context, options, solve, name), summary, estimate)
 
 
-EXACT_SPEC = _spec("tree-exact", TreeExactOptions, solve_exact, "exact tree search (branch and bound, the optimum of full enumeration)")
-PAPER_SPEC = _spec("tree-paper", TreePaperOptions, solve_paper, "the paper's tree search with its collision vertex-removal rule")
-BRUTE_SPEC = _spec("tree-brute", TreeBruteOptions, solve_brute, "full enumeration of all grid combinations (reference)")
+EXACT_SPEC = _spec("tree-exact", TreeExactOptions, solve_exact, "exact tree search (branch and bound, the optimum of full enumeration)", exact_estimate)
+PAPER_SPEC = _spec("tree-paper", TreePaperOptions, solve_paper, "the paper's tree search with its collision vertex-removal rule", paper_estimate)
+BRUTE_SPEC = _spec("tree-brute", TreeBruteOptions, solve_brute, "full enumeration of all grid combinations (reference)", brute_estimate)

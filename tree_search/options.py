@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from covert_nmpc.errors import InputError
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 from tree_search.paper import CollisionTie
 
 
@@ -30,6 +31,7 @@ class TreeExactOptions:
     tight set they removed no node and cost time); ``share_bounds``: the
     SNR-aware bounds on the last UAV's and the last two UAVs' shares. All three are
     exact (they never change the answer); switch them off only to measure their effect.
+    ``memory_limit_gib``: larger problems are refused (:mod:`tree_search.estimate`).
     """
 
     max_nodes: int | None = 500_000
@@ -37,9 +39,11 @@ class TreeExactOptions:
     snr_prefilter: bool = True
     aggregate_bounds: bool = False
     share_bounds: bool = True
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB
 
     def __post_init__(self) -> None:
         _check_budget(self.max_nodes, self.time_limit_s)
+        check_memory_limit(self.memory_limit_gib)
         for name in ("snr_prefilter", "aggregate_bounds", "share_bounds"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
@@ -52,11 +56,13 @@ class TreePaperOptions:
     ``collision_tie``: which tree loses a colliding vertex when both trees have the same
     number of vertices (``"later"``: the UAV with the larger index; ``"earlier"``).
     ``max_nodes`` / ``time_limit_s``: budget of the final check, as for ``tree-exact``.
+    ``memory_limit_gib``: larger problems are refused (:mod:`tree_search.estimate`).
     """
 
     collision_tie: CollisionTie = CollisionTie.LATER
     max_nodes: int | None = 500_000
     time_limit_s: float | None = None
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB
 
     def __post_init__(self) -> None:
         if not isinstance(self.collision_tie, CollisionTie):
@@ -66,6 +72,7 @@ class TreePaperOptions:
                 known = ", ".join(t.value for t in CollisionTie)
                 raise InputError("collision_tie", f"must be one of {known}, got {self.collision_tie!r}") from None
         _check_budget(self.max_nodes, self.time_limit_s)
+        check_memory_limit(self.memory_limit_gib)
 
 
 @dataclass(frozen=True)
@@ -74,14 +81,17 @@ class TreeBruteOptions:
 
     ``max_combinations``: larger problems are refused (status ``failed``, the message
     names the number of combinations); ``chunk_size``: combinations per vectorised
-    batch (memory grows linearly with it).
+    batch (memory grows linearly with it); ``memory_limit_gib``: larger problems are
+    refused (:mod:`tree_search.estimate`).
     """
 
     max_combinations: int = 5_000_000
     chunk_size: int = 65_536
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB
 
     def __post_init__(self) -> None:
         for name in ("max_combinations", "chunk_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(name, f"must be an integer >= 1, got {value!r}")
+        check_memory_limit(self.memory_limit_gib)

@@ -29,7 +29,9 @@ Statuses (always with a plan, never an exception):
   infeasibility, or converged to a point that fails the check, or the robust
   altitude band is empty. The shared fallback plan is returned.
 - ``failed``: no candidate passes and the solver broke down (iteration or time
-  budget, evaluation error, non-finite numbers). The shared fallback plan is returned.
+  budget, evaluation error, non-finite numbers), or the NLP's estimated memory is
+  beyond ``memory_limit_gib`` (:mod:`covert_nmpc.nmpc.estimate`; checked before it is
+  built), or an allocation failed. The shared fallback plan is returned.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.nmpc.constraints import constraint_bounds
+from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
@@ -57,6 +60,11 @@ from covert_nmpc.nmpc.warm_start import (
     valid_plan,
 )
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
+
+
+class _Refused(Exception):
+    """The NLP's estimated memory is beyond the limit (the message says by how much)."""
 
 
 class NmpcPlanner(Planner):
@@ -101,13 +109,15 @@ class NmpcPlanner(Planner):
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
         self._winner_duals = None
+        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
         try:
+            if reason is not None:  # refused before the NLP is built
+                raise _Refused(reason)
             result = self._plan(instance, seed_controls, started)
         except Exception as err:  # the backend boundary: report, never raise mid-flight
             start = seed_controls if valid_plan(instance, seed_controls) else None
-            result = finish_plan(
-                instance, None, PlanStatus.FAILED, started, message=f"nmpc error: {type(err).__name__}: {err}", tol=self.options.check_tol, fallback_start=start
-            )
+            message = str(err) if isinstance(err, _Refused) else f"nmpc error: {type(err).__name__}: {err}"
+            result = finish_plan(instance, None, PlanStatus.FAILED, started, message=message, tol=self.options.check_tol, fallback_start=start)
         self._previous = result.controls
         won = self._winner_duals
         self._previous_duals = won if won is not None and np.array_equal(won[1], result.controls) else None
@@ -302,10 +312,15 @@ class NmpcPlanner(Planner):
         return self._solvers[ProblemShape.of(instance)].problem.variables.controls(outcome.w)
 
 
+def estimate(size: ProblemSize, options: NmpcOptions = NmpcOptions()) -> WorkEstimate:
+    """The backend's memory and work estimate (:func:`covert_nmpc.nmpc.estimate.nmpc_estimate`)."""
+    return nmpc_estimate(size, options.max_iter, options.n_starts)
+
+
 def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:
     return NmpcPlanner(context, options)
 
 
 from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
-SPEC = BackendSpec("nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)")
+SPEC = BackendSpec("nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)", estimate)

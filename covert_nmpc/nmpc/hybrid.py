@@ -32,9 +32,12 @@ import numpy as np
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
+from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, ResourceLimits, WorkEstimate, over_limit
 from tree_search.backends import solve_exact
+from tree_search.estimate import exact_estimate
 from tree_search.options import TreeExactOptions
 
 
@@ -57,6 +60,7 @@ class HybridOptions:
     nmpc_sign_fix: bool = False  #: also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum
     nmpc_solver: NlpSolver = NlpSolver.IPOPT  #: NLP solver of the NMPC parts (``ipopt`` or ``fatrop``)
     nmpc_jit: bool = False  #: compiled NLP functions in the NMPC parts (see ``nmpc`` option ``jit``)
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB  #: larger problems are refused (the larger of its parts' estimates)
 
     def __post_init__(self) -> None:
         if isinstance(self.mode, str):
@@ -73,16 +77,23 @@ class HybridOptions:
 
     def tree_options(self) -> TreeExactOptions:
         try:
-            return TreeExactOptions(max_nodes=self.tree_max_nodes, time_limit_s=self.tree_time_limit_s)
+            return TreeExactOptions(max_nodes=self.tree_max_nodes, time_limit_s=self.tree_time_limit_s, memory_limit_gib=self.memory_limit_gib)
         except InputError as err:
+            if err.field == "memory_limit_gib":
+                raise
             raise InputError(f"tree_{err.field}", err.message) from None
 
     def nmpc_options(self, abs_mode: AbsMode = AbsMode.SMOOTH) -> NmpcOptions:
         """Options of the smooth NMPC part, or of the sign-fix part (the seed only: one start)."""
         starts = self.nmpc_n_starts if abs_mode is AbsMode.SMOOTH else 1
         try:
-            return NmpcOptions(time_budget_s=self.nmpc_time_budget_s, n_starts=starts, solver=self.nmpc_solver, jit=self.nmpc_jit, abs_mode=abs_mode)
+            return NmpcOptions(
+                time_budget_s=self.nmpc_time_budget_s, n_starts=starts, solver=self.nmpc_solver, jit=self.nmpc_jit, abs_mode=abs_mode,
+                memory_limit_gib=self.memory_limit_gib,
+            )
         except InputError as err:
+            if err.field == "memory_limit_gib":
+                raise
             raise InputError(f"nmpc_{err.field}", err.message) from None
 
 
@@ -102,8 +113,12 @@ class HybridPlanner(Planner):
 
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
+        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
         try:
-            result = self._plan(instance, seed_controls, started)
+            if reason is not None:  # refused before either part allocates
+                result = finish_plan(instance, None, PlanStatus.FAILED, started, message=reason)
+            else:
+                result = self._plan(instance, seed_controls, started)
         except Exception as err:  # the backend boundary: report, never raise mid-flight
             result = finish_plan(instance, None, PlanStatus.FAILED, started, message=f"hybrid error: {type(err).__name__}: {err}")
         self.nmpc.remember(result.controls)
@@ -144,10 +159,19 @@ class HybridPlanner(Planner):
         return finish_plan(instance, None, status, started, stats=stats, message=message, fallback_start=parts[-1][1].controls)
 
 
+def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
+    """The larger of its parts' estimates (they run one after the other)."""
+    tree = exact_estimate(size, options.tree_options())
+    nlp = nmpc_estimate(size, NmpcOptions().max_iter, options.nmpc_n_starts)
+    parts = 2 if options.nmpc_sign_fix else 1
+    big = max(tree, nlp, key=lambda e: e.bytes)
+    return WorkEstimate("hybrid", size, big.bytes, tree.operations + parts * nlp.operations, f"its {big.backend} part: {big.dominant}")
+
+
 def _make(context: PlannerContext, options: HybridOptions) -> HybridPlanner:
     return HybridPlanner(context, options)
 
 
 from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
-SPEC = BackendSpec("hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J")
+SPEC = BackendSpec("hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J", estimate)

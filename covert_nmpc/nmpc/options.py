@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 
 
 class NlpSolver(enum.Enum):
@@ -61,6 +62,7 @@ class NmpcOptions:
     warm_bound_push: float = 1e-3  #: IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push
     jit: bool = False  #: evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir
     jit_cache_dir: str = ""  #: directory of the compiled NLPs; "" = $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/...)
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB  #: larger NLPs are refused (:mod:`covert_nmpc.nmpc.estimate`)
 
     def __post_init__(self) -> None:
         for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):
@@ -87,6 +89,7 @@ class NmpcOptions:
         if not isinstance(self.jit_cache_dir, str):
             raise InputError("jit_cache_dir", f"must be a string (a directory path, or empty for the default), got {self.jit_cache_dir!r}")
         _positive(self, "check_tol")
+        check_memory_limit(self.memory_limit_gib)
         _integer(self, "sign_rounds", 1)
         _integer(self, "max_iter", 0)
         _integer(self, "n_starts", 1)

@@ -8,29 +8,100 @@ minimises the total violation with the others fixed, until a full round changes
 nothing. Ties go to the larger exact J, then to the first sequence in the order of
 docs/model.md section 6. It is deterministic, so equal information gives every UAV the
 same fallback; when a feasible plan turns up on the way, it is returned.
+
+The candidate sequences of each UAV, by grid size (the rule must stay cheap: it runs
+when a backend failed, possibly for lack of memory):
+
+* all K^L sequences when there are at most :data:`MAX_FALLBACK_SEQUENCES`;
+* else "k1, then k2 held" (K^2 sequences that cover every first command) when K^2 is
+  at most :data:`MAX_REDUCED_SEQUENCES`;
+* else "k1, then k2 held" over an evenly spaced subset of the grid's commands, plus
+  every UAV's start sequence (so the start plan, for example the previous plan's tail,
+  is always a candidate).
+
+Candidates are evaluated in chunks of at most
+:data:`~covert_nmpc.planners.budget.FALLBACK_CHUNK_BYTES`, so the rule's memory does not
+grow with the number of candidates (:func:`fallback_estimate`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, PlanScore, ViolationWeights, constraint_margins, score_plan
 from covert_nmpc.model.plan import objective_shares
 from covert_nmpc.model.kinematics import rollout
+from covert_nmpc.planners.budget import FALLBACK_CHUNK_BYTES, ProblemSize, WorkEstimate
 
 #: Enumerate all K^L sequences per UAV up to this many; beyond, use a reduced set.
 MAX_FALLBACK_SEQUENCES = 4096
+#: Largest reduced set "k1, then k2 held" (K^2 sequences); beyond, a subset of the commands.
+MAX_REDUCED_SEQUENCES = 16384
 MAX_ROUNDS = 4
 
 
-def _candidate_sequences(grid: ControlGrid, L: int) -> np.ndarray:
-    if grid.size**L <= MAX_FALLBACK_SEQUENCES:
-        return grid.sequences(L)
-    # "k1, then k2 held": K^2 sequences that still cover every first command
-    k1, k2 = np.meshgrid(np.arange(grid.size), np.arange(grid.size), indexing="ij")
+def candidate_count(size: ProblemSize) -> int:
+    """Candidate sequences per UAV of the fallback rule for a problem of ``size``."""
+    K, L = size.K, size.L
+    if K**L <= MAX_FALLBACK_SEQUENCES:
+        return K**L
+    if K * K <= MAX_REDUCED_SEQUENCES:
+        return K * K
+    return _subset_size(K) ** 2 + size.n_uavs
+
+
+def _subset_size(K: int) -> int:
+    return min(K, math.isqrt(MAX_FALLBACK_SEQUENCES))
+
+
+def _held(first: np.ndarray, then: np.ndarray, L: int) -> np.ndarray:
+    """Sequences "k1, then k2 held" for every (k1, k2) of ``first`` x ``then``."""
+    k1, k2 = np.meshgrid(first, then, indexing="ij")
     seq = np.repeat(k2.reshape(-1, 1), L, axis=1)
     seq[:, 0] = k1.reshape(-1)
     return seq
+
+
+def _candidate_sequences(grid: ControlGrid, L: int, start_idx: np.ndarray) -> np.ndarray:
+    K = grid.size
+    if K**L <= MAX_FALLBACK_SEQUENCES:
+        return grid.sequences(L)
+    if K * K <= MAX_REDUCED_SEQUENCES:  # "k1, then k2 held": K^2 sequences that still cover every first command
+        return _held(np.arange(K), np.arange(K), L)
+    subset = np.unique(np.linspace(0, K - 1, _subset_size(K)).round().astype(np.int64))
+    return np.concatenate([_held(subset, subset, L), start_idx])
+
+
+def _per_candidate_bytes(size: ProblemSize) -> int:
+    """Working memory of evaluating one candidate (the joint tracks and the margins of
+    :func:`~covert_nmpc.model.constraint_margins` and the objective), measured."""
+    n, m, L = size.n_uavs, size.n_nodes, size.L
+    first = 80 * (n - 1) * size.K if size.first_step_safe else 0  # distances to the others' K reachable points
+    return 8 * (6 * n * (L + 1) + 8 * n * m * (L + 1) + 8 * size.pairs * L + 4 * m * L + 32) + first
+
+
+def _chunk(size: ProblemSize) -> int:
+    return max(1, FALLBACK_CHUNK_BYTES // _per_candidate_bytes(size))
+
+
+def fallback_estimate(size: ProblemSize) -> tuple[int, float]:
+    """Peak memory (bytes) and operations of :func:`fallback_plan` for ``size``."""
+    n, L = size.n_uavs, size.L
+    count = candidate_count(size)
+    tracks = 8 * n * count * ((L + 1) * 5 + L * 3 + L)  # tracks, candidate controls and sequences
+    project = 8 * 3 * L * size.K * 4  # projecting one UAV's start onto the grid
+    work = min(count, _chunk(size)) * _per_candidate_bytes(size)
+    operations = MAX_ROUNDS * n * count * _per_candidate_bytes(size) / 8
+    return tracks + project + work, operations
+
+
+def fallback_work(size: ProblemSize) -> WorkEstimate:
+    """The fallback rule's estimate as a :class:`WorkEstimate` (for the backends that
+    use it and the feasibility check)."""
+    memory, operations = fallback_estimate(size)
+    return WorkEstimate("fallback", size, memory, operations, f"{candidate_count(size)} candidate sequences per UAV")
 
 
 def fallback_plan(
@@ -42,33 +113,40 @@ def fallback_plan(
     p = instance.params
     grid = ControlGrid(p)
     L = p.L
-    cands = _candidate_sequences(grid, L)  # (C, L)
-    cand_controls = grid.controls(cands)  # (C, L, 3)
-    # per-UAV candidate tracks, computed once
-    tracks = np.stack([rollout(instance.uav_states[h], cand_controls, p.tau, p.g) for h in range(instance.n_uavs)])  # (N, C, L+1, 5)
-
+    n = instance.n_uavs
     if start_controls is not None:
-        start_idx = grid.project(np.asarray(start_controls))  # (N, L)
+        start_idx = np.stack([grid.project(c) for c in np.asarray(start_controls)])  # (N, L), one UAV at a time
     else:
         straight = grid.index(p.n_v, 0, 0)
-        start_idx = np.full((instance.n_uavs, L), straight)
-    codes = grid.encode(start_idx)
+        start_idx = np.full((n, L), straight)
+    cands = _candidate_sequences(grid, L, start_idx)  # (C, L)
+    cand_controls = grid.controls(cands)  # (C, L, 3)
+    # per-UAV candidate tracks, computed once
+    tracks = np.stack([rollout(instance.uav_states[h], cand_controls, p.tau, p.g) for h in range(n)])  # (N, C, L+1, 5)
+
     if grid.size**L <= MAX_FALLBACK_SEQUENCES:
-        choice = codes.astype(np.int64)
-    else:  # nearest reduced candidate: match the first two commands
-        choice = np.array([np.argmin(np.sum(cands != start_idx[h], axis=1)) for h in range(instance.n_uavs)])
+        choice = grid.encode(start_idx).astype(np.int64)
+    elif grid.size**2 <= MAX_REDUCED_SEQUENCES:  # nearest reduced candidate: match the first two commands
+        choice = np.array([np.argmin(np.sum(cands != start_idx[h], axis=1)) for h in range(n)])
+    else:  # the start sequences close the candidate list
+        choice = len(cands) - n + np.arange(n)
+    chunk = _chunk(ProblemSize.of_instance(instance))
 
     def evaluate(h: int) -> tuple[np.ndarray, np.ndarray]:
-        joint = np.repeat(tracks[np.arange(instance.n_uavs), choice][None], len(cands), axis=0)  # (C, N, L+1, 5)
-        joint[:, h] = tracks[h]
-        margins = constraint_margins(joint, instance)
-        violation = margins.total_violation(weights)
-        J = np.sum(objective_shares(instance, joint), axis=-1)
-        return violation, J
+        fixed = tracks[np.arange(n), choice][None]  # (1, N, L+1, 5)
+        violation, J = [], []
+        for lo in range(0, len(cands), chunk):
+            rows = tracks[h, lo : lo + chunk]
+            joint = np.repeat(fixed, rows.shape[0], axis=0)  # (B, N, L+1, 5)
+            joint[:, h] = rows
+            margins = constraint_margins(joint, instance)
+            violation.append(np.broadcast_to(margins.total_violation(weights), rows.shape[:1]))
+            J.append(np.sum(objective_shares(instance, joint), axis=-1))
+        return np.concatenate(violation), np.concatenate(J)
 
     for _ in range(MAX_ROUNDS):
         changed = False
-        for h in range(instance.n_uavs):
+        for h in range(n):
             violation, J = evaluate(h)
             pick = np.lexsort((np.arange(len(cands)), -J, violation))[0]
             current = choice[h]

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan, step
-from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, MIB, ProblemSize, ResourceLimits, WorkEstimate, check_memory_limit, over_limit
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,10 @@ class RandomOptions:
     """Options of the random baseline (``[planner.random]``)."""
 
     keep_altitude_band: bool = True  #: draw only commands that keep the altitude band
+    memory_limit_gib: float = DEFAULT_MEMORY_LIMIT_GIB  #: larger problems are refused (:func:`estimate`)
+
+    def __post_init__(self) -> None:
+        check_memory_limit(self.memory_limit_gib)
 
 
 class RandomPlanner(Planner):
@@ -44,6 +49,15 @@ class RandomPlanner(Planner):
 
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
         started = time.perf_counter()
+        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
+        if reason is None:
+            try:
+                return self._plan(instance, started)
+            except MemoryError as err:
+                reason = f"out of memory: {type(err).__name__}: {err}"
+        return finish_plan(instance, None, PlanStatus.FAILED, started, message=reason, weights=self.context.fallback_weights)
+
+    def _plan(self, instance: PlanningInstance, started: float) -> PlanResult:
         grid = ControlGrid(instance.params)
         if self.options.keep_altitude_band:
             sequences = self._draw_in_band(instance, grid)
@@ -84,10 +98,16 @@ class RandomPlanner(Planner):
         return sequences
 
 
+def estimate(size: ProblemSize, options: RandomOptions = RandomOptions()) -> WorkEstimate:
+    """Per slot, every UAV's K next states (and their altitude check): N K numbers, a few times."""
+    per_slot = size.n_uavs * size.K * 5 * 8 * 8
+    return WorkEstimate("random", size, 2 * MIB + per_slot, float(size.L * per_slot), f"the {size.n_uavs} x K = {size.n_uavs * size.K} next states of a slot")
+
+
 def _make(context: PlannerContext, options: RandomOptions) -> RandomPlanner:
     return RandomPlanner(context, options)
 
 
 from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
-SPEC = BackendSpec("random", RandomOptions, _make, "the paper's randomised baseline (uniform grid commands)")
+SPEC = BackendSpec("random", RandomOptions, _make, "the paper's randomised baseline (uniform grid commands)", estimate)

@@ -1,0 +1,144 @@
+"""Memory and work of one planning call, estimated before anything is allocated.
+
+Every backend's memory grows with the problem: the tree searches hold the K^L
+sequences of each UAV and, for a pair of UAVs that can collide, a table of
+(K^L)^2 entries; the NMPC's NLP grows with N, M and L. A backend therefore
+estimates, from N, M, L and K alone, the peak memory of one ``plan`` call (an upper
+bound: the worst case, when pruning removes nothing and every pair of UAVs can
+collide) and refuses a problem whose estimate is beyond its memory limit, with one
+line naming the parameters, the estimate and the limit. The refusal comes before
+flying (``covert-nmpc run`` and ``check`` through :mod:`covert_nmpc.feasibility`,
+``solve`` before it plans) and, inside a plan, as status ``failed`` with the shared
+fallback plan (a backend never raises mid-flight).
+
+The limit is the option ``memory_limit_gib`` of each backend (``[planner.<backend>]``),
+:data:`DEFAULT_MEMORY_LIMIT_GIB` by default. docs/tree_search.md and docs/nmpc.md
+compare the estimates with measured peaks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import ControlGrid, ModelParams, PlanningInstance
+
+GIB = 1 << 30
+MIB = 1 << 20
+#: Default memory limit of one plan call (GiB). The machines this project runs on have
+#: 24 GiB and 2 cores; ``compare`` runs one worker per core, each planning one call at a
+#: time, so two calls at the limit still leave two thirds of the memory to the system.
+DEFAULT_MEMORY_LIMIT_GIB = 4.0
+#: Working memory of the shared fallback rule (it evaluates its candidate sequences in
+#: chunks of at most this many bytes; docs/model.md section 7).
+FALLBACK_CHUNK_BYTES = 64 * MIB
+
+
+@dataclass(frozen=True)
+class ProblemSize:
+    """What a planning call's memory and work depend on.
+
+    ``n_uavs`` N, ``n_nodes`` M, horizon ``L``, grid size ``K`` (14), and whether the
+    planner's first command must be first-step safe ((N-1) K more rows).
+    """
+
+    n_uavs: int
+    n_nodes: int
+    L: int
+    K: int
+    first_step_safe: bool = False
+
+    @classmethod
+    def of(cls, params: ModelParams, n_uavs: int, n_nodes: int, first_step_safe: bool = False) -> "ProblemSize":
+        return cls(int(n_uavs), int(n_nodes), params.L, ControlGrid(params).size, bool(first_step_safe) and n_uavs > 1)
+
+    @classmethod
+    def of_instance(cls, instance: PlanningInstance) -> "ProblemSize":
+        return cls.of(instance.params, instance.n_uavs, instance.n_nodes, instance.first_step_safe)
+
+    @property
+    def sequences(self) -> int:
+        """K^L, the grid sequences of one UAV."""
+        return self.K**self.L
+
+    @property
+    def pairs(self) -> int:
+        return self.n_uavs * (self.n_uavs - 1) // 2
+
+    def describe(self) -> str:
+        return f"N = {self.n_uavs} UAVs, M = {self.n_nodes} nodes, L = {self.L}, K = {self.K}"
+
+
+@dataclass(frozen=True)
+class WorkEstimate:
+    """Estimated peak memory (bytes, an upper bound) and work (elementary array
+    operations, an order of magnitude) of one ``plan`` call of ``backend``.
+
+    ``dominant`` says what takes the memory; ``refusal`` is set when the size exceeds
+    a limit of the backend's own, the option ``refusal_option`` (tree-brute's
+    ``max_combinations``).
+    """
+
+    backend: str
+    size: ProblemSize
+    bytes: int
+    operations: float
+    dominant: str
+    refusal: str = ""
+    refusal_option: str = ""
+
+    def describe(self) -> str:
+        return f"{self.backend}: at most about {format_bytes(self.bytes)} and {self.operations:.1g} operations per plan ({self.size.describe()}; {self.dominant})"
+
+
+@dataclass(frozen=True)
+class ResourceLimits:
+    """What one plan call may use: ``memory_bytes`` of memory."""
+
+    memory_bytes: int = int(DEFAULT_MEMORY_LIMIT_GIB * GIB)
+
+    @classmethod
+    def from_options(cls, options: object) -> "ResourceLimits":
+        """The limits of a backend's options (its ``memory_limit_gib``, else the default)."""
+        gib = getattr(options, "memory_limit_gib", DEFAULT_MEMORY_LIMIT_GIB)
+        return cls(int(gib * GIB))
+
+
+def check_memory_limit(value: object, field: str = "memory_limit_gib") -> None:
+    """Validate a ``memory_limit_gib`` option (a number > 0, GiB)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise InputError(field, f"must be a number > 0 (GiB), got {value!r}")
+
+
+def format_bytes(n: float) -> str:
+    for unit, scale in (("TiB", 1 << 40), ("GiB", GIB), ("MiB", MIB), ("KiB", 1 << 10)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+def over_limit(estimate: WorkEstimate, limits: ResourceLimits) -> str | None:
+    """One line saying why ``estimate`` is beyond ``limits``, or None when it is within."""
+    if estimate.refusal:
+        return f"{estimate.backend} refused for {estimate.size.describe()}: {estimate.refusal}"
+    if estimate.bytes > limits.memory_bytes:
+        return (
+            f"{estimate.backend} refused for {estimate.size.describe()}: one plan needs about {format_bytes(estimate.bytes)} "
+            f"({estimate.dominant}), over its memory limit of {format_bytes(limits.memory_bytes)} "
+            f"([planner.{estimate.backend}] memory_limit_gib); lower L or N, or choose another backend"
+        )
+    return None
+
+
+def limit_field(estimate: WorkEstimate) -> str:
+    """The option whose limit ``estimate`` exceeds, as an InputError field."""
+    option = estimate.refusal_option if estimate.refusal else "memory_limit_gib"
+    return f"planner.{estimate.backend}.{option}"
+
+
+def require_within(estimate: WorkEstimate, limits: ResourceLimits) -> None:
+    """Raise :class:`InputError` (one line) when ``estimate`` is beyond ``limits``."""
+    reason = over_limit(estimate, limits)
+    if reason is not None:
+        raise InputError(limit_field(estimate), reason)
