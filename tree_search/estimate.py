@@ -5,7 +5,7 @@ counts per element measured by ``python -m covert_nmpc.planners.measure`` (the t
 in docs/tree_search.md). With T = K^L sequences per UAV and P = N (N-1) / 2 pairs:
 
 * candidates (:func:`~tree_search.candidates.build_problem`, every backend's first
-  stage): about N T (92 + 46 L + 40 M L) bytes, the trees' vertices and the leaves'
+  stage): about N T (100 + 50 L + 44 M L) bytes, the trees' vertices and the leaves'
   positions, distances, SNR terms and shares;
 * ``tree-exact``: the pair tables of (19), one byte per pair of candidates, T^2 per
   pair; while they are made, 20 bytes per entry for the pair being computed, and
@@ -43,7 +43,7 @@ def candidates_bytes(size: ProblemSize) -> int:
     """Peak memory of building every UAV's candidates (trees grown, leaves pruned)."""
     n, m, L, T = size.n_uavs, size.n_nodes, size.L, size.sequences
     first_step = 80 * (n - 1) * size.K * size.K if size.first_step_safe else 0
-    return n * T * (92 + 46 * L + 40 * m * L) + first_step
+    return n * T * (100 + 50 * L + 44 * m * L) + first_step  # measured 92 + 46 L + 40 M L, and a 10% margin
 
 
 def candidates_operations(size: ProblemSize) -> float:

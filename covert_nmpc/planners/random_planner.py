@@ -101,7 +101,7 @@ class RandomPlanner(Planner):
 def estimate(size: ProblemSize, options: RandomOptions = RandomOptions()) -> WorkEstimate:
     """Per slot, every UAV's K next states (and their altitude check): N K numbers, a few times."""
     per_slot = size.n_uavs * size.K * 5 * 8 * 8
-    return WorkEstimate("random", size, 2 * MIB + per_slot, float(size.L * per_slot), f"the {size.n_uavs} x K = {size.n_uavs * size.K} next states of a slot")
+    return WorkEstimate("random", size, MIB // 4 + per_slot, float(size.L * per_slot), f"the {size.n_uavs} x K = {size.n_uavs * size.K} next states of a slot")
 
 
 def _make(context: PlannerContext, options: RandomOptions) -> RandomPlanner:
