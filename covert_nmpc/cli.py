@@ -187,9 +187,9 @@ def _solve(args: argparse.Namespace) -> int:
     if args.config:
         scenario = _load(args.config, args.backend)
         options = scenario.planner.options
-    get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
     planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
     started = time.perf_counter()
+    get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
     result = planner.plan(instance)
     out = result.to_json_dict(instance.planner)
     out["solve_time_s"] = time.perf_counter() - started
