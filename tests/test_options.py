@@ -170,9 +170,11 @@ def test_solve_config_accepts_a_planner_only_file(tmp_path, capsys, instance_fil
     cfg.write_text("[planner.tree-brute]\nmax_combinations = 10\n")
     assert main(["solve", str(instance_file), "--backend", "tree-brute", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["status"] == "optimal"
-    assert main(["solve", str(instance_file), "--backend", "tree-brute", "--config", str(cfg), "--json"]) == 1
-    result = json.loads(capsys.readouterr().out)
-    assert result["status"] == "failed" and "531441" in result["message"].replace(",", "")
+    # the file's max_combinations = 10 is applied: the 531,441 combinations are refused
+    # before anything is allocated (exit 2, one line naming the option)
+    assert main(["solve", str(instance_file), "--backend", "tree-brute", "--config", str(cfg), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("covert-nmpc: error: planner.tree-brute.max_combinations") and "531441" in err.replace(",", "")
 
 
 def test_load_planner_options_from_each_kind_of_source(tmp_path):

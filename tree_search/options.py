@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 from tree_search.paper import CollisionTie
 
 
@@ -34,9 +35,11 @@ class TreeExactOptions:
     snr_prefilter: bool = option(True, "drop candidates that cannot reach C at some (node, slot) even with the other UAVs' best terms (exact)")
     aggregate_bounds: bool = option(False, "add the aggregated SNR rows (sums of capped terms over nodes and slots) to the bounds (exact)")
     share_bounds: bool = option(True, "SNR-aware bounds on the last UAV's and the last two UAVs' shares (exact)")
+    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
         _check_budget(self.max_nodes, self.time_limit_s)
+        check_memory_limit(self.memory_limit_gib)
         for name in ("snr_prefilter", "aggregate_bounds", "share_bounds"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
@@ -52,6 +55,7 @@ class TreePaperOptions:
     )
     max_nodes: int | None = option(500_000, "node budget of the final check of (7) on the surviving combinations", "nodes")
     time_limit_s: float | None = option(None, "wall-time budget of that final check (unset: none)", "s")
+    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
         if not isinstance(self.collision_tie, CollisionTie):
@@ -61,6 +65,7 @@ class TreePaperOptions:
                 known = ", ".join(t.value for t in CollisionTie)
                 raise InputError("collision_tie", f"must be one of {known}, got {self.collision_tie!r}") from None
         _check_budget(self.max_nodes, self.time_limit_s)
+        check_memory_limit(self.memory_limit_gib)
 
 
 @dataclass(frozen=True)
@@ -70,9 +75,11 @@ class TreeBruteOptions:
 
     max_combinations: int = option(5_000_000, "larger problems are refused (status failed, the count in the message)", "combinations")
     chunk_size: int = option(65_536, "combinations per vectorised batch (memory grows linearly with it)", "combinations")
+    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
         for name in ("max_combinations", "chunk_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(name, f"must be an integer >= 1, got {value!r}")
+        check_memory_limit(self.memory_limit_gib)
