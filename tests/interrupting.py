@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 from covert_nmpc.planners.base import PlanResult
 from covert_nmpc.planners.random_planner import RandomOptions, RandomPlanner
-from covert_nmpc.planners.registry import BUILTIN_BACKENDS, BackendSpec
+from covert_nmpc.planners.registry import BUILTIN_BACKENDS
+from covert_nmpc.planners.spec import BackendSpec
 
 #: the slot and UAV at which the interrupt comes
 SLOT, UAV = 3, 0

@@ -25,7 +25,7 @@ from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.model.plan import check_controls
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
-from covert_nmpc.planners.registry import BackendSpec
+from covert_nmpc.planners.spec import BackendSpec
 from tree_search.brute import TooManyCombinations, enumerate_all
 from tree_search.candidates import SearchProblem, build_problem
 from tree_search.estimate import brute_estimate, exact_estimate, paper_estimate

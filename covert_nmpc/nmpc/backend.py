@@ -64,6 +64,7 @@ from covert_nmpc.nmpc.warm_start import (
 )
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
+from covert_nmpc.planners.spec import BackendSpec
 
 
 class _Refused(Exception):
@@ -323,7 +324,5 @@ def estimate(size: ProblemSize, options: NmpcOptions = NmpcOptions()) -> WorkEst
 def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:
     return NmpcPlanner(context, options)
 
-
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
 SPEC = BackendSpec("nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)", estimate)

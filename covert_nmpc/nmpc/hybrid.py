@@ -37,6 +37,7 @@ from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, ResourceLimits, WorkEstimate, over_limit
+from covert_nmpc.planners.spec import BackendSpec
 from tree_search.backends import solve_exact
 from tree_search.estimate import exact_estimate
 from tree_search.options import TreeExactOptions
@@ -172,7 +173,5 @@ def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> Wor
 def _make(context: PlannerContext, options: HybridOptions) -> HybridPlanner:
     return HybridPlanner(context, options)
 
-
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
 SPEC = BackendSpec("hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J", estimate)

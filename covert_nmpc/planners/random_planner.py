@@ -24,6 +24,7 @@ from covert_nmpc.config.docfield import option
 from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan, step
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, MIB, ProblemSize, ResourceLimits, WorkEstimate, check_memory_limit, over_limit
+from covert_nmpc.planners.spec import BackendSpec
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,5 @@ def estimate(size: ProblemSize, options: RandomOptions = RandomOptions()) -> Wor
 def _make(context: PlannerContext, options: RandomOptions) -> RandomPlanner:
     return RandomPlanner(context, options)
 
-
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
 
 SPEC = BackendSpec("random", RandomOptions, _make, "the paper's randomised baseline (uniform grid commands)", estimate)

@@ -3,52 +3,20 @@
 Built-in backends are listed here by import path and loaded on first use, so that a
 backend's heavy dependencies (CasADi for the NMPC) are imported only when it is
 chosen. Third-party backends join through the entry-point group
-``covert_nmpc.backends``; each entry point names a :class:`BackendSpec`.
+``covert_nmpc.backends``; each entry point names a
+:class:`~covert_nmpc.planners.spec.BackendSpec`.
 """
 
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Callable
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.planners.base import Planner, PlannerContext
-from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, require_within
+from covert_nmpc.planners.spec import BackendSpec
 
 ENTRY_POINT_GROUP = "covert_nmpc.backends"
-
-
-@dataclass(frozen=True)
-class BackendSpec:
-    """A planner backend: its name, its options dataclass and how to build it.
-
-    ``estimate(size, options)``, if given, is the backend's memory and work estimate
-    of one plan call (:mod:`covert_nmpc.planners.budget`); a backend without one is
-    never refused for its size.
-    """
-
-    name: str
-    options_type: type
-    factory: Callable[[PlannerContext, object], Planner]
-    summary: str
-    estimate: Callable[[ProblemSize, object], WorkEstimate] | None = None
-
-    def work_estimate(self, size: ProblemSize, options: object | None = None) -> WorkEstimate | None:
-        """The estimate for ``size`` with ``options`` (the defaults if None)."""
-        if self.estimate is None:
-            return None
-        return self.estimate(size, options if options is not None else self.options_type())
-
-    def check_size(self, size: ProblemSize, options: object | None = None) -> WorkEstimate | None:
-        """The estimate, after raising :class:`InputError` (one line) if it is beyond
-        the options' memory limit (or a size limit of the backend's own)."""
-        options = options if options is not None else self.options_type()
-        estimate = self.work_estimate(size, options)
-        if estimate is not None:
-            require_within(estimate, ResourceLimits.from_options(options))
-        return estimate
 
 
 #: name -> "module:attribute" of a BackendSpec; extended by entry points.
