@@ -331,9 +331,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from comparisons.claims import evaluate_claims
-    from comparisons.report import write_report
-    from comparisons.sweep import SweepSpec, reported_cells, run_sweep
+    from comparisons.reporting.claims import evaluate_claims
+    from comparisons.reporting.report import write_report
+    from comparisons.experiments.sweep import SweepSpec, reported_cells, run_sweep
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.registry import backend_names
 
@@ -379,7 +379,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: list[str]):
     """The scaling grid of ``compare``: reduced with --quick; backends: --scaling-backends,
     else the compared ones and tree-brute (the enumeration reference)."""
-    from comparisons.scaling import full_spec, quick_spec
+    from comparisons.experiments.scaling import full_spec, quick_spec
 
     if args.scaling_backends:
         chosen = _csv(args.scaling_backends, "--scaling-backends", known)
@@ -393,7 +393,7 @@ def _compare_scaling(args: argparse.Namespace, spec) -> None:
     the bar reaches its total whether cells are planned, skipped or reused."""
     from tqdm import tqdm
 
-    from comparisons.scaling import ensure_scaling, total_cells
+    from comparisons.experiments.scaling import ensure_scaling, total_cells
 
     bar = tqdm(total=total_cells(spec), unit="cell", disable=args.quiet, desc="scaling", file=sys.stderr)
     try:
@@ -403,8 +403,8 @@ def _compare_scaling(args: argparse.Namespace, spec) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from comparisons.animation import AnimationOptions
-    from comparisons.report import write_report
+    from comparisons.reporting.animation import AnimationOptions
+    from comparisons.reporting.report import write_report
 
     directory = args.directory
     if not directory.exists():
@@ -416,8 +416,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError(f"--{err.field.replace('_', '-')}", err.message) from None
     if (directory / "shadow.npz").exists():
-        from comparisons.shadow import ShadowData
-        from comparisons.shadow_report import write_shadow_outputs
+        from comparisons.experiments.shadow import ShadowData
+        from comparisons.reporting.shadow_report import write_shadow_outputs
 
         write_shadow_outputs(ShadowData.load(directory / "shadow.npz"), directory)
         print(f"shadow report: {directory / 'shadow.md'}")
@@ -433,14 +433,14 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def _report_run(directory: Path, options) -> int:
-    from comparisons.figures import save_run_figures
+    from comparisons.reporting.figures import save_run_figures
     from covert_nmpc.sim.log import SimLog
 
     log = SimLog.load(directory / "log.npz")
     paths = save_run_figures(log, directory / "plots")
     print(f"redrew {len(paths)} figures in {directory / 'plots'}")
     if options is not None:
-        from comparisons.animation import animate_run
+        from comparisons.reporting.animation import animate_run
 
         print(f"animation: {animate_run(log, directory / 'animation.gif', options)}")
     return EXIT_OK
@@ -449,7 +449,7 @@ def _report_run(directory: Path, options) -> int:
 def cmd_shadow(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from comparisons.shadow import run_shadow
+    from comparisons.experiments.shadow import run_shadow
 
     shadows = _csv(args.shadow, "--shadow")
     scenario = _load(args.scenario, args.fly, args.constraints)

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: Packages whose source decides a run's or a plan's result.
 PACKAGES = ("covert_nmpc", "tree_search")
 #: Further sources that decide the scaling study's plans (its instances and its worker).
-SCALING_SOURCES = ("comparisons/instances.py", "comparisons/scaling.py")
+SCALING_SOURCES = ("comparisons/experiments/instances.py", "comparisons/experiments/scaling.py")
 
 
 def source_fingerprint(root: Path, packages: Iterable[str], files: Iterable[str] = ()) -> str:

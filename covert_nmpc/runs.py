@@ -146,7 +146,7 @@ def _fly(sim: Simulation, log: SimLog, on_slot: Callable[[SlotRecord], None] | N
 
 def _draw_figures(log: SimLog, plots_dir: Path) -> None:
     """The run's figures, all of them or none (an interrupted drawing leaves no plots/)."""
-    from comparisons.figures import save_run_figures
+    from comparisons.reporting.figures import save_run_figures
 
     try:
         save_run_figures(log, plots_dir)

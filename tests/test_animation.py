@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from comparisons.animation import AnimationOptions, animate_run, frame_slots, planned_horizons
+from comparisons.reporting.animation import AnimationOptions, animate_run, frame_slots, planned_horizons
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.log import SimLog
-from tests.figure_checks import assert_legends_outside, legend_texts
+from tests.support.figure_checks import assert_legends_outside, legend_texts
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def _circle_lines(ax) -> int:
 
 
 def test_legend_is_outside_the_map_and_circles_are_few(run_dir):
-    from comparisons.animation import Circles, animation_frames
+    from comparisons.reporting.animation import Circles, animation_frames
 
     log = SimLog.load(run_dir / "log.npz")
     m = log.node_positions.shape[1]

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from comparisons.claims import DIFFERS_SOME, DIFFERS_VALUES, HELD, NOT_HELD, NOT_MEASURED, evaluate_claims
-from comparisons.report import SUMMARY_HEADER, summary_rows
-from comparisons.stats import (
+from comparisons.reporting.claims import DIFFERS_SOME, DIFFERS_VALUES, HELD, NOT_HELD, NOT_MEASURED, evaluate_claims
+from comparisons.reporting.report import SUMMARY_HEADER, summary_rows
+from comparisons.reporting.stats import (
     INFEASIBLE_PERCENT,
     NONNEGATIVE,
     PERCENT,

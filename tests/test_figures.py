@@ -12,24 +12,24 @@ import pytest
 from matplotlib.collections import PolyCollection
 from PIL import Image
 
-from comparisons import figures as figs
-from comparisons.report import write_report
-from comparisons.stats import mean_ci
+from comparisons.reporting import figures as figs
+from comparisons.reporting.report import write_report
+from comparisons.reporting.stats import mean_ci
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario
 from covert_nmpc.model import ModelParams
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.log import SimLog
-from tests.figure_checks import assert_legends_outside, legend_texts, renderer
+from tests.support.figure_checks import assert_legends_outside, legend_texts, renderer
 
 SLOTS = 6
-#: Print resolution every PNG must have (comparisons.plot_style.PRINT_DPI).
+#: Print resolution every PNG must have (comparisons.reporting.plot_style.PRINT_DPI).
 DPI = 300
 
 
 @pytest.fixture
 def ps():
     """The style module (imported here, so that each test fails on its own without it)."""
-    from comparisons import plot_style
+    from comparisons.reporting import plot_style
 
     return plot_style
 

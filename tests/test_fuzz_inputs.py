@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from comparisons.fuzz import KINDS, fuzz_instance, fuzz_scenario
+from comparisons.experiments.fuzz import KINDS, fuzz_instance, fuzz_scenario
 from covert_nmpc.config.scenario import preset_text
 from covert_nmpc.model import PlanningInstance
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 SCENARIO = tomllib.loads(preset_text("paper-case3"))
 INSTANCE = random_instance(np.random.default_rng(5), n_uavs=3, n_nodes=2).to_dict()

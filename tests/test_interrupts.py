@@ -1,7 +1,7 @@
 """Ctrl-C at every stage of a run: the run stops, exits 1 and keeps what was flown.
 
 The SIGINTs of the subprocess tests are sent by the process to itself at a fixed point
-(tests/interrupting.py), never on a timer.
+(tests/support/interrupting.py), never on a timer.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def _interrupted_cli(tmp_path: Path, mode: str, *args: str) -> tuple[subprocess.
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     proc = subprocess.run(
-        [sys.executable, "-m", "tests.interrupting", mode, *args, "--out", str(out)],
+        [sys.executable, "-m", "tests.support.interrupting", mode, *args, "--out", str(out)],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=HANG_GUARD_S,
     )
     return proc, out
@@ -72,7 +72,7 @@ def test_ctrl_c_inside_an_ipopt_solve_stops_at_once(tmp_path, backend):
 
 
 def test_ctrl_c_in_a_shadowed_flight_keeps_the_slots_flown(tmp_path):
-    from comparisons.shadow import ShadowData
+    from comparisons.experiments.shadow import ShadowData
 
     proc, out = _interrupted_cli(
         tmp_path, "slot3", "shadow", "paper-case2", "--fly", "signal-at-slot3", "--shadow", "tree-paper", "--slots", "8", "--no-plots"
@@ -92,14 +92,14 @@ def test_ctrl_c_while_saving_keeps_the_whole_log(tmp_path):
 
 
 def test_ctrl_c_while_drawing_the_figures_keeps_the_directory(tmp_path, monkeypatch, capsys):
-    import comparisons.figures
+    import comparisons.reporting.figures
 
     def interrupted(log, plots_dir):
         plots_dir.mkdir(parents=True)
         (plots_dir / "tracks.png").write_bytes(b"half a figure")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(comparisons.figures, "save_run_figures", interrupted)
+    monkeypatch.setattr(comparisons.reporting.figures, "save_run_figures", interrupted)
     out = tmp_path / "run"
     assert main(["run", "paper-case2", "--backend", "random", "--slots", "4", "--out", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err
@@ -108,14 +108,14 @@ def test_ctrl_c_while_drawing_the_figures_keeps_the_directory(tmp_path, monkeypa
 
 
 def test_shadow_interrupted_while_writing_its_report_keeps_the_directory(tmp_path, monkeypatch):
-    import comparisons.shadow_report
-    from comparisons.shadow import run_shadow
+    import comparisons.reporting.shadow_report
+    from comparisons.experiments.shadow import run_shadow
     from covert_nmpc.config.scenario import load_scenario
 
     def interrupted(data, out_dir, figures=True):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(comparisons.shadow_report, "write_shadow_outputs", interrupted)
+    monkeypatch.setattr(comparisons.reporting.shadow_report, "write_shadow_outputs", interrupted)
     out = tmp_path / "sh"
     with pytest.raises(KeyboardInterrupt):
         run_shadow(load_scenario("paper-case2").with_run(slots=3), "random", ["tree-paper"], out, plots=False)

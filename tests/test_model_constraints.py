@@ -27,7 +27,7 @@ from covert_nmpc.model import (
     score_plan,
 )
 from covert_nmpc.model.plan import plan_tracks
-from tests.factories import hand_instance, random_instance, stationary_nodes
+from tests.support.factories import hand_instance, random_instance, stationary_nodes
 
 P = ModelParams()  # Z in [60, 240], S0 = 100, C = 5 dB, link gain 80 dB, L = 3
 G_LINK = 1e8

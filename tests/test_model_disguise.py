@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from covert_nmpc.model import ModelParams, bearings, disguise_terms, objective, score_plan, uav_objective, wrap_angle
 from covert_nmpc.model.plan import objective_shares, plan_tracks
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 KAPPA = 100.0
 

@@ -10,7 +10,7 @@ import pytest
 
 from covert_nmpc.model import ControlGrid, score_plan, snr, step
 from covert_nmpc.model.first_step import first_step_margins, safe_first_commands
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 
 def brute_safe(instance) -> np.ndarray:

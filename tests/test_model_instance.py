@@ -12,7 +12,7 @@ import pytest
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, PlanningInstance
 from covert_nmpc.model.params import INSTANCE_OPTIONAL
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 # A small hand-written instance (two UAVs, one node) in the format of docs/instances.md.
 EXAMPLE = """{

@@ -10,7 +10,7 @@ from covert_nmpc.model import ModelParams, PlanningInstance, score_plan
 from covert_nmpc.nmpc import AbsMode, NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 CHECK_TOL = NmpcOptions().check_tol
 

@@ -12,7 +12,7 @@ from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector, sign_parameters
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 
 def surrogate_J(options: NmpcOptions, instance: PlanningInstance, controls: np.ndarray, stagewise: bool = False) -> float:

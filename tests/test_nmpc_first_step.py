@@ -18,7 +18,7 @@ from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
 from covert_nmpc.planners import PlannerContext, PlanStatus
-from tests.factories import hand_instance, random_instance, stationary_nodes
+from tests.support.factories import hand_instance, random_instance, stationary_nodes
 from tests.test_nmpc_backend import assert_honest
 
 CHECK_TOL = NmpcOptions().check_tol

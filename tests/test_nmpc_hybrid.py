@@ -9,7 +9,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import score_plan
 from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions, HybridPlanner
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 from tests.test_nmpc_backend import assert_honest, far_instance
 from tree_search.backends import solve_exact
 

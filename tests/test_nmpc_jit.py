@@ -10,7 +10,7 @@ from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcPlanner
 from covert_nmpc.nmpc import compiled
 from covert_nmpc.nmpc import solver as solver_module
 from covert_nmpc.planners import PlannerContext, PlanStatus
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 from tests.test_nmpc_backend import assert_honest
 
 

@@ -17,7 +17,7 @@ from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.variables import stage_symbols
 from covert_nmpc.nmpc.variables import successor
 from covert_nmpc.nmpc.warm_start import initial_vector
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 
 
 def random_controls(rng: np.random.Generator, instance) -> np.ndarray:

@@ -14,7 +14,7 @@ from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.solver import Duals
 from covert_nmpc.nmpc.warm_start import shifted_duals
 from covert_nmpc.planners import PlannerContext, PlanStatus
-from tests.factories import random_instance
+from tests.support.factories import random_instance
 from tests.test_nmpc_backend import assert_honest
 
 

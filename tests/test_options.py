@@ -17,7 +17,7 @@ from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_te
 from covert_nmpc.errors import InputError
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.sim.log import SimLog
-from tests.factories import hand_instance, paper_params, stationary_nodes
+from tests.support.factories import hand_instance, paper_params, stationary_nodes
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

@@ -13,7 +13,7 @@ from covert_nmpc.model.plan import objective_shares, plan_tracks
 from covert_nmpc.planners import PlannerContext, PlanStatus, finish_plan, get_backend, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
 from covert_nmpc.planners.random_planner import RandomOptions, RandomPlanner
-from tests.factories import hand_instance, random_instance, stationary_nodes
+from tests.support.factories import hand_instance, random_instance, stationary_nodes
 
 P2 = ModelParams(L=2)  # K^L = 81 sequences per UAV: joint plans can be enumerated
 

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from comparisons.scaling import (
+from comparisons.experiments.scaling import (
     CRASHED,
     MEASURED,
     REFUSED,
@@ -21,8 +21,8 @@ from comparisons.scaling import (
     run_scaling,
     total_cells,
 )
-from comparisons.scaling_report import largest_team_rows, scaling_table
-from comparisons.tidy import csv_text
+from comparisons.reporting.scaling_report import largest_team_rows, scaling_table
+from comparisons.reporting.tidy import csv_text
 from covert_nmpc.cli import main
 from covert_nmpc.model import ModelParams
 
@@ -159,8 +159,8 @@ def _marks(ax, marker: str) -> list[float]:
 def test_scaling_figure_marks_cells_without_a_time_and_has_no_empty_panel():
     import matplotlib.pyplot as plt
 
-    from comparisons.scaling_report import scaling_figure
-    from tests.figure_checks import assert_legends_outside, legend_texts
+    from comparisons.reporting.scaling_report import scaling_figure
+    from tests.support.figure_checks import assert_legends_outside, legend_texts
 
     fig = scaling_figure(_study())
     panels = {ax.get_title(): ax for ax in fig.axes if ax.get_title()}
@@ -189,8 +189,8 @@ def test_scaling_figure_with_every_slot_used_has_its_legend_below(tmp_path):
     import matplotlib.pyplot as plt
     from PIL import Image
 
-    from comparisons.scaling_report import plot_scaling, scaling_figure
-    from tests.figure_checks import assert_legends_outside
+    from comparisons.reporting.scaling_report import plot_scaling, scaling_figure
+    from tests.support.figure_checks import assert_legends_outside
 
     result = _study(("tree-paper", "tree-exact", "tree-brute", "random"))
     fig = scaling_figure(result)

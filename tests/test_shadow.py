@@ -8,12 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from comparisons.shadow import ShadowData, ShadowRecorder, run_shadow
+from comparisons.experiments.shadow import ShadowData, ShadowRecorder, run_shadow
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.planners import PlanStatus
 from covert_nmpc.sim.log import SimLog
-from tests.figure_checks import assert_legends_outside, legend_texts
+from tests.support.figure_checks import assert_legends_outside, legend_texts
 
 SLOTS = 4
 
@@ -133,7 +133,7 @@ def test_fallback_slots_are_marked_and_the_legend_is_outside(exact_run, tmp_path
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    from comparisons.shadow_report import lanes_figure, write_shadow_outputs
+    from comparisons.reporting.shadow_report import lanes_figure, write_shadow_outputs
 
     d = exact_run.data
     fallback = np.zeros_like(d.fallback)

@@ -11,10 +11,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from comparisons.claims import evaluate_claims
-from comparisons.report import write_report
-from comparisons.stats import mean_ci
-from comparisons.sweep import (
+from comparisons.reporting.claims import evaluate_claims
+from comparisons.reporting.report import write_report
+from comparisons.reporting.stats import mean_ci
+from comparisons.experiments.sweep import (
     PROVENANCE_FILE,
     SWEEP_FILE,
     Cell,
@@ -160,7 +160,7 @@ def test_scenario_fingerprint_is_the_scenario_as_flown():
 
 def test_fingerprints_follow_the_sources(tmp_path):
     """The scaling study's code fingerprint also covers its instance generator."""
-    for rel in ("covert_nmpc/a.py", "tree_search/b.py", "comparisons/instances.py", "comparisons/scaling.py", "comparisons/report.py"):
+    for rel in ("covert_nmpc/a.py", "tree_search/b.py", "comparisons/experiments/instances.py", "comparisons/experiments/scaling.py", "comparisons/reporting/report.py"):
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(f"# {rel}\n")
 
@@ -168,9 +168,9 @@ def test_fingerprints_follow_the_sources(tmp_path):
         return source_fingerprint(tmp_path, PACKAGES), source_fingerprint(tmp_path, PACKAGES, SCALING_SOURCES)
 
     code, scaling = prints()
-    (tmp_path / "comparisons/report.py").write_text("# changed\n")
+    (tmp_path / "comparisons/reporting/report.py").write_text("# changed\n")
     assert prints() == (code, scaling)
-    (tmp_path / "comparisons/instances.py").write_text("# changed\n")
+    (tmp_path / "comparisons/experiments/instances.py").write_text("# changed\n")
     assert prints()[0] == code and prints()[1] != scaling
     (tmp_path / "covert_nmpc/a.py").write_text("# changed\n")
     assert prints()[0] != code
@@ -236,7 +236,7 @@ def test_mean_ci():
 def test_tidy_tables_have_a_row_per_cell_and_per_uav(tmp_path):
     import csv
 
-    from comparisons.tidy import parquet_available
+    from comparisons.reporting.tidy import parquet_available
 
     results = run_sweep(SPEC, tmp_path)
     path = write_report(tmp_path)
@@ -269,7 +269,7 @@ def test_tidy_tables_have_a_row_per_cell_and_per_uav(tmp_path):
 
 def test_parquet_tables_match_the_csv(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow (the parquet extra) is not installed")
-    from comparisons.tidy import Table, write_tables
+    from comparisons.reporting.tidy import Table, write_tables
 
     table = Table("t", ("a", "b", "c"), ({"a": 1, "b": 2.5, "c": "x"}, {"a": 2, "b": float("nan")}))
     paths, parquet = write_tables([table], tmp_path)

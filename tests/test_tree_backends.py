@@ -12,7 +12,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, score_plan
 from covert_nmpc.model.constraints import collision_margin, pair_list
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
-from tests.factories import paper_params, random_instance
+from tests.support.factories import paper_params, random_instance
 from tests.test_tree_exact import case
 from tree_search import CollisionTie, TreeBruteOptions, TreeExactOptions, TreePaperOptions, solve_brute, solve_exact, solve_paper
 from tree_search.brute import TooManyCombinations, enumerate_all

@@ -18,7 +18,7 @@ from covert_nmpc.model.constraints import (
 )
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.plan import objective_shares, plan_tracks
-from tests.factories import paper_params, random_instance
+from tests.support.factories import paper_params, random_instance
 from tree_search.candidates import build_problem, grow_trees
 
 

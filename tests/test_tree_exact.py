@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan
 from covert_nmpc.model.constraints import collision_margin
-from tests.factories import paper_params, random_instance
+from tests.support.factories import paper_params, random_instance
 from tree_search import solve_brute, solve_exact
 from tree_search.brute import enumerate_all
 from tree_search.candidates import PruneCounts, SearchProblem, UavCandidates, build_problem
@@ -193,7 +193,7 @@ def test_ties_with_different_splits_on_synthetic_problems(seed, n, q, data):
 def tight_case(k: int) -> PlanningInstance:
     """Coverage near the link limit, UAVs close together: instances where the bounds
     decide (N = 2 with L = 3, N = 3 with L = 2, so enumeration stays affordable)."""
-    from comparisons.bench_tree import paper_like_instance
+    from comparisons.experiments.paper_like import paper_like_instance
 
     n, L = (2, 3) if k % 2 else (3, 2)
     rng = np.random.default_rng([77, k])
@@ -216,11 +216,11 @@ def test_exact_equals_enumeration_where_the_bounds_decide(k, aggregate):
 
 def test_exact_equals_the_kept_full_enumeration_at_n3_l3():
     """Tight N = 3, L = 3 steps (3.9e8 combinations): the answers of full enumeration are
-    kept in a file (``python -m comparisons.bench_tree --reference`` recomputes them,
+    kept in a file (``python -m comparisons.benchmarks.bench_tree --reference`` recomputes them,
     minutes each); here the last-pair bound is what proves the optimum."""
     import json
 
-    from comparisons.bench_tree import REFERENCE, REFERENCE_NAMES, TIGHT_DIR
+    from comparisons.experiments.paper_like import REFERENCE, REFERENCE_NAMES, TIGHT_DIR
 
     kept = json.loads(REFERENCE.read_text())
     assert set(kept) == set(REFERENCE_NAMES)

@@ -211,7 +211,7 @@ def run_shadow(
 ) -> ShadowOutcome:
     """Fly ``scenario`` with ``fly`` and shadow it with ``shadows``; write ``out_dir``
     (``plots``: the PNG figures of the run and of the shadow lanes)."""
-    from comparisons.shadow_report import write_shadow_outputs
+    from comparisons.reporting.shadow_report import write_shadow_outputs
     from covert_nmpc.runs import prepare_out_dir, run_scenario
 
     check_backends(fly, shadows)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from comparisons.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
+from comparisons.reporting.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
 
 PAPER_METHOD = "tree-paper"  #: the paper's planner
 

@@ -1,6 +1,6 @@
 """The command line with a Ctrl-C at a well-defined point (a helper of test_interrupts.py).
 
-``python -m tests.interrupting MODE CLI-ARGS...`` runs ``covert-nmpc CLI-ARGS...`` in a
+``python -m tests.support.interrupting MODE CLI-ARGS...`` runs ``covert-nmpc CLI-ARGS...`` in a
 process that sends SIGINT to itself at the point MODE names, never on a timer:
 
 - ``slot3``: backend ``signal-at-slot3``, the random baseline that sends SIGINT while
@@ -148,8 +148,8 @@ def main(argv: list[str]) -> int:
     from covert_nmpc.cli import main as cli_main
 
     mode, args = argv[0], argv[1:]
-    BUILTIN_BACKENDS["signal-at-slot3"] = "tests.interrupting:SIGNAL_SPEC"
-    BUILTIN_BACKENDS["swallow-at-slot3"] = "tests.interrupting:SWALLOW_SPEC"
+    BUILTIN_BACKENDS["signal-at-slot3"] = "tests.support.interrupting:SIGNAL_SPEC"
+    BUILTIN_BACKENDS["swallow-at-slot3"] = "tests.support.interrupting:SWALLOW_SPEC"
     state = _arm_ipopt() if mode == "ipopt" else None
     if mode == "save":
         _arm_save()

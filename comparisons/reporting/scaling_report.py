@@ -12,10 +12,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
 
-from comparisons import plot_style as ps
-from comparisons.document import Document
-from comparisons.scaling import CRASHED, MEASURED, REFUSED, SKIPPED, TIMEOUT, ScalingResult, operation_count
-from comparisons.tidy import Table, write_tables
+from comparisons.reporting import plot_style as ps
+from comparisons.reporting.document import Document
+from comparisons.experiments.scaling import CRASHED, MEASURED, REFUSED, SKIPPED, TIMEOUT, ScalingResult, operation_count
+from comparisons.reporting.tidy import Table, write_tables
 
 #: How a cell without a time is marked at the top of its panel, and its legend entry.
 STATE_MARKERS = {

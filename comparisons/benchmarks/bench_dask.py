@@ -1,7 +1,7 @@
 """Scaling of a sweep with Dask workers: the same cells on a LocalCluster of 1 and of
 2 worker processes, wall time and speed-up (needs the dask extra).
 
-    python -m comparisons.bench_dask [--seeds 16] [--slots 90] [--repeats 2]
+    python -m comparisons.benchmarks.bench_dask [--seeds 16] [--slots 90] [--repeats 2]
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from comparisons.sweep import SweepSpec, run_sweep
+from comparisons.experiments.sweep import SweepSpec, run_sweep
 from covert_nmpc.config.scenario import ConstraintMode
 
 

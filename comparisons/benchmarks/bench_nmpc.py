@@ -1,4 +1,4 @@
-"""Benchmark of the NMPC backend (issue 4): ``python -m comparisons.bench_nmpc [--quick]``.
+"""Benchmark of the NMPC backend (issue 4): ``python -m comparisons.benchmarks.bench_nmpc [--quick]``.
 
 Prints, as Markdown tables:
 
@@ -23,7 +23,7 @@ Prints, as Markdown tables:
 ``jit`` rows compile the NLP's C code on their first use (seconds to minutes per
 shape, cached in the user's cache directory, so a second run does not compile).
 
-Instances come from ``comparisons.bench_tree.paper_like_instance`` with fixed
+Instances come from ``comparisons.experiments.paper_like.paper_like_instance`` with fixed
 seeds. Times are wall-clock unless marked CPU; the machine load is printed.
 """
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from comparisons.bench_tree import paper_like_instance
+from comparisons.experiments.paper_like import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance, step
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext, PlanResult

@@ -1,8 +1,8 @@
 """The reliability report (docs/reliability.md): faults in flight, the decentralised
 guarantee, fuzzed bad input, reproducibility and output safety, each measured.
 
-    python -m comparisons.reliability --out docs/reliability.md     # the full report
-    python -m comparisons.reliability --quick --out /tmp/rel.md     # what the tests run
+    python -m comparisons.experiments.reliability --out docs/reliability.md     # the full report
+    python -m comparisons.experiments.reliability --quick --out /tmp/rel.md     # what the tests run
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from comparisons.document import Document
-from comparisons.fuzz import KINDS, fuzz_instance, fuzz_scenario
+from comparisons.reporting.document import Document
+from comparisons.experiments.fuzz import KINDS, fuzz_instance, fuzz_scenario
 from covert_nmpc.cli import main as cli_main
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
 from covert_nmpc.io_utils import atomic_write_text
@@ -224,7 +224,7 @@ def build_report(quick: bool) -> Document:
     try:
         doc = Document("Reliability")
         doc.para(
-            f"Produced by `python -m comparisons.reliability{' --quick' if quick else ''}` "
+            f"Produced by `python -m comparisons.experiments.reliability{' --quick' if quick else ''}` "
             f"({cfg.seeds} seed(s), {cfg.slots} slots per run, {cfg.fuzz_cases} fuzz cases per kind). "
             "Every number below is measured by that script; the tests run it in its quick form."
         )

@@ -1,10 +1,10 @@
-"""Small factories of planning instances shared by the tests and benchmarks."""
+"""Small factories of planning instances shared by the tests."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from comparisons.instances import random_instance
+from comparisons.experiments.instances import random_instance
 from covert_nmpc.model import ModelParams, PlanningInstance
 
 __all__ = ["hand_instance", "paper_params", "random_instance", "stationary_nodes"]

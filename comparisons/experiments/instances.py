@@ -3,8 +3,8 @@
 :func:`random_instance` draws a plausible planning step of UAV ``planner``: ground
 nodes near the origin moving slowly, UAVs on a ring around them inside the altitude
 band, random headings, and (robust) error margins of the size of the paper's bounds.
-The scaling study (:mod:`comparisons.scaling`) plans on these; the tests import them
-through ``tests/factories.py``. Not every instance is feasible.
+The scaling study (:mod:`comparisons.experiments.scaling`) plans on these; the tests import them
+through ``tests/support/factories.py``. Not every instance is feasible.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ import numpy as np
 from matplotlib.animation import PillowWriter
 from matplotlib.figure import Figure
 
-from comparisons import plot_style as ps
+from comparisons.reporting import plot_style as ps
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_bytes
 from covert_nmpc.model import ModelParams, range_for_threshold, rollout

@@ -3,7 +3,7 @@
 For each backend and each (N, M) of a grid, one planner (UAV 0, the backend's default
 options) plans once on a warm-up instance (not timed: one-off set-up such as building
 an NLP) and then ``repeats`` times on generated instances
-(:func:`comparisons.instances.random_instance`, the same instances for every backend),
+(:func:`comparisons.experiments.instances.random_instance`, the same instances for every backend),
 with ``reset()`` before each timed plan so no warm start carries over between unrelated
 instances. The median wall-clock time of ``plan()`` is reported beside the operation
 count of section IV-A,
@@ -176,7 +176,7 @@ class ScalingResult:
 
 def _worker_main(backend: str, spec: ScalingSpec, params: ModelParams, conn) -> None:
     """Plan the cells the parent sends, reporting after every plan."""
-    from comparisons.instances import random_instance
+    from comparisons.experiments.instances import random_instance
     from covert_nmpc.planners import PlannerContext, make_planner
 
     while True:

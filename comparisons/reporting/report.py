@@ -6,21 +6,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from comparisons.claims import PAPER_METHOD, evaluate_claims
-from comparisons.document import Document
-from comparisons.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
-from comparisons.plot_style import DISGUISE_NOTE, save_figure
-from comparisons.scaling import ScalingResult
-from comparisons.scaling_report import scaling_section
-from comparisons.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS
-from comparisons.sweep import reported_cells
-from comparisons.tidy import metrics_tables, write_tables
+from comparisons.reporting.claims import PAPER_METHOD, evaluate_claims
+from comparisons.reporting.document import Document
+from comparisons.reporting.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
+from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
+from comparisons.experiments.scaling import ScalingResult
+from comparisons.reporting.scaling_report import scaling_section
+from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS
+from comparisons.experiments.sweep import reported_cells
+from comparisons.reporting.tidy import metrics_tables, write_tables
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.sim.log import SimLog
 
 
 def load_cells(root: Path) -> list[tuple[Path, dict]]:
-    """(run directory, metrics) of the cells of the last sweep in ``root`` (:func:`comparisons.sweep.reported_cells`)."""
+    """(run directory, metrics) of the cells of the last sweep in ``root`` (:func:`comparisons.experiments.sweep.reported_cells`)."""
     return reported_cells(root)
 
 

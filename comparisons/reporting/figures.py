@@ -2,8 +2,8 @@
 
 The drawing functions take logs (or groups of logs of the same cell over seeds) and a
 matplotlib Axes; nothing here runs a simulation. Styles, labels and file writing come
-from :mod:`comparisons.plot_style`. Time series over seeds are drawn as the mean with a
-95 % Student-t band of the mean (:func:`comparisons.stats.mean_ci`) when there are at
+from :mod:`comparisons.reporting.plot_style`. Time series over seeds are drawn as the mean with a
+95 % Student-t band of the mean (:func:`comparisons.reporting.stats.mean_ci`) when there are at
 least :data:`BAND_MIN_SEEDS` seeds; with fewer the legend says which seed, or how many.
 """
 
@@ -17,13 +17,13 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from comparisons import plot_style as ps
-from comparisons.stats import MIN_SEEDS_FOR_INTERVAL, mean_ci
+from comparisons.reporting import plot_style as ps
+from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, mean_ci
 from covert_nmpc.model import ModelParams
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import series
 
-#: A band is drawn from this many seeds on: the intervals' own rule (comparisons.stats).
+#: A band is drawn from this many seeds on: the intervals' own rule (comparisons.reporting.stats).
 BAND_MIN_SEEDS = MIN_SEEDS_FOR_INTERVAL
 #: Candidate spacings (s) of the time marks along tracks; the smallest giving at most
 #: :data:`MAX_TIME_MARKS` marks is used.

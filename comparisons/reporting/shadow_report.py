@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from comparisons import plot_style as ps
-from comparisons.document import Document
-from comparisons.shadow import ShadowData
-from comparisons.tidy import Table, write_tables
+from comparisons.reporting import plot_style as ps
+from comparisons.reporting.document import Document
+from comparisons.experiments.shadow import ShadowData
+from comparisons.reporting.tidy import Table, write_tables
 from covert_nmpc.io_utils import atomic_write_text
 
 #: Shading of the slots where the flying lane flew the fallback plan.

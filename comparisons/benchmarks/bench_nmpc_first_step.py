@@ -1,6 +1,6 @@
-"""Cost of first-step safety in the NMPC NLP: ``python -m comparisons.bench_nmpc_first_step``.
+"""Cost of first-step safety in the NMPC NLP: ``python -m comparisons.benchmarks.bench_nmpc_first_step``.
 
-The same instances (``comparisons.bench_nmpc.start_instance``: paper-like, robust
+The same instances (``comparisons.benchmarks.bench_nmpc.start_instance``: paper-like, robust
 margins, UAV 0 planning; with ``--arc`` the UAVs are spread over that arc instead of
 the full circle, so that they are close enough for the new rows to matter) are planned with ``first_step_safe`` off and on, by one
 planner per setting (so each NLP is built once; the build is reported apart). Every
@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from comparisons.bench_nmpc import ms, start_instance, table
-from comparisons.bench_tree import paper_like_instance
+from comparisons.benchmarks.bench_nmpc import ms, start_instance, table
+from comparisons.experiments.paper_like import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance
 from covert_nmpc.model.first_step import first_step_margins
 from covert_nmpc.model.plan import plan_tracks

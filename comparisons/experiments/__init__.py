@@ -1,0 +1,2 @@
+"""Experiments: they run planners and flights and save their results; they never draw
+(reporting reads what they saved)."""

@@ -1,0 +1,1 @@
+"""Reports: tables, figures and documents drawn only from saved results."""

@@ -1,0 +1,1 @@
+"""Helpers shared by the tests (instance factories, figure checks, the interrupting CLI)."""
