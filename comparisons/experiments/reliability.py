@@ -1,27 +1,29 @@
-"""The reliability report (docs/reliability.md): faults in flight, the decentralised
-guarantee, fuzzed bad input, reproducibility and output safety, each measured.
+"""The reliability study: faults in flight, the decentralised guarantee, fuzzed bad
+input, reproducibility and output safety, each measured. Each ``*_rows`` function
+returns the rows of one table of the report (docs/reliability.md), which
+:mod:`comparisons.reporting.reliability_report` assembles:
 
-    python -m comparisons.experiments.reliability --out docs/reliability.md     # the full report
-    python -m comparisons.experiments.reliability --quick --out /tmp/rel.md     # what the tests run
+    python -m comparisons.reporting.reliability_report --out docs/reliability.md   # the full report
+    python -m comparisons.reporting.reliability_report --quick --out /tmp/rel.md   # what the tests run
 """
 
 from __future__ import annotations
 
-import argparse
-import shutil
-import tempfile
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from comparisons.reporting.document import Document
 from comparisons.experiments.fuzz import KINDS, fuzz_instance, fuzz_scenario
-from covert_nmpc.cli import main as cli_main
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
-from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.registry import backend_names
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.disagreement import analyse_disagreement
@@ -71,7 +73,7 @@ def fault_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
             for seed in range(cfg.seeds):
                 s = _faulty(fault, backend, ConstraintMode.ROBUST, seed, cfg.slots)
                 out = workdir / f"fault-{abs(hash((label, backend, seed)))}"
-                outcome = run_scenario(s, out, force=True, plots=False)
+                outcome = run_scenario(s, out, force=True)
                 back = SimLog.load(out / "log.npz")  # what a reader gets back
                 intact = back.complete and back.slots_done == cfg.slots and back.content_hash() == outcome.log.content_hash()
                 lost += 0 if intact else 1
@@ -114,8 +116,6 @@ def disagreement_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
 
 def first_step_rows(cfg: Settings) -> list[list[str]]:
     """The cost of first-step safety: the same runs with and without it (tree-exact, robust)."""
-    from dataclasses import replace
-
     backend = "tree-exact" if "tree-exact" in cfg.backends else cfg.backends[0]
     rows = []
     for name in ("paper-case1", "paper-case2", "paper-case3"):
@@ -150,9 +150,7 @@ def fuzz_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
     scenario = tomllib.loads(preset_text("paper-case3"))
     s = load_scenario("paper-case3").with_backend("random").with_run(slots=2)
     dump = workdir / "fuzzbase"
-    run_scenario(s, dump, force=True, plots=False, dump_instances=True)
-    import json
-
+    run_scenario(s, dump, force=True, dump_instances=True)
     instance = json.loads((dump / "instances" / "slot0001_uav2.json").read_text())
     rows = []
     rng = np.random.default_rng(2026)
@@ -161,7 +159,7 @@ def fuzz_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
             outcomes = [fuzz(base, rng, workdir / "fuzz", kind) for _ in range(cfg.fuzz_cases)]
             rejected = sum(o.rejected for o in outcomes)
             unnamed = sum(o.rejected and not o.names_field for o in outcomes)
-            accepted = sum(o.exit_code == 0 and not o.crashed for o in outcomes)
+            accepted = sum(o.accepted for o in outcomes)
             crashed = sum(o.crashed for o in outcomes)
             rows.append([target, kind, str(len(outcomes)), str(rejected), str(accepted), str(crashed), str(unnamed)])
     return rows
@@ -193,7 +191,7 @@ def safety_rows(workdir: Path) -> list[list[str]]:
             raise KeyboardInterrupt
 
     out = workdir / "interrupted"
-    outcome = run_scenario(s, out, force=True, plots=False, on_slot=interrupt)
+    outcome = run_scenario(s, out, force=True, on_slot=interrupt)
     back = SimLog.load(out / "log.npz")
     ok = (not back.complete) and back.slots_done == 5 and isinstance(outcome.error, KeyboardInterrupt)
     rows.append(["interrupted at slot 5 of 10 (Ctrl-C)", "complete directory, log marked partial with 5 slots" if ok else "NOT AS EXPECTED"])
@@ -202,84 +200,21 @@ def safety_rows(workdir: Path) -> list[list[str]]:
     scen_path = workdir / "s.toml"
     scen_path.write_text(scenario_to_toml(s))
     before = (out / "log.npz").read_bytes()
-    import contextlib
-    import io
-
-    with contextlib.redirect_stderr(io.StringIO()) as err:
-        code = cli_main(["run", str(scen_path), "--out", str(out), "--quiet"])
-    one_line = len(err.getvalue().strip().splitlines()) == 1
+    proc = _cli(["run", str(scen_path), "--out", str(out), "--quiet"])
+    one_line = len(proc.stderr.strip().splitlines()) == 1
     same = (out / "log.npz").read_bytes() == before
     rows.append(
         [
             "run into an existing directory without --force",
-            f"exit {code}, {'one-line message' if one_line else 'UNEXPECTED OUTPUT'}, existing log {'untouched' if same else 'CHANGED'}",
+            f"exit {proc.returncode}, {'one-line message' if one_line else 'UNEXPECTED OUTPUT'}, existing log {'untouched' if same else 'CHANGED'}",
         ]
     )
     return rows
 
 
-def build_report(quick: bool) -> Document:
-    cfg = settings_for(quick)
-    workdir = Path(tempfile.mkdtemp(prefix="covert-reliability-"))
-    try:
-        doc = Document("Reliability")
-        doc.para(
-            f"Produced by `python -m comparisons.experiments.reliability{' --quick' if quick else ''}` "
-            f"({cfg.seeds} seed(s), {cfg.slots} slots per run, {cfg.fuzz_cases} fuzz cases per kind). "
-            "Every number below is measured by that script; the tests run it in its quick form."
-        )
-        doc.heading("Faults in flight (paper-case3, 3 UAVs, robust constraints)")
-        doc.para(
-            "Slots below C and below S_0 are judged on the true positions of the UAVs still flying. "
-            "'Lost data' counts runs whose saved log did not load back complete and identical."
-        )
-        doc.table(
-            ["fault", "backend", "runs", "slots below C", "min separation (m)", "slots below S0", "fallback UAV-slots", "lost data"],
-            fault_rows(cfg, workdir),
-        )
-        doc.heading("The decentralised guarantee")
-        doc.para(
-            "Breaks at t_k+1 on the true positions, over paper-case1..3: total / with estimation error (some planner's own "
-            "plan breaks the truth even if everyone follows it) / caused by disagreement alone (no planner's plan, followed "
-            "by all, would have broken it). The last column is the share of first commands that differ from what another "
-            "UAV planned for that UAV."
-        )
-        doc.table(["backend", "constraints", "runs", "SNR breaks", "separation breaks", "first commands differing (%)"], disagreement_rows(cfg, workdir))
-        doc.para(
-            "First-step safety ([planner] first_step_safe = true) makes each UAV's own first command keep (7) and (8) at "
-            "t_k+1 whatever grid command each other UAV takes. Its cost, tree-exact with robust constraints:"
-        )
-        doc.table(
-            ["scenario", "first-step safety", "runs", "disguise / UAV / node / slot", "infeasible UAV-slots (%)", "slots below C or S0", "first commands differing (%)"],
-            first_step_rows(cfg),
-        )
-        doc.heading("Bad input, fuzzed")
-        doc.para(
-            "Each case mutates one place of a valid file. Expected: rejected (exit 2, one line naming the field, nothing "
-            "written) or accepted (exit 0, complete output when the mutation is still valid, e.g. a missing key with a "
-            "default); crashed and 'rejected without naming the field' should be 0."
-        )
-        doc.table(["input", "mutation", "cases", "rejected", "accepted", "crashed", "rejected without naming the field"], fuzz_rows(cfg, workdir))
-        doc.heading("Reproducibility")
-        doc.para("SHA-256 of the log (everything but the wall-clock solve times), paper-case1, seed 7.")
-        doc.table(["backend", "hash", "same in one process", "same in another process"], reproducibility_rows(cfg))
-        doc.heading("Output safety")
-        doc.table(["situation", "result"], safety_rows(workdir))
-        return doc
-    finally:
-        shutil.rmtree(workdir, ignore_errors=True)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--out", type=Path, default=Path("docs/reliability.md"))
-    args = parser.parse_args(argv)
-    doc = build_report(args.quick)
-    atomic_write_text(args.out, doc.markdown())
-    print(f"wrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+def _cli(argv: list[str]) -> subprocess.CompletedProcess:
+    """``covert-nmpc ARGV`` in a process of its own (the command line is the top layer:
+    the library never imports it), with this project first on the path."""
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    return subprocess.run([sys.executable, "-m", "covert_nmpc.cli", *argv], env=env, capture_output=True, text=True)

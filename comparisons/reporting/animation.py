@@ -23,10 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import PillowWriter
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from comparisons.reporting import plot_style as ps
 from covert_nmpc.errors import InputError
@@ -187,8 +187,8 @@ def animation_frames(log: SimLog, options: AnimationOptions = AnimationOptions()
     alt_plan = [az.plot([], [], ".-", color=colours[h], lw=2.0, ms=4)[0] for h in range(n)]
     handles = [h for h in ax.get_legend_handles_labels()[0]]
     handles += [
-        plt.Line2D([], [], color="k", lw=1.2, alpha=0.7, label="track so far"),
-        plt.Line2D([], [], color="k", marker=".", ms=5, lw=2.0, label=f"planned horizon ({p.L} slots)"),
+        Line2D([], [], color="k", lw=1.2, alpha=0.7, label="track so far"),
+        Line2D([], [], color="k", marker=".", ms=5, lw=2.0, label=f"planned horizon ({p.L} slots)"),
     ]
     ps.legend_below(fig, handles, ncol=min(len(handles), 4))
     title = fig.suptitle(" ", fontsize=11)
@@ -233,15 +233,12 @@ def animate_run(log: SimLog, path: Path, options: AnimationOptions = AnimationOp
     fig, draw, slots = animation_frames(log, options)
     path = Path(path)
     writer = PillowWriter(fps=options.fps)
-    try:
-        with tempfile.TemporaryDirectory() as scratch:
-            tmp = Path(scratch) / path.name
-            # the writer's own loop draws each frame once (FuncAnimation.save draws it twice)
-            with writer.saving(fig, str(tmp), options.dpi):
-                for k in slots:
-                    draw(k)
-                    writer.grab_frame()
-            atomic_write_bytes(path, tmp.read_bytes())
-    finally:
-        plt.close(fig)
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(scratch) / path.name
+        # the writer's own loop draws each frame once (FuncAnimation.save draws it twice)
+        with writer.saving(fig, str(tmp), options.dpi):
+            for k in slots:
+                draw(k)
+                writer.grab_frame()
+        atomic_write_bytes(path, tmp.read_bytes())
     return path

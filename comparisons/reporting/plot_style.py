@@ -7,6 +7,8 @@
   (which ignores the constraints) dotted;
 - the axis labels, as math text with units;
 - legends outside the data (below the figure or to the right of an axes);
+- :func:`new_figure`: a figure of matplotlib's object API on the Agg canvas, never
+  pyplot's, so drawing needs no display and no global backend setting;
 - :func:`save_figure`: a PNG at print resolution and a PDF beside it, both written
   atomically by :func:`~covert_nmpc.io_utils.atomic_write_bytes`, so they get the mode of
   every other output file (0666 less the umask).
@@ -19,13 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-from covert_nmpc.io_utils import atomic_write_bytes  # noqa: E402
+from covert_nmpc.io_utils import atomic_write_bytes
 
 #: Resolution of every PNG (dots per inch).
 PRINT_DPI = 300
@@ -137,12 +137,15 @@ def marker_handles() -> list[Line2D]:
     ]
 
 
-def new_figure(width: float, height: float, **subplots) -> tuple[plt.Figure, object]:
-    """``plt.subplots`` with the constrained layout (which keeps outside legends in the figure)."""
-    return plt.subplots(figsize=(width, height), layout="constrained", **subplots)
+def new_figure(width: float, height: float, **subplots) -> tuple[Figure, object]:
+    """A figure and its axes (``Figure.subplots``) with the constrained layout (which
+    keeps outside legends in the figure), drawn on the Agg canvas."""
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(**subplots)
 
 
-def legend_below(fig: plt.Figure, handles: Sequence, labels: Sequence[str] | None = None, ncol: int | None = None):
+def legend_below(fig: Figure, handles: Sequence, labels: Sequence[str] | None = None, ncol: int | None = None):
     """One legend for the whole figure, below its axes (outside every one of them)."""
     labels = [h.get_label() for h in handles] if labels is None else list(labels)
     ncol = ncol or min(len(handles), 4)
@@ -172,10 +175,10 @@ def vector_path(png: Path) -> Path:
     return Path(png).with_suffix(VECTOR_SUFFIX)
 
 
-def save_figure(fig: plt.Figure, path: Path) -> list[Path]:
+def save_figure(fig: Figure, path: Path) -> list[Path]:
     """Write ``fig`` to ``path`` (a ``.png`` at :data:`PRINT_DPI`) and its vector copy
-    beside it; close the figure. Both files are written atomically with the mode of
-    every other output. Returns the two paths."""
+    beside it. Both files are written atomically with the mode of every other output.
+    Returns the two paths."""
     path = Path(path)
     if path.suffix != ".png":
         raise ValueError(f"figure path must end in .png: {path}")
@@ -188,5 +191,4 @@ def save_figure(fig: plt.Figure, path: Path) -> list[Path]:
         fig.savefig(buffer, bbox_inches="tight", pad_inches=0.04, **options)
         atomic_write_bytes(target, buffer.getvalue())
         out.append(target)
-    plt.close(fig)
     return out

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
@@ -141,7 +141,7 @@ def scaling_figure(result: ScalingResult) -> Figure:
     nrows = math.ceil(len(panels) / ncols)
     fig, axes = ps.new_figure(3.3 * ncols, 2.7 * nrows + 0.9, nrows=nrows, ncols=ncols, squeeze=False)
     M = np.array(spec.n_nodes)
-    n_colour = {n: plt.cm.viridis(k / max(len(spec.n_uavs) - 1, 1) * 0.85) for k, n in enumerate(spec.n_uavs)}
+    n_colour = {n: colormaps["viridis"](k / max(len(spec.n_uavs) - 1, 1) * 0.85) for k, n in enumerate(spec.n_uavs)}
     n_marker = dict(zip(spec.n_uavs, "osD^vP*h"))
     finite = [c.median_s for c in result.cells if c.state == MEASURED and np.isfinite(c.median_s)]
     lo, hi = min(finite + [tau]) / 2, max(finite + [tau]) * 1.5
