@@ -1,4 +1,4 @@
-"""Comparisons of the backends, in three subpackages by role (docs/comparisons.md, "Where the code is"):
+"""Comparisons of the backends, in subpackages by role (docs/comparisons.md, "Where the code is"):
 
 - :mod:`comparisons.experiments`: run things and save results (the sweep of closed-loop
   runs, the scaling study, shadow runs, the reliability study, input fuzzing, generated

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Sequence
 
@@ -153,7 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
-            scenario, out, force=args.force, plots=not args.no_plots, dump_instances=args.dump_instances,
+            scenario, out, force=args.force, figures=_figure_writer(args.no_plots), dump_instances=args.dump_instances,
             on_slot=lambda record: bar.update(1),
         )
     finally:
@@ -165,6 +164,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"covert-nmpc: {_stopped(outcome, plots=not args.no_plots)}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _figure_writer(no_plots: bool):
+    """What draws a run's plots/ (None with --no-plots: matplotlib is then not imported)."""
+    if no_plots:
+        return None
+    from comparisons.reporting.figures import save_run_figures
+
+    return save_run_figures
 
 
 def _count(n: int, noun: str) -> str:
@@ -252,9 +260,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def _solve(args: argparse.Namespace) -> int:
     from covert_nmpc.model import PlanningInstance
-    from covert_nmpc.planners import PlannerContext, make_planner
-    from covert_nmpc.planners.budget import ProblemSize
-    from covert_nmpc.planners.registry import get_backend
+    from covert_nmpc.solve import solve_instance
 
     instance = PlanningInstance.load(args.instance)
     options = None
@@ -262,12 +268,8 @@ def _solve(args: argparse.Namespace) -> int:
         from covert_nmpc.config.planner_file import load_planner_options
 
         options = load_planner_options(args.config, args.backend)
-    planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
-    started = time.perf_counter()
-    get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
-    result = planner.plan(instance)
-    out = result.to_json_dict(instance.planner)
-    out["solve_time_s"] = time.perf_counter() - started
+    solved = solve_instance(instance, args.backend, options)
+    result, out = solved.result, solved.to_json_dict()
     if args.json:
         print(json.dumps(out))
     else:
@@ -331,9 +333,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from comparisons.experiments.sweep import SweepSpec, reported_cells, run_sweep
     from comparisons.reporting.claims import evaluate_claims
     from comparisons.reporting.report import write_report
-    from comparisons.experiments.sweep import SweepSpec, reported_cells, run_sweep
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.registry import backend_names
 
@@ -416,7 +418,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError(f"--{err.field.replace('_', '-')}", err.message) from None
     if (directory / "shadow.npz").exists():
-        from comparisons.experiments.shadow import ShadowData
+        from comparisons.experiments.shadow_data import ShadowData
         from comparisons.reporting.shadow_report import write_shadow_outputs
 
         write_shadow_outputs(ShadowData.load(directory / "shadow.npz"), directory)
@@ -450,6 +452,7 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from comparisons.experiments.shadow import run_shadow
+    from comparisons.reporting.shadow_report import write_shadow_outputs
 
     shadows = _csv(args.shadow, "--shadow")
     scenario = _load(args.scenario, args.fly, args.constraints)
@@ -459,7 +462,8 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=f"shadow {scenario.run.name}", file=sys.stderr)
     try:
         outcome = run_shadow(
-            scenario, args.fly, shadows, args.out, force=args.force, plots=not args.no_plots, on_slot=lambda record: bar.update(1)
+            scenario, args.fly, shadows, args.out, force=args.force, figures=_figure_writer(args.no_plots),
+            outputs=write_shadow_outputs, on_slot=lambda record: bar.update(1),
         )
     finally:
         bar.close()

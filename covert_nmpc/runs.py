@@ -1,7 +1,10 @@
 """One closed-loop run written to a run directory (the ``run`` subcommand's work).
 
 A run directory holds ``log.npz`` (docs/log_format.md), ``metrics.json``,
-``scenario.toml`` (the exact scenario flown) and ``plots/``. It is assembled under a
+``scenario.toml`` (the exact scenario flown) and ``plots/``, drawn by the figure writer
+the caller passes (the CLI passes
+:func:`comparisons.reporting.figures.save_run_figures`; the core draws nothing and
+imports no plotting library). It is assembled under a
 temporary name beside the target and renamed into place at the end, so a reader never
 sees half a directory. An existing directory is replaced only with ``force``.
 
@@ -58,6 +61,10 @@ class RunOutcome:
         return isinstance(self.error, KeyboardInterrupt)
 
 
+#: Draws the figures of a run from its log into a directory (``plots/``), all or none:
+#: :func:`comparisons.reporting.figures.save_run_figures`.
+FigureWriter = Callable[[SimLog, Path], object]
+
 #: hex digits of the scenario's hash in a default run directory's name
 RUN_HASH_DIGITS = 8
 
@@ -88,15 +95,16 @@ def run_scenario(
     out_dir: Path,
     *,
     force: bool = False,
-    plots: bool = True,
+    figures: FigureWriter | None = None,
     dump_instances: bool = False,
     on_slot: Callable[[SlotRecord], None] | None = None,
 ) -> RunOutcome:
     """Check, fly and write one run. Raises InputError before flying for bad input.
 
-    A backend error or Ctrl-C during the flight, and Ctrl-C afterwards, end in an
-    outcome with ``error`` and ``stage`` and the directory in place; after Ctrl-C no
-    figures are drawn."""
+    ``figures`` draws ``plots/`` once the log is saved (None: no figures). A backend
+    error or Ctrl-C during the flight, and Ctrl-C afterwards, end in an outcome with
+    ``error`` and ``stage`` and the directory in place; after Ctrl-C no figures are
+    drawn."""
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     check_scenario(scenario).raise_if_refused(scenario.run.name)
@@ -118,9 +126,9 @@ def run_scenario(
                 staged.keep()
             if held.received and error is None:
                 error, stage = KeyboardInterrupt(), RunStage.SAVING
-            if plots and log.slots_done > 0 and not (held.received or isinstance(error, KeyboardInterrupt)):
+            if figures is not None and log.slots_done > 0 and not (held.received or isinstance(error, KeyboardInterrupt)):
                 try:
-                    _draw_figures(log, staged.path / "plots")
+                    _draw_figures(figures, log, staged.path / "plots")
                     drawn = True
                 except KeyboardInterrupt as err:
                     error, stage = err, RunStage.FIGURES
@@ -144,12 +152,10 @@ def _fly(sim: Simulation, log: SimLog, on_slot: Callable[[SlotRecord], None] | N
     return None
 
 
-def _draw_figures(log: SimLog, plots_dir: Path) -> None:
+def _draw_figures(figures: FigureWriter, log: SimLog, plots_dir: Path) -> None:
     """The run's figures, all of them or none (an interrupted drawing leaves no plots/)."""
-    from comparisons.reporting.figures import save_run_figures
-
     try:
-        save_run_figures(log, plots_dir)
+        figures(log, plots_dir)
     except BaseException:
         shutil.rmtree(plots_dir, ignore_errors=True)
         raise

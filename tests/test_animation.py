@@ -23,7 +23,7 @@ from tests.support.figure_checks import assert_legends_outside, legend_texts
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("anim") / "run"
     scenario = load_scenario("paper-case2").with_backend("tree-exact").with_run(slots=6)
-    run_scenario(scenario, out, plots=False)
+    run_scenario(scenario, out)
     return out
 
 

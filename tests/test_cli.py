@@ -64,10 +64,13 @@ def test_bad_input_exit_code_2_without_traceback(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("covert-nmpc: error: model.Z_min") and "Traceback" not in err
+    assert len(err.splitlines()) == 1  # the InputError's one line (the fuzz tests check the library raises them)
     assert main(["solve", str(tmp_path / "missing.json"), "--backend", "random"]) == 2
+    assert len(capsys.readouterr().err.splitlines()) == 1
     (tmp_path / "inst.json").write_text('{"format": "covert-instance/1", "params": {}, "planner": 0, "uavs": [], "nodes": []}')
     assert main(["solve", str(tmp_path / "inst.json"), "--backend", "random"]) == 2
-    assert "uavs: must be a non-empty list" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("covert-nmpc: error: uavs: must be a non-empty list") and len(err.splitlines()) == 1
 
 
 def test_solve_prints_the_shared_models_objective(tmp_path, capsys):

@@ -41,7 +41,7 @@ def _mode(path) -> int:
 def _fly(root, backend: str, constraints: str, seed: int, scenario: str = "paper-case1"):
     s = load_scenario(scenario).with_backend(backend, ConstraintMode(constraints)).with_run(slots=SLOTS, seed=seed)
     name = f"{scenario}__{backend}__{constraints}__seed{seed}__k{SLOTS}"
-    run_scenario(s, root / "runs" / name, plots=False)
+    run_scenario(s, root / "runs" / name)
     return root / "runs" / name
 
 

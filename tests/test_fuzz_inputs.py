@@ -1,5 +1,7 @@
-"""Bad input, fuzzed: every mutated scenario or instance is either rejected (exit 2,
-one line naming the field, nothing written) or accepted (exit 0, complete output)."""
+"""Bad input, fuzzed at the library's boundary: every mutated scenario or instance is
+either rejected (an InputError of one line naming the field, nothing written) or
+accepted (complete output). That the CLI prints such an error as its one line with
+exit 2 is tests/test_cli.py's."""
 
 from __future__ import annotations
 
@@ -27,10 +29,11 @@ SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[Healt
 def test_fuzzed_inputs_never_crash(tmp_path, target, seed, kind):
     fuzz, base = (fuzz_scenario, SCENARIO) if target == "scenario" else (fuzz_instance, INSTANCE)
     outcome = fuzz(base, np.random.default_rng(seed), tmp_path / str(seed), kind)
-    assert not outcome.crashed, f"{outcome.mutation.describe()}: exit {outcome.exit_code}\n{outcome.stderr}"
+    assert not outcome.crashed, f"{outcome.mutation.describe()}: {outcome.message}"
+    assert outcome.rejected or outcome.accepted
     if outcome.rejected:
-        assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.stderr}"
-        assert "Traceback" not in outcome.stderr
+        assert outcome.names_field, f"{outcome.mutation.describe()}: {outcome.message}"
+        assert "\n" not in outcome.message.strip()
 
 
 @pytest.mark.parametrize("kind", ["nan", "inf", "wrong_type", "wrong_length"])

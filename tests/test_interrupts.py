@@ -72,7 +72,7 @@ def test_ctrl_c_inside_an_ipopt_solve_stops_at_once(tmp_path, backend):
 
 
 def test_ctrl_c_in_a_shadowed_flight_keeps_the_slots_flown(tmp_path):
-    from comparisons.experiments.shadow import ShadowData
+    from comparisons.experiments.shadow_data import ShadowData
 
     proc, out = _interrupted_cli(
         tmp_path, "slot3", "shadow", "paper-case2", "--fly", "signal-at-slot3", "--shadow", "tree-paper", "--slots", "8", "--no-plots"
@@ -107,18 +107,16 @@ def test_ctrl_c_while_drawing_the_figures_keeps_the_directory(tmp_path, monkeypa
     _assert_kept(tmp_path, out, slots=4, complete=True)  # and the half-drawn plots/ removed
 
 
-def test_shadow_interrupted_while_writing_its_report_keeps_the_directory(tmp_path, monkeypatch):
-    import comparisons.reporting.shadow_report
+def test_shadow_interrupted_while_writing_its_report_keeps_the_directory(tmp_path):
     from comparisons.experiments.shadow import run_shadow
     from covert_nmpc.config.scenario import load_scenario
 
-    def interrupted(data, out_dir, figures=True):
+    def interrupted(data, out_dir, figures):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(comparisons.reporting.shadow_report, "write_shadow_outputs", interrupted)
     out = tmp_path / "sh"
     with pytest.raises(KeyboardInterrupt):
-        run_shadow(load_scenario("paper-case2").with_run(slots=3), "random", ["tree-paper"], out, plots=False)
+        run_shadow(load_scenario("paper-case2").with_run(slots=3), "random", ["tree-paper"], out, outputs=interrupted)
     assert SimLog.load(out / "run" / "log.npz").slots_done == 3
     assert (out / "shadow.npz").exists()
 

@@ -3,7 +3,7 @@ safety check runs and comes out as the docs say it should."""
 
 from __future__ import annotations
 
-from comparisons.experiments.reliability import main
+from comparisons.reporting.reliability_report import main
 
 
 def _table(text: str, heading: str) -> list[list[str]]:

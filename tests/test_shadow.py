@@ -8,7 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from comparisons.experiments.shadow import ShadowData, ShadowRecorder, run_shadow
+from comparisons.experiments.shadow import ShadowRecorder, run_shadow
+from comparisons.experiments.shadow_data import ShadowData
+from comparisons.reporting.figures import save_run_figures
+from comparisons.reporting.shadow_report import write_shadow_outputs
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.planners import PlanStatus
@@ -22,7 +25,9 @@ SLOTS = 4
 def exact_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("shadow") / "exact"
     scenario = load_scenario("paper-case2").with_run(slots=SLOTS)
-    return run_shadow(scenario, "tree-exact", ["tree-exact", "tree-paper", "random"], out)
+    return run_shadow(
+        scenario, "tree-exact", ["tree-exact", "tree-paper", "random"], out, figures=save_run_figures, outputs=write_shadow_outputs
+    )
 
 
 def test_a_backend_shadowing_itself_agrees_everywhere(exact_run):
@@ -86,7 +91,7 @@ def test_one_planner_per_uav_and_backend_kept_across_slots():
 
 def test_random_shadowing_random_draws_the_same_commands(tmp_path):
     scenario = load_scenario("paper-case1").with_run(slots=5)
-    outcome = run_shadow(scenario, "random", ["random"], tmp_path / "r", plots=False)
+    outcome = run_shadow(scenario, "random", ["random"], tmp_path / "r")
     assert np.all(outcome.data.agrees)
     np.testing.assert_array_equal(outcome.data.first_command[..., 1, :], outcome.data.first_command[..., 0, :])
 
@@ -94,7 +99,7 @@ def test_random_shadowing_random_draws_the_same_commands(tmp_path):
 def test_nmpc_shadowing_nmpc_follows_the_same_warm_starts(tmp_path):
     # each lane warm-starts from its own previous plan; equal inputs give equal plans
     scenario = load_scenario("paper-case2").with_run(slots=4)
-    d = run_shadow(scenario, "nmpc", ["nmpc"], tmp_path / "n", plots=False).data
+    d = run_shadow(scenario, "nmpc", ["nmpc"], tmp_path / "n").data
     assert np.all(d.agrees[:, :, 1])
     np.testing.assert_array_equal(d.objective[:, :, 1], d.objective[:, :, 0])
 
@@ -105,7 +110,7 @@ def test_interrupted_flight_keeps_the_shadowed_slots(tmp_path):
             raise KeyboardInterrupt
 
     scenario = load_scenario("paper-case2").with_run(slots=8)
-    outcome = run_shadow(scenario, "random", ["tree-exact"], tmp_path / "cut", plots=False, on_slot=stop)
+    outcome = run_shadow(scenario, "random", ["tree-exact"], tmp_path / "cut", outputs=write_shadow_outputs, on_slot=stop)
     assert outcome.data.slots_done == 3 and outcome.data.meta["partial"]
     assert "KeyboardInterrupt" in outcome.error
     assert ShadowData.load(tmp_path / "cut" / "shadow.npz").objective.shape == (3, 2, 2)
@@ -133,7 +138,7 @@ def test_fallback_slots_are_marked_and_the_legend_is_outside(exact_run, tmp_path
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    from comparisons.reporting.shadow_report import lanes_figure, write_shadow_outputs
+    from comparisons.reporting.shadow_report import lanes_figure
 
     d = exact_run.data
     fallback = np.zeros_like(d.fallback)

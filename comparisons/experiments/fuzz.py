@@ -1,27 +1,38 @@
-"""Mutation fuzzing of scenario and instance files through the command line.
+"""Mutation fuzzing of scenario and instance files at the library's boundary.
 
 A valid input (a preset scenario, or an instance dumped from a run) is mutated at one
 place: a wrong type, NaN, infinity, a negative or huge value, a missing key, a list of
-the wrong length, an unknown key. The mutated file goes through ``covert-nmpc run``
-(scenarios) or ``covert-nmpc solve`` (instances). A correct program either rejects it
-(exit 2, one line naming the field, no traceback, nothing written) or accepts it
-(exit 0, complete output); anything else is a crash. Used by the reliability report
-and, with hypothesis choosing the mutations, by the tests.
+the wrong length, an unknown key. The mutated file goes through what ``covert-nmpc
+run`` does with a scenario file (:func:`~covert_nmpc.config.scenario.load_scenario`,
+:func:`~covert_nmpc.runs.run_scenario`, which checks it before flying) or ``covert-nmpc
+solve`` with an instance file (:meth:`~covert_nmpc.model.PlanningInstance.load`,
+:func:`~covert_nmpc.solve.solve_instance`). A correct library either rejects it (an
+:class:`~covert_nmpc.errors.InputError` of one line naming the field, nothing written:
+the CLI prints that line and exits 2, tests/test_cli.py checks it) or accepts it
+(complete output); anything else is a crash. Used by the reliability report and, with
+hypothesis choosing the mutations, by the tests.
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import io
+import enum
 import json
 import math
+import shutil
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from covert_nmpc.config.scenario import load_scenario
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import PlanningInstance
+from covert_nmpc.planners import PlanStatus
+from covert_nmpc.runs import run_scenario
+from covert_nmpc.solve import solve_instance
 
 KINDS = ("wrong_type", "nan", "inf", "negative", "huge", "missing", "wrong_length", "unknown_key")
 
@@ -35,17 +46,32 @@ class Mutation:
         return f"{self.kind} at {'.'.join(str(p) for p in self.path) or '<root>'}"
 
 
+class Verdict(enum.Enum):
+    """What became of a mutated input."""
+
+    REJECTED = "rejected"  #: an InputError of one line, nothing written
+    ACCEPTED = "accepted"  #: ran to the end, complete output
+    CRASHED = "crashed"  #: any other exception, a failed run or plan, a message of several lines, or partial output
+
+
 @dataclass(frozen=True)
 class Outcome:
     mutation: Mutation
-    exit_code: int | None
-    stderr: str
-    crashed: bool  #: traceback, unexpected exit code, or partial output
-    names_field: bool  #: the one-line message names a key of the mutated path
+    verdict: Verdict
+    message: str  #: the InputError's message, or what crashed (with its traceback)
+    names_field: bool  #: a rejection's message names a key of the mutated path (True otherwise)
 
     @property
     def rejected(self) -> bool:
-        return self.exit_code == 2 and not self.crashed
+        return self.verdict is Verdict.REJECTED
+
+    @property
+    def accepted(self) -> bool:
+        return self.verdict is Verdict.ACCEPTED
+
+    @property
+    def crashed(self) -> bool:
+        return self.verdict is Verdict.CRASHED
 
 
 def _paths(data: Any, prefix: tuple = ()) -> list[tuple]:
@@ -104,34 +130,23 @@ def mutate(data: Any, rng: np.random.Generator, kind: str | None = None) -> tupl
     return data, Mutation(path, kind)
 
 
-def _call_cli(argv: list[str]) -> tuple[int | None, str, bool]:
-    from covert_nmpc.cli import main
-
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = main(argv)
-        except SystemExit as exc:  # argparse
-            code = exc.code if isinstance(exc.code, int) else 2
-        except BaseException:
-            return None, err.getvalue() + traceback.format_exc(), True
-    text = err.getvalue()
-    return code, text, "Traceback" in text
-
-
-def _judge(mutation: Mutation, code: int | None, stderr: str, crashed: bool, wrote_partial: bool) -> Outcome:
-    lines = [line for line in stderr.splitlines() if line.strip() and "it/s" not in line and "%|" not in line]
+def _rejection(mutation: Mutation, err: InputError, wrote: bool) -> Outcome:
+    """The outcome of an InputError: a rejection if its message is one line and nothing
+    was written (the CLI prints it as its one line and exits 2), else a crash."""
+    message = str(err)
     keys = [str(p) for p in mutation.path if isinstance(p, str)]
-    names = bool(lines) and any(k.lower() in lines[-1].lower() for k in keys) if code == 2 else True
-    if code == 2 and len(lines) != 1:
-        crashed = True
-    if code not in (0, 2) or wrote_partial:
-        crashed = True
-    return Outcome(mutation, code, stderr, crashed, names)
+    names = any(k.lower() in message.lower() for k in keys)
+    verdict = Verdict.REJECTED if "\n" not in message.strip() and not wrote else Verdict.CRASHED
+    return Outcome(mutation, verdict, message, names)
+
+
+def _crash(mutation: Mutation, what: str) -> Outcome:
+    return Outcome(mutation, Verdict.CRASHED, what, True)
 
 
 def fuzz_scenario(base: dict, rng: np.random.Generator, workdir: Path, kind: str | None = None) -> Outcome:
-    """Mutate a scenario (as a dict), run it for 2 slots with the random backend."""
+    """Mutate a scenario (as a dict), write it as a file and fly it as ``covert-nmpc run
+    FILE --backend random --slots 2 --no-plots --force`` does: load, check, fly, write."""
     import tomli_w
 
     data, mutation = mutate(base, rng, kind)
@@ -140,24 +155,39 @@ def fuzz_scenario(base: dict, rng: np.random.Generator, workdir: Path, kind: str
     try:
         path.write_text(tomli_w.dumps(data))
     except (TypeError, ValueError):  # a mutation TOML cannot hold (for example a None)
-        return Outcome(mutation, 2, "not representable in TOML", False, True)
+        return Outcome(mutation, Verdict.REJECTED, "not representable in TOML", True)
     out = workdir / "run"
-    code, stderr, crashed = _call_cli(
-        ["run", str(path), "--backend", "random", "--slots", "2", "--out", str(out), "--quiet", "--no-plots", "--force"]
-    )
-    wrote_partial = code == 2 and out.exists() or code == 0 and not (out / "metrics.json").exists()
-    if out.exists():
-        import shutil
-
-        shutil.rmtree(out)
-    return _judge(mutation, code, stderr, crashed, wrote_partial)
+    try:
+        try:
+            scenario = load_scenario(str(path)).with_backend("random").with_run(slots=2)
+            run = run_scenario(scenario, out, force=True)
+        except InputError as err:
+            return _rejection(mutation, err, wrote=out.exists())
+        except Exception:
+            return _crash(mutation, traceback.format_exc())
+        if run.error is not None:  # the CLI exits 1
+            return _crash(mutation, str(run.log.meta.get("error")))
+        if not (out / "metrics.json").exists():
+            return _crash(mutation, "accepted without a complete run directory")
+        return Outcome(mutation, Verdict.ACCEPTED, "", True)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
 
 
 def fuzz_instance(base: dict, rng: np.random.Generator, workdir: Path, kind: str | None = None) -> Outcome:
-    """Mutate an instance (as a dict) and solve it with the random backend."""
+    """Mutate an instance (as a dict), write it as a file and solve it as ``covert-nmpc
+    solve FILE --backend random --json`` does: load, plan, the JSON answer."""
     data, mutation = mutate(base, rng, kind)
     workdir.mkdir(parents=True, exist_ok=True)
     path = workdir / "instance.json"
     path.write_text(json.dumps(data))
-    code, stderr, crashed = _call_cli(["solve", str(path), "--backend", "random", "--json"])
-    return _judge(mutation, code, stderr, crashed, False)
+    try:
+        solved = solve_instance(PlanningInstance.load(path), "random")
+        json.dumps(solved.to_json_dict())
+    except InputError as err:
+        return _rejection(mutation, err, wrote=False)
+    except Exception:
+        return _crash(mutation, traceback.format_exc())
+    if solved.result.status is PlanStatus.FAILED:  # the CLI exits 1
+        return _crash(mutation, f"plan failed: {solved.result.message}")
+    return Outcome(mutation, Verdict.ACCEPTED, "", True)

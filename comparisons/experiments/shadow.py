@@ -10,99 +10,36 @@ and the worst margin of every constraint (17)-(20), and compared with the flying
 whether UAV i's first command agrees.
 
 A shadow directory holds ``run/`` (the ordinary run directory of the flight),
-``shadow.npz`` (the arrays of :class:`ShadowData`), ``shadow.csv`` (tidy, one row per
-slot, UAV and lane), ``shadow.md``/``shadow.html`` (a table per UAV) and ``figures/``.
-It is assembled under a temporary name and renamed into place at the end.
+``shadow.npz`` (the arrays of :class:`~comparisons.experiments.shadow_data.ShadowData`),
+and what the caller's writers draw from them: ``shadow.csv`` (tidy, one row per slot, UAV
+and lane), ``shadow.md``/``shadow.html`` (a table per UAV) and ``figures/`` (the CLI
+passes :func:`comparisons.reporting.shadow_report.write_shadow_outputs` and the run
+figures; the experiment itself draws nothing). It is assembled under a temporary name
+and renamed into place at the end.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
+from comparisons.experiments.shadow_data import AGREE_TOL, CONSTRAINTS, ShadowData, lane_labels
 from covert_nmpc.config.scenario import Scenario
 from covert_nmpc.errors import InputError
-from covert_nmpc.io_utils import StagedDirectory, load_npz, save_npz
-from covert_nmpc.model import Constraint, PlanningInstance, score_plan
+from covert_nmpc.io_utils import StagedDirectory
+from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.registry import backend_names
+from covert_nmpc.runs import FigureWriter, prepare_out_dir, run_scenario
 from covert_nmpc.sim.simulator import SlotRecord
 
-SHADOW_FORMAT = "covert-shadow/1"
-#: First commands agree when every component differs by at most this fraction of its
-#: bound (V_max, U_max, Phi_max).
-AGREE_TOL = 1e-6
-#: Constraints in the order of the last axis of ``ShadowData.worst``.
-CONSTRAINTS = tuple(Constraint)
-
-
-@dataclass
-class ShadowData:
-    """Arrays of a shadow run: K slots, N UAVs, B lanes (lane 0 is the flying backend).
-
-    ``worst[k, i, b, c]`` is the smallest margin of constraint ``CONSTRAINTS[c]`` of lane
-    b's plan on UAV i's instance at slot k (m, dB, rad; +inf when the constraint has no
-    entries, NaN for an unbounded flight path).
-    """
-
-    meta: dict
-    objective: np.ndarray  #: (K, N, B) exact J of the plan
-    feasible: np.ndarray  #: (K, N, B) passes the shared checker
-    status: np.ndarray  #: (K, N, B) PlanStatus codes
-    fallback: np.ndarray  #: (K, N, B) the plan is the fallback rule's
-    total_violation: np.ndarray  #: (K, N, B) weighted violation (0 if feasible)
-    worst: np.ndarray  #: (K, N, B, C) worst margins
-    solve_time: np.ndarray  #: (K, N, B) wall-clock seconds of the plan() call
-    first_command: np.ndarray  #: (K, N, B, 3) UAV i's first command [v, mu, phi]
-    command_distance: np.ndarray  #: (K, N, B) max |difference| to the flying command, in fractions of the bounds
-    agrees: np.ndarray  #: (K, N, B) command_distance <= AGREE_TOL
-
-    @classmethod
-    def empty(cls, meta: dict, slots: int, n: int, lanes: int) -> "ShadowData":
-        shape = (slots, n, lanes)
-        return cls(
-            meta=meta,
-            objective=np.full(shape, np.nan),
-            feasible=np.zeros(shape, bool),
-            status=np.full(shape, -1, np.int8),
-            fallback=np.zeros(shape, bool),
-            total_violation=np.full(shape, np.nan),
-            worst=np.full(shape + (len(CONSTRAINTS),), np.nan),
-            solve_time=np.full(shape, np.nan),
-            first_command=np.full(shape + (3,), np.nan),
-            command_distance=np.full(shape, np.nan),
-            agrees=np.zeros(shape, bool),
-        )
-
-    @property
-    def lanes(self) -> list[str]:
-        """Labels of the lanes: ``<backend> (flying)`` first, then the shadows."""
-        return list(self.meta["lanes"])
-
-    @property
-    def slots_done(self) -> int:
-        return int(self.meta["slots_done"])
-
-    def truncated(self, slots: int) -> "ShadowData":
-        arrays = {f.name: getattr(self, f.name)[:slots] for f in fields(self) if f.name != "meta"}
-        return ShadowData(meta=dict(self.meta, slots_done=slots), **arrays)
-
-    def save(self, path: Path) -> None:
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
-        save_npz(Path(path), SHADOW_FORMAT, self.meta, arrays)
-
-    @classmethod
-    def load(cls, path: Path) -> "ShadowData":
-        meta, arrays = load_npz(Path(path), SHADOW_FORMAT, [f.name for f in fields(cls) if f.name != "meta"])
-        return cls(meta=meta, **arrays)
-
-
-def lane_labels(fly: str, shadows: Sequence[str]) -> list[str]:
-    return [f"{fly} (flying)"] + list(shadows)
+#: Writes the tables of a shadow directory from its data, and with ``figures`` its
+#: figures: :func:`comparisons.reporting.shadow_report.write_shadow_outputs`.
+OutputWriter = Callable[[ShadowData, Path, bool], object]
 
 
 class ShadowRecorder:
@@ -206,14 +143,14 @@ def run_shadow(
     out_dir: Path,
     *,
     force: bool = False,
-    plots: bool = True,
+    figures: FigureWriter | None = None,
+    outputs: OutputWriter | None = None,
     on_slot: Callable[[SlotRecord], None] | None = None,
 ) -> ShadowOutcome:
-    """Fly ``scenario`` with ``fly`` and shadow it with ``shadows``; write ``out_dir``
-    (``plots``: the PNG figures of the run and of the shadow lanes)."""
-    from comparisons.reporting.shadow_report import write_shadow_outputs
-    from covert_nmpc.runs import prepare_out_dir, run_scenario
-
+    """Fly ``scenario`` with ``fly`` and shadow it with ``shadows``; write ``out_dir``:
+    ``run/`` (with ``plots/`` drawn by ``figures``, None: no figures), ``shadow.npz``,
+    and what ``outputs`` writes from the data (its figures too when ``figures`` is
+    given and the flight was not interrupted)."""
     check_backends(fly, shadows)
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
@@ -227,7 +164,7 @@ def run_shadow(
 
     with StagedDirectory(out_dir) as stage:
         tmp = stage.path
-        outcome = run_scenario(scenario, tmp / "run", force=True, plots=plots, on_slot=callback)
+        outcome = run_scenario(scenario, tmp / "run", force=True, figures=figures, on_slot=callback)
         stage.keep()  # from here on, an interrupt (while saving, of the figures) keeps the run
         # a slot interrupted inside the callback is flown but not fully shadowed: drop it
         data = recorder.data.truncated(min(outcome.log.slots_done, recorder.data.slots_done))
@@ -238,5 +175,6 @@ def run_shadow(
         if error:
             data.meta["error"] = error
         data.save(tmp / "shadow.npz")
-        write_shadow_outputs(data, tmp, figures=plots and not outcome.interrupted)
+        if outputs is not None:
+            outputs(data, tmp, figures is not None and not outcome.interrupted)
     return ShadowOutcome(out_dir, data, outcome.metrics, error, outcome.interrupted)

@@ -128,7 +128,7 @@ def run_cell(cell: Cell, scenario: Scenario, root: str) -> dict:
     done = cell_done(root_path, cell, identity)
     if done is not None:
         return done
-    outcome = run_scenario(scenario, cell_dir(root_path, cell), force=True, plots=False)
+    outcome = run_scenario(scenario, cell_dir(root_path, cell), force=True)
     if outcome.error is not None:
         raise RuntimeError(f"cell {cell.id} failed: {outcome.log.meta.get('error')}")
     atomic_write_text(cell_dir(root_path, cell) / PROVENANCE_FILE, json.dumps(identity))

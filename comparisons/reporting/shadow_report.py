@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from comparisons.reporting import plot_style as ps
 from comparisons.reporting.document import Document
-from comparisons.experiments.shadow import ShadowData
+from comparisons.experiments.shadow_data import ShadowData
 from comparisons.reporting.tidy import Table, write_tables
 from covert_nmpc.io_utils import atomic_write_text
 
