@@ -9,8 +9,6 @@ returns the rows of one table of the report (docs/reliability.md), which
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import subprocess
