@@ -1,6 +1,7 @@
 """The ``covert-nmpc`` command line. Each subcommand is a thin wrapper over a library
-function (:func:`covert_nmpc.runs.run_scenario`, the planner registry, the
-feasibility check, the comparison harness).
+function (:func:`covert_nmpc.runs.run_scenario`, :func:`covert_nmpc.solve.solve_instance`,
+the planner registry, the feasibility check, the comparison harness); it is the top
+layer, which no module of the library imports (tests/test_layers.py).
 
 Exit codes: 0 success, 1 the run failed (solver crash, interruption), 2 bad input.
 """
