@@ -1,6 +1,7 @@
 """The ``covert-nmpc`` command line. Each subcommand is a thin wrapper over a library
-function (:func:`covert_nmpc.runs.run_scenario`, the planner registry, the
-feasibility check, the comparison harness).
+function (:func:`covert_nmpc.runs.run_scenario`, :func:`covert_nmpc.solve.solve_instance`,
+the planner registry, the feasibility check, the comparison harness); it is the top
+layer, which no module of the library imports (tests/test_layers.py).
 
 Exit codes: 0 success, 1 the run failed (solver crash, interruption), 2 bad input.
 """
@@ -10,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Sequence
 
@@ -153,7 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
-            scenario, out, force=args.force, plots=not args.no_plots, dump_instances=args.dump_instances,
+            scenario, out, force=args.force, figures=_figure_writer(args.no_plots), dump_instances=args.dump_instances,
             on_slot=lambda record: bar.update(1),
         )
     finally:
@@ -165,6 +165,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"covert-nmpc: {_stopped(outcome, plots=not args.no_plots)}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _figure_writer(no_plots: bool):
+    """What draws a run's plots/ (None with --no-plots: matplotlib is then not imported)."""
+    if no_plots:
+        return None
+    from comparisons.reporting.figures import save_run_figures
+
+    return save_run_figures
 
 
 def _count(n: int, noun: str) -> str:
@@ -252,9 +261,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def _solve(args: argparse.Namespace) -> int:
     from covert_nmpc.model import PlanningInstance
-    from covert_nmpc.planners import PlannerContext, make_planner
-    from covert_nmpc.planners.budget import ProblemSize
-    from covert_nmpc.planners.registry import get_backend
+    from covert_nmpc.solve import solve_instance
 
     instance = PlanningInstance.load(args.instance)
     options = None
@@ -262,12 +269,8 @@ def _solve(args: argparse.Namespace) -> int:
         from covert_nmpc.config.planner_file import load_planner_options
 
         options = load_planner_options(args.config, args.backend)
-    planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
-    started = time.perf_counter()
-    get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
-    result = planner.plan(instance)
-    out = result.to_json_dict(instance.planner)
-    out["solve_time_s"] = time.perf_counter() - started
+    solved = solve_instance(instance, args.backend, options)
+    result, out = solved.result, solved.to_json_dict()
     if args.json:
         print(json.dumps(out))
     else:
@@ -331,9 +334,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from comparisons.claims import evaluate_claims
-    from comparisons.report import write_report
-    from comparisons.sweep import SweepSpec, reported_cells, run_sweep
+    from comparisons.experiments.sweep import SweepSpec, reported_cells, run_sweep
+    from comparisons.reporting.claims import evaluate_claims
+    from comparisons.reporting.report import write_report
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.registry import backend_names
 
@@ -379,7 +382,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: list[str]):
     """The scaling grid of ``compare``: reduced with --quick; backends: --scaling-backends,
     else the compared ones and tree-brute (the enumeration reference)."""
-    from comparisons.scaling import full_spec, quick_spec
+    from comparisons.experiments.scaling import full_spec, quick_spec
 
     if args.scaling_backends:
         chosen = _csv(args.scaling_backends, "--scaling-backends", known)
@@ -393,7 +396,7 @@ def _compare_scaling(args: argparse.Namespace, spec) -> None:
     the bar reaches its total whether cells are planned, skipped or reused."""
     from tqdm import tqdm
 
-    from comparisons.scaling import ensure_scaling, total_cells
+    from comparisons.experiments.scaling import ensure_scaling, total_cells
 
     bar = tqdm(total=total_cells(spec), unit="cell", disable=args.quiet, desc="scaling", file=sys.stderr)
     try:
@@ -403,8 +406,8 @@ def _compare_scaling(args: argparse.Namespace, spec) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from comparisons.animation import AnimationOptions
-    from comparisons.report import write_report
+    from comparisons.reporting.animation import AnimationOptions
+    from comparisons.reporting.report import write_report
 
     directory = args.directory
     if not directory.exists():
@@ -416,8 +419,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         except InputError as err:
             raise InputError(f"--{err.field.replace('_', '-')}", err.message) from None
     if (directory / "shadow.npz").exists():
-        from comparisons.shadow import ShadowData
-        from comparisons.shadow_report import write_shadow_outputs
+        from comparisons.experiments.shadow_data import ShadowData
+        from comparisons.reporting.shadow_report import write_shadow_outputs
 
         write_shadow_outputs(ShadowData.load(directory / "shadow.npz"), directory)
         print(f"shadow report: {directory / 'shadow.md'}")
@@ -433,14 +436,14 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def _report_run(directory: Path, options) -> int:
-    from comparisons.figures import save_run_figures
+    from comparisons.reporting.figures import save_run_figures
     from covert_nmpc.sim.log import SimLog
 
     log = SimLog.load(directory / "log.npz")
     paths = save_run_figures(log, directory / "plots")
     print(f"redrew {len(paths)} figures in {directory / 'plots'}")
     if options is not None:
-        from comparisons.animation import animate_run
+        from comparisons.reporting.animation import animate_run
 
         print(f"animation: {animate_run(log, directory / 'animation.gif', options)}")
     return EXIT_OK
@@ -449,7 +452,8 @@ def _report_run(directory: Path, options) -> int:
 def cmd_shadow(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from comparisons.shadow import run_shadow
+    from comparisons.experiments.shadow import run_shadow
+    from comparisons.reporting.shadow_report import write_shadow_outputs
 
     shadows = _csv(args.shadow, "--shadow")
     scenario = _load(args.scenario, args.fly, args.constraints)
@@ -459,7 +463,8 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=f"shadow {scenario.run.name}", file=sys.stderr)
     try:
         outcome = run_shadow(
-            scenario, args.fly, shadows, args.out, force=args.force, plots=not args.no_plots, on_slot=lambda record: bar.update(1)
+            scenario, args.fly, shadows, args.out, force=args.force, figures=_figure_writer(args.no_plots),
+            outputs=write_shadow_outputs, on_slot=lambda record: bar.update(1),
         )
     finally:
         bar.close()
