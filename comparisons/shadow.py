@@ -29,6 +29,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import StagedDirectory, load_npz, save_npz
 from covert_nmpc.model import Constraint, PlanningInstance, score_plan
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
+from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.registry import backend_names
 from covert_nmpc.sim.simulator import SlotRecord
 
@@ -146,10 +147,7 @@ class ShadowRecorder:
         try:
             result = self.planners[i][b].plan(instance)
         except Exception as err:
-            result = finish_plan(
-                instance, None, PlanStatus.FAILED, started,
-                message=f"backend raised {type(err).__name__}: {err}", weights=self.scenario.planner.fallback,
-            )
+            result = finish_plan(instance, SearchOutcome.failed(f"backend raised {type(err).__name__}: {err}"), started, self.scenario.planner.fallback)
         return result, time.perf_counter() - started
 
     def _store(self, k: int, i: int, b: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:

@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("instance", type=Path)
     solve.add_argument("--backend", default="tree-exact", choices=backend_names())
     solve.add_argument(
-        "--config", help="options of the backend: its [planner.<backend>] table in a planner-only file, a scenario file or a preset"
+        "--config",
+        help="options of the backend and the fallback: its [planner.<backend>] and [planner.fallback] tables in a planner-only file, a scenario file or a preset",
     )
     solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
@@ -257,12 +258,13 @@ def _solve(args: argparse.Namespace) -> int:
     from covert_nmpc.planners.registry import get_backend
 
     instance = PlanningInstance.load(args.instance)
-    options = None
+    options, context = None, PlannerContext(uav=instance.planner)
     if args.config:
-        from covert_nmpc.config.planner_file import load_planner_options
+        from covert_nmpc.config.planner_file import load_fallback_weights, load_planner_options
 
         options = load_planner_options(args.config, args.backend)
-    planner = make_planner(args.backend, PlannerContext(uav=instance.planner), options)
+        context = PlannerContext(uav=instance.planner, fallback_weights=load_fallback_weights(args.config))
+    planner = make_planner(args.backend, context, options)
     started = time.perf_counter()
     get_backend(args.backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
     result = planner.plan(instance)

@@ -22,7 +22,7 @@ import signal
 import sys
 from dataclasses import dataclass
 
-from covert_nmpc.planners.base import PlanResult
+from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.random_planner import RandomOptions, RandomPlanner
 from covert_nmpc.planners.registry import BUILTIN_BACKENDS, BackendSpec
 
@@ -37,23 +37,23 @@ def _interrupt() -> None:
 class SignalAtSlot3(RandomPlanner):
     name = "signal-at-slot3"
 
-    def plan(self, instance, seed_controls=None) -> PlanResult:
+    def search(self, instance, seed_controls=None) -> SearchOutcome:
         if instance.meta["slot"] == SLOT and self.context.uav == UAV:
             _interrupt()
-        return super().plan(instance, seed_controls)
+        return super().search(instance, seed_controls)
 
 
 class SwallowAtSlot3(RandomPlanner):
     name = "swallow-at-slot3"
 
-    def plan(self, instance, seed_controls=None) -> PlanResult:
+    def search(self, instance, seed_controls=None) -> SearchOutcome:
         if instance.meta["slot"] == SLOT and self.context.uav == UAV:
             try:
                 _interrupt()
                 sum(range(1000))  # the handler runs here at the latest
             except KeyboardInterrupt:
                 pass
-        return super().plan(instance, seed_controls)
+        return super().search(instance, seed_controls)
 
 
 SIGNAL_SPEC = BackendSpec("signal-at-slot3", RandomOptions, lambda c, o: SignalAtSlot3(c, o), "test: SIGINT at slot 3")
@@ -113,11 +113,11 @@ def _arm_ipopt() -> _IpoptState:
         keep.append(SignalOnce({"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": n_p}))
         return name, {**opts, "iteration_callback": keep[-1]}
 
-    original_plan = NmpcPlanner.plan
+    original_search = NmpcPlanner.search
 
-    def plan(self, instance, seed_controls=None):
+    def search(self, instance, seed_controls=None):
         state.slot, state.uav = instance.meta["slot"], self.context.uav
-        return original_plan(self, instance, seed_controls)
+        return original_search(self, instance, seed_controls)
 
     original_solve = solver.BuiltSolver.solve
 
@@ -126,7 +126,7 @@ def _arm_ipopt() -> _IpoptState:
         return original_solve(self, *args, **kwargs)
 
     solver.solver_options = solver_options
-    NmpcPlanner.plan = plan
+    NmpcPlanner.search = search
     solver.BuiltSolver.solve = solve
     return state
 

@@ -107,7 +107,7 @@ def test_solve_turns_any_other_error_into_one_line_and_exit_1(tmp_path, monkeypa
     def broken(self, instance, seed_controls=None):
         raise RuntimeError("broken backend")
 
-    monkeypatch.setattr(RandomPlanner, "plan", broken)
+    monkeypatch.setattr(RandomPlanner, "search", broken)
     assert main(["solve", str(path), "--backend", "random"]) == 1
     err = capsys.readouterr().err
     assert err == "covert-nmpc: error: solve failed: RuntimeError: broken backend\n"
@@ -117,7 +117,7 @@ def test_solve_turns_any_other_error_into_one_line_and_exit_1(tmp_path, monkeypa
     ("tree-exact", "tree_search.backends.build_problem"),
     ("tree-paper", "tree_search.backends.paper_collision_rule"),
     ("tree-brute", "tree_search.backends.enumerate_all"),
-    ("random", "covert_nmpc.planners.random_planner.score_plan"),
+    ("random", "covert_nmpc.planners.random_planner.step"),
 ])
 def test_a_memory_error_inside_a_backend_becomes_failed_with_the_fallback(monkeypatch, backend, target):
     def no_memory(*args, **kwargs):

@@ -10,7 +10,7 @@ import pytest
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, ModelParams, PlanningInstance, ViolationWeights, constraint_margins, score_plan
 from covert_nmpc.model.plan import objective_shares, plan_tracks
-from covert_nmpc.planners import PlannerContext, PlanStatus, finish_plan, get_backend, make_planner
+from covert_nmpc.planners import PlannerContext, PlanStatus, SearchOutcome, finish_plan, get_backend, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
 from covert_nmpc.planners.random_planner import RandomOptions, RandomPlanner
 from tests.factories import hand_instance, random_instance, stationary_nodes
@@ -21,6 +21,13 @@ P2 = ModelParams(L=2)  # K^L = 81 sequences per UAV: joint plans can be enumerat
 def descending_instance(params: ModelParams = P2) -> PlanningInstance:
     """Two UAVs just above Z_min, diving: flying straight on breaks (2); climbing does not."""
     states = [[250.0, 0.0, 62.0, -0.3, np.pi / 2], [-250.0, 0.0, 150.0, 0.0, -np.pi / 2]]
+    return hand_instance(params, states, stationary_nodes(params, [[0.0, 0.0]]), S=[160.0, 140.0])
+
+
+def level_instance(below: float, params: ModelParams = P2) -> PlanningInstance:
+    """Two UAVs in level flight, UAV 0 ``below`` m under Z_min: flying straight keeps it
+    there (margin -below at every slot); climbing clears it."""
+    states = [[250.0, 0.0, params.Z_min - below, 0.0, np.pi / 2], [-250.0, 0.0, 150.0, 0.0, -np.pi / 2]]
     return hand_instance(params, states, stationary_nodes(params, [[0.0, 0.0]]), S=[160.0, 140.0])
 
 
@@ -40,6 +47,11 @@ def all_joint_plans(inst: PlanningInstance):
 
 
 # -- finish_plan ------------------------------------------------------------------------
+def finish(inst, controls, claimed, started=None, **outcome):
+    """finish_plan of the outcome (controls, claimed, **outcome), default weights."""
+    return finish_plan(inst, SearchOutcome(controls, claimed, **outcome), time.perf_counter() if started is None else started)
+
+
 def test_feasible_plan_is_kept_and_rescored() -> None:
     inst = descending_instance()
     grid = ControlGrid(inst.params)
@@ -47,7 +59,7 @@ def test_feasible_plan_is_kept_and_rescored() -> None:
     k = int(np.flatnonzero(violation == 0)[0])
     controls = grid.controls(joint[k])
     started = time.perf_counter()
-    res = finish_plan(inst, controls, PlanStatus.OPTIMAL, started, sequences=joint[k], stats={"nodes": 3.0}, message="ok")
+    res = finish(inst, controls, PlanStatus.OPTIMAL, started, sequences=joint[k], stats={"nodes": 3.0}, message="ok")
     assert res.status is PlanStatus.OPTIMAL and not res.fallback
     np.testing.assert_array_equal(res.controls, controls)
     np.testing.assert_array_equal(res.sequences, joint[k])
@@ -62,7 +74,7 @@ def test_claimed_objective_is_ignored_off_grid() -> None:
     inst = descending_instance()
     controls = straight(inst)
     controls[:, :, 1] = 0.8  # climb: feasible, off the grid (mu = 0.8 rad/s)
-    res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
+    res = finish(inst, controls, PlanStatus.FEASIBLE)
     assert res.status is PlanStatus.FEASIBLE and res.sequences is None and not res.fallback
     assert res.objective == score_plan(inst, controls).objective
 
@@ -71,7 +83,7 @@ def test_plan_failing_the_checker_is_downgraded_with_fallback() -> None:
     inst = descending_instance()
     bad = straight(inst)  # UAV 0 dives below Z_min
     assert not score_plan(inst, bad).feasible
-    res = finish_plan(inst, bad, PlanStatus.OPTIMAL, time.perf_counter(), message="backend says optimal")
+    res = finish(inst, bad, PlanStatus.OPTIMAL, message="backend says optimal")
     assert res.status is PlanStatus.INFEASIBLE and res.fallback
     assert "failed the shared check" in res.message and "altitude[0, " in res.message and "backend says optimal" in res.message
     fb_controls, fb_sequences, fb_score = fallback_plan(inst, bad)
@@ -84,13 +96,12 @@ def test_plan_failing_the_checker_is_downgraded_with_fallback() -> None:
     assert score.feasible, [v.describe() for v in score.violations]
 
 
-def test_tolerance_of_the_checker_is_used() -> None:
-    inst = descending_instance()
-    bad = straight(inst)
-    worst = -min(float(np.min(v)) for v in score_plan(inst, bad).margins.worst().values())
-    res = finish_plan(inst, bad, PlanStatus.FEASIBLE, time.perf_counter(), tol=worst + 1.0)
-    assert res.status is PlanStatus.FEASIBLE and not res.fallback
-    np.testing.assert_array_equal(res.controls, bad)
+def test_the_one_tolerance_is_the_shared_models() -> None:
+    """A plan 5e-7 m below Z_min is infeasible: finish_plan takes no looser tolerance."""
+    inst = level_instance(below=5e-7)
+    res = finish(inst, straight(inst), PlanStatus.FEASIBLE)
+    assert res.status is PlanStatus.INFEASIBLE and res.fallback
+    assert "altitude" in res.message
 
 
 @pytest.mark.parametrize(
@@ -109,7 +120,7 @@ def test_tolerance_of_the_checker_is_used() -> None:
 def test_invalid_controls_fail_with_fallback(make_bad, claimed: PlanStatus) -> None:
     inst = descending_instance()
     start = straight(inst)
-    res = finish_plan(inst, make_bad(straight(inst)), claimed, time.perf_counter(), fallback_start=start)
+    res = finish(inst, make_bad(straight(inst)), claimed, fallback_start=start)
     assert res.status is PlanStatus.FAILED and res.fallback
     assert "invalid controls" in res.message
     np.testing.assert_array_equal(res.controls, fallback_plan(inst, start)[0])
@@ -118,7 +129,7 @@ def test_invalid_controls_fail_with_fallback(make_bad, claimed: PlanStatus) -> N
 
 def test_claimed_success_without_a_plan_fails() -> None:
     inst = descending_instance()
-    res = finish_plan(inst, None, PlanStatus.FEASIBLE, time.perf_counter())
+    res = finish(inst, None, PlanStatus.FEASIBLE)
     assert res.status is PlanStatus.FAILED and res.fallback
     np.testing.assert_array_equal(res.controls, fallback_plan(inst, None)[0])
 
@@ -127,17 +138,17 @@ def test_claimed_success_without_a_plan_fails() -> None:
 def test_reported_failures_keep_their_status_and_get_the_fallback(claimed: PlanStatus) -> None:
     inst = descending_instance()
     guess = straight(inst)
-    res = finish_plan(inst, guess, claimed, time.perf_counter(), fallback_start=None)
+    res = finish(inst, guess, claimed, fallback_start=None)
     assert res.status is claimed and res.fallback
     np.testing.assert_array_equal(res.controls, fallback_plan(inst, guess)[0])  # seeded from the backend's plan
     assert res.objective == score_plan(inst, res.controls).objective
-    res2 = finish_plan(inst, None, claimed, time.perf_counter(), fallback_start=guess)
+    res2 = finish(inst, None, claimed, fallback_start=guess)
     np.testing.assert_array_equal(res2.controls, res.controls)
 
 
 def test_plan_result_json_and_status_codes() -> None:
     inst = descending_instance()
-    res = finish_plan(inst, straight(inst), PlanStatus.OPTIMAL, time.perf_counter())
+    res = finish(inst, straight(inst), PlanStatus.OPTIMAL)
     out = res.to_json_dict(planner=1)
     assert out["status"] == "infeasible" and out["fallback"] is True
     assert out["objective"] == res.objective
@@ -292,10 +303,10 @@ def test_controls_outside_the_box_are_invalid_and_tiny_excursions_clipped() -> N
     controls = straight(inst)
     controls[:, :, 1] = 0.8
     controls[0, 0, 0] = 27.3  # below V_max / n_v = 30 m/s
-    res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
+    res = finish(inst, controls, PlanStatus.FEASIBLE)
     assert res.status is PlanStatus.FAILED and res.fallback
     assert "outside [30, 30]" in res.message
     controls[0, 0, 0] = 30.0
     controls[0, 1, 1] = 1.0 + 1e-9  # an IPOPT-sized excursion past U_max is clipped
-    res = finish_plan(inst, controls, PlanStatus.FEASIBLE, time.perf_counter())
+    res = finish(inst, controls, PlanStatus.FEASIBLE)
     assert not res.fallback and res.controls[0, 1, 1] == 1.0

@@ -1,17 +1,18 @@
 """The tree-search backends ``tree-exact``, ``tree-paper`` and ``tree-brute``.
 
-Each is a library function (``solve_exact``, ``solve_paper``, ``solve_brute``) that
-takes a planning instance and returns a :class:`~covert_nmpc.planners.PlanResult`
-through the shared :func:`~covert_nmpc.planners.finish_plan`, and a thin
-:class:`~covert_nmpc.planners.Planner` around it for the registry. They never raise
-for an instance that cannot be solved: no feasible combination gives status
-``infeasible`` with the shared fallback plan.
+Each is a search (``_search_exact``, ``_search_paper``, ``_search_brute``) that returns
+a :class:`~covert_nmpc.planners.base.SearchOutcome`, run by a thin
+:class:`~covert_nmpc.planners.Planner` for the registry, whose ``plan`` template
+re-scores and checks the outcome and gives the shared fallback. The library functions
+``solve_exact``, ``solve_paper`` and ``solve_brute`` plan one instance through that
+same template. They never raise for an instance that cannot be solved: no feasible
+combination gives status ``infeasible`` with the shared fallback plan.
 
-Before anything is allocated each solve function estimates its memory from N, M, L
-and K (:mod:`tree_search.estimate`); beyond the options' ``memory_limit_gib`` it returns
-status ``failed`` with the one-line reason and the fallback plan, and an allocation
-that fails all the same (a ``MemoryError``) gives status ``failed`` and the fallback
-too, never an exception.
+Before anything is allocated the template checks each backend's memory estimate from
+N, M, L and K (:mod:`tree_search.estimate`); beyond the options' ``memory_limit_gib`` it
+returns status ``failed`` with the one-line reason and the fallback plan, and an
+allocation that fails all the same (a ``MemoryError``) gives status ``failed`` and the
+fallback too, never an exception.
 """
 
 from __future__ import annotations
@@ -21,15 +22,16 @@ from typing import Callable
 
 import numpy as np
 
-from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights
 from covert_nmpc.model.plan import check_controls
-from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
-from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
-from covert_nmpc.planners.registry import BackendSpec
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
+from covert_nmpc.planners.budget import ProblemSize, WorkEstimate
+from covert_nmpc.planners.registry import BackendCapabilities, BackendSpec
 from tree_search.brute import TooManyCombinations, enumerate_all
 from tree_search.candidates import SearchProblem, build_problem
 from tree_search.estimate import brute_estimate, exact_estimate, paper_estimate
-from tree_search.exact import Budget, SearchOutcome, branch_and_bound
+from tree_search.exact import Budget, branch_and_bound
+from tree_search.exact import SearchOutcome as TreeOutcome
 from tree_search.options import TreeBruteOptions, TreeExactOptions, TreePaperOptions
 from tree_search.paper import paper_collision_rule
 
@@ -55,56 +57,32 @@ def _seed_codes(instance: PlanningInstance, seed_controls: np.ndarray | None) ->
     return grid.encode(grid.project(np.asarray(seed_controls, dtype=float))), ""
 
 
-def _finish(
-    instance: PlanningInstance,
+def _outcome(
     problem: SearchProblem,
-    outcome: SearchOutcome,
-    started: float,
+    outcome: TreeOutcome,
     stats: dict[str, float],
     found: PlanStatus,
     notes: list[str],
     seed_controls: np.ndarray | None,
-) -> PlanResult:
+) -> SearchOutcome:
     stats.update(nodes=outcome.nodes, leaves=outcome.leaves, complete=float(outcome.complete))
     if outcome.codes is not None:
         status = found if outcome.complete else PlanStatus.FEASIBLE
         if not outcome.complete:
             notes.append("budget exhausted: best combination found so far, optimality not proved")
-        return finish_plan(
-            instance, problem.controls(outcome.codes), status, started,
-            sequences=problem.sequences(outcome.codes), stats=stats, message="; ".join(notes),
-        )
+        return SearchOutcome(problem.controls(outcome.codes), status, problem.sequences(outcome.codes), stats, "; ".join(notes))
     if outcome.complete:
         notes.append("no combination of grid sequences satisfies the constraints")
     else:
         notes.append("budget exhausted before any feasible combination was found")
-    return finish_plan(instance, None, PlanStatus.INFEASIBLE, started, stats=stats, message="; ".join(notes), fallback_start=seed_controls)
-
-
-def _bounded(
-    instance: PlanningInstance,
-    seed_controls: np.ndarray | None,
-    options: object,
-    estimate: Callable[[ProblemSize, object], WorkEstimate],
-    solve: Callable[[], PlanResult],
-) -> PlanResult:
-    """``solve()`` unless the estimate is beyond the memory limit; either refusal and a
-    ``MemoryError`` give status ``failed`` with the message and the fallback plan."""
-    started = time.perf_counter()
-    reason = over_limit(estimate(ProblemSize.of_instance(instance), options), ResourceLimits.from_options(options))
-    if reason is None:
-        try:
-            return solve()
-        except MemoryError as err:
-            reason = f"out of memory: {type(err).__name__}: {err}"
-    seed = seed_controls if seed_controls is not None and np.shape(seed_controls) == (instance.n_uavs, instance.L, 3) else None
-    return finish_plan(instance, None, PlanStatus.FAILED, started, message=reason, fallback_start=seed)
+    return SearchOutcome(None, PlanStatus.INFEASIBLE, stats=stats, message="; ".join(notes), fallback_start=seed_controls)
 
 
 def solve_exact(
     instance: PlanningInstance,
     incumbent_controls: np.ndarray | None = None,
     options: TreeExactOptions = TreeExactOptions(),
+    weights: ViolationWeights = ViolationWeights(),
 ) -> PlanResult:
     """The optimum of full enumeration of the grid (14), by branch and bound.
 
@@ -112,13 +90,13 @@ def solve_exact(
     grid and, if that combination is feasible, used as the first incumbent; the answer
     is the same with or without it. Status ``optimal`` when the search completed,
     ``feasible`` when the budget ran out with an incumbent, ``infeasible`` (with the
-    shared fallback) when no combination is feasible or none was found in the budget;
-    ``failed`` (with the fallback) beyond the memory limit (:func:`_bounded`).
+    shared fallback, weighted by ``weights``) when no combination is feasible or none
+    was found in the budget; ``failed`` (with the fallback) beyond the memory limit.
     """
-    return _bounded(instance, incumbent_controls, options, exact_estimate, lambda: _solve_exact(instance, incumbent_controls, options))
+    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_exact, exact_estimate, "tree-exact").plan(instance, incumbent_controls)
 
 
-def _solve_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | None, options: TreeExactOptions) -> PlanResult:
+def _search_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | None, options: TreeExactOptions) -> SearchOutcome:
     started = time.perf_counter()
     codes, note = _seed_codes(instance, incumbent_controls)
     problem = build_problem(instance, prefilter=options.snr_prefilter, aggregate=options.aggregate_bounds)
@@ -126,13 +104,14 @@ def _solve_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | No
     outcome = branch_and_bound(problem, Budget(options.max_nodes, options.time_limit_s), codes, options.share_bounds)
     stats: dict[str, float] = {"build_s": built - started, "search_s": time.perf_counter() - built}
     _stage_stats(problem, stats)
-    return _finish(instance, problem, outcome, started, stats, PlanStatus.OPTIMAL, [note] if note else [], incumbent_controls)
+    return _outcome(problem, outcome, stats, PlanStatus.OPTIMAL, [note] if note else [], incumbent_controls)
 
 
 def solve_paper(
     instance: PlanningInstance,
     seed_controls: np.ndarray | None = None,
     options: TreePaperOptions = TreePaperOptions(),
+    weights: ViolationWeights = ViolationWeights(),
 ) -> PlanResult:
     """The paper's procedure (section III-A): pruning, vertex-removal rule, then (7).
 
@@ -140,10 +119,10 @@ def solve_paper(
     removal rule is a heuristic), so a success is reported ``feasible``, never
     ``optimal``; ``seed_controls`` only seeds the fallback.
     """
-    return _bounded(instance, seed_controls, options, paper_estimate, lambda: _solve_paper(instance, seed_controls, options))
+    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_paper, paper_estimate, "tree-paper").plan(instance, seed_controls)
 
 
-def _solve_paper(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreePaperOptions) -> PlanResult:
+def _search_paper(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreePaperOptions) -> SearchOutcome:
     started = time.perf_counter()
     problem = build_problem(instance, prefilter=False)
     reduced, removed = paper_collision_rule(problem, options.collision_tie)
@@ -155,53 +134,70 @@ def _solve_paper(instance: PlanningInstance, seed_controls: np.ndarray | None, o
         stats[f"uav{u.uav}.collision_vertices_removed"] = r
         stats[f"uav{u.uav}.after_collision"] = u.size
     notes = ["paper's procedure: best surviving combination, optimality not claimed"]
-    return _finish(instance, reduced, outcome, started, stats, PlanStatus.FEASIBLE, notes, seed_controls)
+    return _outcome(reduced, outcome, stats, PlanStatus.FEASIBLE, notes, seed_controls)
 
 
 def solve_brute(
     instance: PlanningInstance,
     seed_controls: np.ndarray | None = None,
     options: TreeBruteOptions = TreeBruteOptions(),
+    weights: ViolationWeights = ViolationWeights(),
 ) -> PlanResult:
     """Plain enumeration; refuses (status ``failed``, the count in the message) above
     ``max_combinations``. For direct use that raises instead, see
     :func:`tree_search.brute.enumerate_all`."""
-    return _bounded(instance, seed_controls, options, brute_estimate, lambda: _solve_brute(instance, seed_controls, options))
+    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_brute, brute_estimate, "tree-brute").plan(instance, seed_controls)
 
 
-def _solve_brute(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreeBruteOptions) -> PlanResult:
-    started = time.perf_counter()
+def _search_brute(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreeBruteOptions) -> SearchOutcome:
     timings: dict[str, float] = {}
     try:
         outcome = enumerate_all(instance, options.max_combinations, options.chunk_size, timings=timings)
     except TooManyCombinations as err:
-        return finish_plan(instance, None, PlanStatus.FAILED, started, message=str(err), fallback_start=seed_controls)
+        return SearchOutcome.failed(str(err), seed_controls)
     grid = ControlGrid(instance.params)
     stats: dict[str, float] = {"nodes": outcome.nodes, "leaves": outcome.leaves, "complete": 1.0, **timings}
     if outcome.codes is None:
         msg = "no combination of grid sequences satisfies the constraints"
-        return finish_plan(instance, None, PlanStatus.INFEASIBLE, started, stats=stats, message=msg, fallback_start=seed_controls)
+        return SearchOutcome(None, PlanStatus.INFEASIBLE, stats=stats, message=msg, fallback_start=seed_controls)
     sequences = grid.decode(outcome.codes)
-    return finish_plan(instance, grid.controls(sequences), PlanStatus.OPTIMAL, started, sequences=sequences, stats=stats)
+    return SearchOutcome(grid.controls(sequences), PlanStatus.OPTIMAL, sequences, stats)
+
+
+Search = Callable[[PlanningInstance, "np.ndarray | None", object], SearchOutcome]
+Estimate = Callable[[ProblemSize, object], WorkEstimate]
 
 
 class TreePlanner(Planner):
-    """A registry planner around one of the solve functions above, with its options."""
+    """A registry planner around one of the searches above, with its options and the
+    memory estimate of its registry entry."""
 
-    def __init__(self, context: PlannerContext, options: object, solve: Callable[..., PlanResult], name: str) -> None:
-        super().__init__(context)
-        self.options = options
+    def __init__(self, context: PlannerContext, options: object, search: Search, estimate: Estimate, name: str) -> None:
+        super().__init__(context, options)
         self.name = name
-        self._solve = solve
+        self._search = search
+        self._estimate = estimate
 
-    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
-        return self._solve(instance, seed_controls, self.options)
+    def work_estimate(self, size: ProblemSize) -> WorkEstimate:
+        return self._estimate(size, self.options)
+
+    def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> SearchOutcome:
+        return self._search(instance, seed_controls, self.options)
 
 
-def _spec(name: str, options_type: type, solve: Callable[..., PlanResult], summary: str, estimate: Callable[..., WorkEstimate]) -> BackendSpec:
-    return BackendSpec(name, options_type, lambda context, options: TreePlanner(context, options, solve, name), summary, estimate)
+def _spec(name: str, options_type: type, search: Search, summary: str, estimate: Estimate, capabilities: BackendCapabilities) -> BackendSpec:
+    return BackendSpec(name, options_type, lambda context, options: TreePlanner(context, options, search, estimate, name), summary, estimate, capabilities)
 
 
-EXACT_SPEC = _spec("tree-exact", TreeExactOptions, solve_exact, "exact tree search (branch and bound, the optimum of full enumeration)", exact_estimate)
-PAPER_SPEC = _spec("tree-paper", TreePaperOptions, solve_paper, "the paper's tree search with its collision vertex-removal rule", paper_estimate)
-BRUTE_SPEC = _spec("tree-brute", TreeBruteOptions, solve_brute, "full enumeration of all grid combinations (reference)", brute_estimate)
+EXACT_SPEC = _spec(
+    "tree-exact", TreeExactOptions, _search_exact, "exact tree search (branch and bound, the optimum of full enumeration)", exact_estimate,
+    BackendCapabilities(in_default_comparison=True),
+)
+PAPER_SPEC = _spec(
+    "tree-paper", TreePaperOptions, _search_paper, "the paper's tree search with its collision vertex-removal rule", paper_estimate,
+    BackendCapabilities(in_default_comparison=True, paper_method=True),
+)
+BRUTE_SPEC = _spec(
+    "tree-brute", TreeBruteOptions, _search_brute, "full enumeration of all grid combinations (reference)", brute_estimate,
+    BackendCapabilities(is_reference=True),
+)

@@ -8,8 +8,10 @@ tables, for example::
     jit = true
 
 It is checked like the ``[planner]`` table of a scenario (every backend table is
-validated), and it must hold a table for the backend asked for: a file of options
-that gives none for that backend is a mistake (usually a forgotten ``--backend``).
+validated), and it must hold a table for the backend asked for or a
+``[planner.fallback]`` table: a file of options that gives neither is a mistake
+(usually a forgotten ``--backend``). Its ``[planner.fallback]`` weights (a scenario's
+included) are those of the fallback rule (:func:`load_fallback_weights`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 
 from covert_nmpc.config.scenario import backend_options, parse_scenario, parse_toml, planner_table, source_text
 from covert_nmpc.errors import InputError
+from covert_nmpc.model import ViolationWeights
 
 
 def load_planner_options(source: str | Path, backend: str) -> Any:
@@ -31,11 +34,21 @@ def load_planner_options(source: str | Path, backend: str) -> Any:
         return parse_scenario(text).with_backend(backend).planner.options
     table = data.get("planner", {})
     planner_table(table)  # validates [planner] and every [planner.<backend>] table in it
-    if not isinstance(table.get(backend), dict):
+    if not isinstance(table.get(backend), dict) and "fallback" not in table:
         given = [f"[planner.{k}]" for k, v in table.items() if isinstance(v, dict) and k != "fallback"]
         raise InputError(
             f"planner.{backend}",
             f"the planner-only file {str(source)!r} has no [planner.{backend}] table (it has: {', '.join(given) or 'none'}); "
             "give the backend whose table it holds, or add the table",
         )
-    return backend_options(backend, table[backend], f"planner.{backend}")
+    return backend_options(backend, table.get(backend, {}), f"planner.{backend}")
+
+
+def load_fallback_weights(source: str | Path) -> ViolationWeights:
+    """The ``[planner.fallback]`` weights of ``source`` (a preset, a scenario file or a
+    planner-only file); the defaults for keys it leaves out."""
+    text = source_text(source)
+    data = parse_toml(text)
+    if set(data) - {"planner"}:
+        return parse_scenario(text).planner.fallback
+    return planner_table(data.get("planner", {})).fallback

@@ -2,8 +2,8 @@
 
 Per slot: fill the cached NLP of the instance's shape with the instance's numbers,
 solve it from one or more initial guesses, and return the best feasible plan among
-the NLP results and the guesses themselves, re-scored by the shared model
-(:func:`covert_nmpc.planners.base.finish_plan`).
+the NLP results and the guesses themselves, as a search outcome that the planner
+template re-scores by the shared model (:func:`covert_nmpc.planners.base.finish_plan`).
 
 Initial guesses, in order: the given seed; else the previous slot's plan shifted by
 one slot (warm start); else the shared fallback rule's grid plan (cold start); then
@@ -22,7 +22,10 @@ solve: with it the budget is only checked between starts.
 
 Statuses (always with a plan, never an exception):
 
-- ``feasible``: the returned plan passes the shared checker (tolerance check_tol).
+- ``feasible``: the returned plan passes the shared checker at the shared
+  ``FEASIBILITY_TOL`` (1e-9). The NLP gets no slack for that: it keeps every
+  constraint ``backoff`` inside its bound, so that IPOPT's own tolerance
+  (``constr_viol_tol``) does not leave the plan outside.
   The message says whether it is an NLP result or a starting plan (for example
   the seed, kept because the NLP failed or found less).
 - ``infeasible``: no candidate passes, and the solver reported local
@@ -31,7 +34,8 @@ Statuses (always with a plan, never an exception):
 - ``failed``: no candidate passes and the solver broke down (iteration or time
   budget, evaluation error, non-finite numbers), or the NLP's estimated memory is
   beyond ``memory_limit_gib`` (:mod:`covert_nmpc.nmpc.estimate`; checked before it is
-  built), or an allocation failed. The shared fallback plan is returned.
+  built, by the planner template), or an allocation failed. The shared fallback plan
+  is returned.
 
 Ctrl-C is not a breakdown: it stops IPOPT within an iteration and leaves plan() as
 KeyboardInterrupt (no further start, no retry).
@@ -62,12 +66,9 @@ from covert_nmpc.nmpc.warm_start import (
     sign_parameters,
     valid_plan,
 )
-from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
-from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
-
-
-class _Refused(Exception):
-    """The NLP's estimated memory is beyond the limit (the message says by how much)."""
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
+from covert_nmpc.planners.budget import ProblemSize, WorkEstimate
+from covert_nmpc.planners.registry import BackendCapabilities, BackendSpec
 
 
 class NmpcPlanner(Planner):
@@ -76,8 +77,8 @@ class NmpcPlanner(Planner):
     name = "nmpc"
 
     def __init__(self, context: PlannerContext, options: NmpcOptions = NmpcOptions()) -> None:
-        super().__init__(context)
-        self.options = options
+        super().__init__(context, options)
+        self.options: NmpcOptions = options
         self._solvers: dict[ProblemShape, BuiltSolver] = {}
         self._previous: np.ndarray | None = None
         #: the shape, plan and multipliers of the last NLP result returned (for warm_multipliers)
@@ -109,22 +110,29 @@ class NmpcPlanner(Planner):
         prev = self._previous_duals
         return None if prev is None else (prev[0], prev[2])
 
-    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
-        started = time.perf_counter()
+    def work_estimate(self, size: ProblemSize) -> WorkEstimate:
+        return estimate(size, self.options)
+
+    @property
+    def check_tol(self) -> float:
+        return self.options.check_tol
+
+    def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> SearchOutcome:
         self._winner_duals = None
-        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
         try:
-            if reason is not None:  # refused before the NLP is built
-                raise _Refused(reason)
-            result = self._plan(instance, seed_controls, started)
+            return self._plan(instance, seed_controls)
+        except MemoryError:
+            raise  # the template's "out of memory"
         except Exception as err:  # the backend boundary: report, never raise mid-flight
             start = seed_controls if valid_plan(instance, seed_controls) else None
-            message = str(err) if isinstance(err, _Refused) else f"nmpc error: {type(err).__name__}: {err}"
-            result = finish_plan(instance, None, PlanStatus.FAILED, started, message=message, tol=self.options.check_tol, fallback_start=start)
+            return SearchOutcome.failed(f"nmpc error: {type(err).__name__}: {err}", start)
+
+    def observe(self, result: PlanResult) -> None:
+        """Warm-start the next slot from the plan returned (the fallback included), with
+        the multipliers of the NLP result that found it, if it is one."""
         self._previous = result.controls
         won = self._winner_duals
         self._previous_duals = won if won is not None and np.array_equal(won[1], result.controls) else None
-        return result
 
     # -- one slot -------------------------------------------------------------------
     def solver_for(self, shape: ProblemShape) -> tuple[BuiltSolver, float]:
@@ -145,7 +153,7 @@ class NmpcPlanner(Planner):
     def _rounds(self) -> int:
         return self.options.sign_rounds if self.options.abs_mode is AbsMode.SIGN_FIX else 1
 
-    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
+    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         o = self.options
         shape = ProblemShape.of(instance)
         built, build_time = self.solver_for(shape)
@@ -159,7 +167,7 @@ class NmpcPlanner(Planner):
         stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
-            return self._finish(instance, [], starts, stats, notes, started, infeasible=True)
+            return self._finish(instance, [], starts, stats, notes, infeasible=True)
         lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.backoff)
         values = instance_values(instance, with_signs=o.abs_mode is AbsMode.SIGN_FIX)
         bounds = (lbx, ubx, lbg, ubg)
@@ -177,7 +185,7 @@ class NmpcPlanner(Planner):
                 build_time += built_s
                 stats["build_time_s"] = build_time
                 self._run(built, instance, values, [extra], bounds, stats, notes, clock + built_s, outcomes, limit)
-        return self._finish(instance, outcomes, starts, stats, notes, started, infeasible=False)
+        return self._finish(instance, outcomes, starts, stats, notes, infeasible=False)
 
     def _run(
         self,
@@ -277,9 +285,8 @@ class NmpcPlanner(Planner):
         starts: list[Start],
         stats: dict[str, float],
         notes: list[str],
-        started: float,
         infeasible: bool,
-    ) -> PlanResult:
+    ) -> SearchOutcome:
         o = self.options
         candidates: list[Candidate] = []
         for start, outcome in outcomes:
@@ -303,13 +310,13 @@ class NmpcPlanner(Planner):
                 self._winner_duals = (ProblemShape.of(instance), winner.controls, winner.duals)
             if not winner.from_nlp:
                 message += f"; returned starting plan {winner.label} (no NLP result was feasible and better)"
-            return finish_plan(instance, winner.controls, PlanStatus.FEASIBLE, started, stats=stats, message=message, tol=o.check_tol)
+            return SearchOutcome(winner.controls, PlanStatus.FEASIBLE, stats=stats, message=message)
         stats["winner_from_nlp"] = 0.0
         checked_out = any(c.from_nlp for c in candidates)
         infeasible = infeasible or checked_out or any(out.infeasible for _, out in outcomes)
         status = PlanStatus.INFEASIBLE if infeasible else PlanStatus.FAILED
         start = scored.candidates[scored.least_violation()].controls if scored is not None else None
-        return finish_plan(instance, start, status, started, stats=stats, message=message or "no start", tol=o.check_tol)
+        return SearchOutcome(start, status, stats=stats, message=message or "no start")
 
     def _controls(self, instance: PlanningInstance, outcome: SolveOutcome) -> np.ndarray:
         return self._solvers[ProblemShape.of(instance)].problem.variables.controls(outcome.w)
@@ -324,6 +331,7 @@ def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:
     return NmpcPlanner(context, options)
 
 
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
-
-SPEC = BackendSpec("nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)", estimate)
+SPEC = BackendSpec(
+    "nmpc", NmpcOptions, _make, "continuous NMPC: multiple-shooting NLP over the grid hull (CasADi, IPOPT)", estimate,
+    BackendCapabilities(in_default_comparison=True),
+)

@@ -15,8 +15,9 @@ start): the two treatments stop at different local maxima on some instances, so 
 better of both is kept.
 ``nmpc_n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC.
 
-The plan returned is the best by the exact J among the feasible results, re-scored
-by the shared model. Its status is ``feasible`` (the grid optimum is not an optimum
+The plan returned is the best by the exact J among the feasible results (each part
+comes back through the planner template, so its ``objective`` is the shared model's
+J), and it is re-scored once more by the hybrid's own template. Its status is ``feasible`` (the grid optimum is not an optimum
 over the continuous box), or ``infeasible`` / ``failed`` with the shared fallback
 when no part found a feasible plan.
 """
@@ -24,7 +25,6 @@ when no part found a feasible plan.
 from __future__ import annotations
 
 import enum
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,8 +35,9 @@ from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
-from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
-from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, ResourceLimits, WorkEstimate, over_limit
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate
+from covert_nmpc.planners.registry import BackendCapabilities, BackendSpec
 from tree_search.backends import solve_exact
 from tree_search.estimate import exact_estimate
 from tree_search.options import TreeExactOptions
@@ -102,8 +103,8 @@ class HybridPlanner(Planner):
     name = "hybrid"
 
     def __init__(self, context: PlannerContext, options: HybridOptions = HybridOptions()) -> None:
-        super().__init__(context)
-        self.options = options
+        super().__init__(context, options)
+        self.options: HybridOptions = options
         self.nmpc = NmpcPlanner(context, options.nmpc_options())
         self.nmpc_sign_fix = NmpcPlanner(context, options.nmpc_options(AbsMode.SIGN_FIX)) if options.nmpc_sign_fix else None
 
@@ -112,26 +113,27 @@ class HybridPlanner(Planner):
         if self.nmpc_sign_fix is not None:
             self.nmpc_sign_fix.reset()
 
-    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
-        started = time.perf_counter()
-        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
+    def work_estimate(self, size: ProblemSize) -> WorkEstimate:
+        return estimate(size, self.options)  # checked before either part allocates
+
+    def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> SearchOutcome:
         try:
-            if reason is not None:  # refused before either part allocates
-                result = finish_plan(instance, None, PlanStatus.FAILED, started, message=reason)
-            else:
-                result = self._plan(instance, seed_controls, started)
+            return self._plan(instance, seed_controls)
+        except MemoryError:
+            raise  # the template's "out of memory"
         except Exception as err:  # the backend boundary: report, never raise mid-flight
-            result = finish_plan(instance, None, PlanStatus.FAILED, started, message=f"hybrid error: {type(err).__name__}: {err}")
+            return SearchOutcome.failed(f"hybrid error: {type(err).__name__}: {err}")
+
+    def observe(self, result: PlanResult) -> None:
         self.nmpc.remember(result.controls)
         if self.nmpc_sign_fix is not None:
             self.nmpc_sign_fix.remember(result.controls)
-        return result
 
     def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
         controls = incumbent.controls if incumbent is not None and incumbent.status.ok else None
-        return solve_exact(instance, controls, self.options.tree_options())
+        return solve_exact(instance, controls, self.options.tree_options(), self.context.fallback_weights)
 
-    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None, started: float) -> PlanResult:
+    def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         mode = self.options.mode
         parts: list[tuple[str, PlanResult]] = []
         if mode in (HybridMode.NMPC_THEN_TREE, HybridMode.BOTH):
@@ -155,9 +157,9 @@ class HybridPlanner(Planner):
         ok = [(label, r) for label, r in parts if r.status.ok]
         if ok:
             label, best = max(ok, key=lambda item: item[1].objective)  # first on ties: max keeps the first
-            return finish_plan(instance, best.controls, PlanStatus.FEASIBLE, started, sequences=best.sequences, stats=stats, message=f"{message}; returned {label}")
+            return SearchOutcome(best.controls, PlanStatus.FEASIBLE, best.sequences, stats, f"{message}; returned {label}")
         status = PlanStatus.INFEASIBLE if any(r.status is PlanStatus.INFEASIBLE for _, r in parts) else PlanStatus.FAILED
-        return finish_plan(instance, None, status, started, stats=stats, message=message, fallback_start=parts[-1][1].controls)
+        return SearchOutcome(None, status, stats=stats, message=message, fallback_start=parts[-1][1].controls)
 
 
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
@@ -173,6 +175,7 @@ def _make(context: PlannerContext, options: HybridOptions) -> HybridPlanner:
     return HybridPlanner(context, options)
 
 
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
-
-SPEC = BackendSpec("hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J", estimate)
+SPEC = BackendSpec(
+    "hybrid", HybridOptions, _make, "tree-exact and the NMPC seeding each other, the better plan by the exact J", estimate,
+    BackendCapabilities(in_default_comparison=True),
+)

@@ -1,10 +1,16 @@
 """The planner protocol: ``plan(instance) -> PlanResult``, shared by every backend.
 
-A backend may optimise any surrogate internally; the result it returns is always
-re-scored by the shared model (:func:`finish_plan`), so ``objective`` is the exact J
-of (13) and ``status`` is honest. An infeasible or failed solve returns the shared
-fallback plan (docs/model.md section 7) with that status; a backend never raises mid-flight
-for a problem it cannot solve.
+``Planner.plan`` is a template no backend overrides (a subclass that tries is refused
+when it is defined): a backend implements :meth:`Planner.search`, which returns a
+:class:`SearchOutcome` (its plan or none, the status it claims, counters, a message),
+and ``plan`` always passes that outcome through the shared :func:`finish_plan`: the
+box check, the re-scoring by the shared model (so ``objective`` is the exact J of (13)
+and ``status`` is honest at the one tolerance ``FEASIBILITY_TOL``) and, when the
+status is infeasible or failed, the shared fallback plan (docs/model.md section 7)
+with the run's ``[planner.fallback]`` weights. ``plan`` also refuses a problem beyond
+the backend's memory estimate and turns a ``MemoryError`` into status ``failed``, the
+same way for every backend; a backend never raises mid-flight for a problem it cannot
+solve.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, ViolationWeights, score_plan
+from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
 
 
 class PlanStatus(enum.Enum):
@@ -83,21 +90,94 @@ class PlannerContext:
     fallback_weights: ViolationWeights = ViolationWeights()
 
 
+@dataclass(frozen=True)
+class SearchOutcome:
+    """What a backend's :meth:`Planner.search` found, before the shared check.
+
+    ``controls (N, L, 3)`` is the backend's plan, or None when it has none. ``claimed``
+    is the status the backend believes; the shared check decides the status returned
+    (a plan claimed optimal that fails it is reported infeasible). There is no
+    objective: the returned one is always the shared model's exact J. ``fallback_start``
+    seeds the shared fallback when there is no plan (for example the seed plan).
+    ``keep_if_infeasible``: the plan is returned even when it fails the check (status
+    ``infeasible``, no fallback): the random baseline, which ignores the constraints by
+    design (docs/model.md section 7).
+    """
+
+    controls: np.ndarray | None
+    claimed: PlanStatus
+    sequences: np.ndarray | None = None  #: (N, L) grid indices of ``controls``, or None
+    stats: dict[str, float] = field(default_factory=dict)  #: backend counters
+    message: str = ""
+    fallback_start: np.ndarray | None = None
+    keep_if_infeasible: bool = False
+
+    @classmethod
+    def failed(cls, message: str, fallback_start: np.ndarray | None = None, stats: dict[str, float] | None = None) -> "SearchOutcome":
+        """No plan: the backend broke down (or refused); the fallback is flown."""
+        return cls(None, PlanStatus.FAILED, stats=dict(stats or {}), message=message, fallback_start=fallback_start)
+
+
 class Planner(abc.ABC):
-    """A planning backend. One instance per UAV; it may keep state between slots."""
+    """A planning backend. One instance per UAV; it may keep state between slots.
+
+    A backend implements :meth:`search` (and, if it keeps state, :meth:`observe` and
+    :meth:`reset`), and :meth:`work_estimate` if it has a memory estimate (the one on its
+    registry entry). :meth:`plan` is final: defining a subclass that overrides it is a
+    ``TypeError``.
+    """
 
     name: str = "planner"
 
-    def __init__(self, context: PlannerContext) -> None:
+    def __init__(self, context: PlannerContext, options: object | None = None) -> None:
         self.context = context
+        self.options = options
 
-    @abc.abstractmethod
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "plan" in cls.__dict__:
+            raise TypeError(
+                f"{cls.__name__} overrides Planner.plan; implement search() instead "
+                "(plan() always re-scores, checks and falls back through the shared model)"
+            )
+
     def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
-        """Plan for every UAV of ``instance``.
+        """Plan for every UAV of ``instance``: the backend's :meth:`search`, always
+        finished by the shared :func:`finish_plan` with the context's fallback weights.
 
         ``seed_controls (N, L, 3)``, if given, is a plan to warm-start from (an
-        incumbent for discrete backends, an initial guess for continuous ones).
+        incumbent for discrete backends, an initial guess for continuous ones); it also
+        seeds the fallback when the search is refused or runs out of memory.
         """
+        started = time.perf_counter()
+        seed = seed_controls if _usable(instance, seed_controls) else None
+        estimate = self.work_estimate(ProblemSize.of_instance(instance))
+        reason = None if estimate is None else over_limit(estimate, ResourceLimits.from_options(self.options))
+        if reason is not None:  # refused before the search allocates anything
+            outcome = SearchOutcome.failed(reason, seed)
+        else:
+            try:
+                outcome = self.search(instance, seed_controls)
+            except MemoryError as err:
+                outcome = SearchOutcome.failed(f"out of memory: {type(err).__name__}: {err}", seed)
+        if not isinstance(outcome, SearchOutcome):
+            raise TypeError(f"{type(self).__name__}.search returned {type(outcome).__name__}, not a SearchOutcome")
+        result = finish_plan(instance, outcome, started, self.context.fallback_weights, getattr(self, "check_tol", FEASIBILITY_TOL))
+        self.observe(result)
+        return result
+
+    @abc.abstractmethod
+    def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
+        """The backend's own search for a joint plan of ``instance`` (see :meth:`plan`)."""
+
+    def work_estimate(self, size: ProblemSize) -> WorkEstimate | None:
+        """Memory and work of one plan call for ``size`` (None: never refused); a
+        backend returns the estimate of its registry entry with its options."""
+        return None
+
+    def observe(self, result: PlanResult) -> None:
+        """Called with the final result of every :meth:`plan` (after the shared check
+        and any fallback), for backends that warm-start the next slot from it."""
 
     def reset(self) -> None:
         """Forget any state kept between slots (warm starts)."""
@@ -105,42 +185,41 @@ class Planner(abc.ABC):
 
 def finish_plan(
     instance: PlanningInstance,
-    controls: np.ndarray | None,
-    claimed: PlanStatus,
+    outcome: SearchOutcome,
     started: float,
-    *,
-    sequences: np.ndarray | None = None,
-    stats: dict[str, float] | None = None,
-    message: str = "",
-    tol: float = FEASIBILITY_TOL,
-    fallback_start: np.ndarray | None = None,
     weights: ViolationWeights = ViolationWeights(),
+    tol: float = FEASIBILITY_TOL,
 ) -> PlanResult:
-    """Re-score a backend's plan with the shared model and apply the fallback rule.
+    """Re-score a backend's outcome with the shared model and apply the fallback rule.
 
-    ``claimed`` is what the backend believes. A plan claimed optimal or feasible that
-    fails the shared checker (beyond ``tol``) is reported infeasible. Whenever the
-    final status is infeasible or failed, the plan is replaced by the shared fallback
-    (seeded from the backend's plan if it has one, else ``fallback_start``).
+    Controls of the wrong shape, not finite or outside the box give status ``failed``.
+    A plan claimed optimal or feasible that fails the shared checker (at
+    ``FEASIBILITY_TOL``) is reported infeasible. Whenever the final status is
+    infeasible or failed, the plan is replaced by the shared fallback with ``weights``
+    (seeded from the backend's plan if it has one, else ``outcome.fallback_start``),
+    unless ``outcome.keep_if_infeasible``.
     """
     from covert_nmpc.planners.fallback import fallback_plan
 
-    stats = dict(stats or {})
-    status = claimed
+    stats, message, status, controls = dict(outcome.stats), outcome.message, outcome.claimed, outcome.controls
     if controls is not None:
         controls, problem = _inside_box(instance, controls)
         if problem:
             status, message = PlanStatus.FAILED, (message + "; " if message else "") + f"backend returned invalid controls: {problem}"
             controls = None
-    if controls is not None and status.ok:
+    if controls is not None and (status.ok or outcome.keep_if_infeasible):
         score = score_plan(instance, controls, tol)
         if score.feasible:
-            return PlanResult(status, controls, score.objective, time.perf_counter() - started, sequences, False, 0.0, stats, message)
+            status = status if status.ok else PlanStatus.FEASIBLE
+            return PlanResult(status, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, 0.0, stats, message)
+        if outcome.keep_if_infeasible:
+            violation = float(score.margins.total_violation(weights))
+            return PlanResult(PlanStatus.INFEASIBLE, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, violation, stats, message)
         worst = ", ".join(v.describe() for v in score.violations[:3])
         status, message = PlanStatus.INFEASIBLE, (message + "; " if message else "") + f"plan failed the shared check: {worst}"
     if status.ok:  # claimed success without a plan
         status = PlanStatus.FAILED
-    start = controls if controls is not None else fallback_start
+    start = controls if controls is not None else (outcome.fallback_start if _usable(instance, outcome.fallback_start) else None)
     fb_controls, fb_sequences, fb_score = fallback_plan(instance, start, weights)
     return PlanResult(
         status,
@@ -153,6 +232,14 @@ def finish_plan(
         stats,
         message,
     )
+
+
+def _usable(instance: PlanningInstance, controls: np.ndarray | None) -> bool:
+    """Whether ``controls`` can seed the fallback: shape (N, L, 3) and finite."""
+    if controls is None:
+        return False
+    controls = np.asarray(controls)
+    return controls.shape == (instance.n_uavs, instance.L, 3) and bool(np.all(np.isfinite(controls)))
 
 
 #: Controls may leave the box of docs/model.md section 6 by this much (relative to each

@@ -2,8 +2,10 @@
 
 Every slot, every UAV applies a command drawn uniformly from the grid (14). The
 baseline ignores the surveillance, collision and average-distance constraints by
-design: its plan is scored honestly (status ``feasible`` when it happens to satisfy
-them, ``infeasible`` otherwise) but never replaced by the fallback rule.
+design: its plan is scored honestly by the shared check (status ``feasible`` when it
+happens to satisfy them, ``infeasible`` otherwise) but never replaced by the fallback
+rule (its outcome is ``keep_if_infeasible``; its registry entry says
+``enforces_constraints = false``).
 
 **[choice]** The paper does not say whether its random UAVs keep to the altitude band
 (2). With theta free and mu = +-U_max, a uniform random walk of the flight-path angle
@@ -15,15 +17,14 @@ one closest to the band when none does; ``false`` gives the unconstrained draw.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan, step
-from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, finish_plan
-from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, MIB, ProblemSize, ResourceLimits, WorkEstimate, check_memory_limit, over_limit
+from covert_nmpc.model import ControlGrid, PlanningInstance, step
+from covert_nmpc.planners.base import Planner, PlannerContext, PlanStatus, SearchOutcome
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, MIB, ProblemSize, WorkEstimate, check_memory_limit
 
 
 @dataclass(frozen=True)
@@ -43,43 +44,26 @@ class RandomPlanner(Planner):
     name = "random"
 
     def __init__(self, context: PlannerContext, options: RandomOptions = RandomOptions()) -> None:
-        super().__init__(context)
-        self.options = options
+        super().__init__(context, options)
+        self.options: RandomOptions = options
         self._rng = np.random.default_rng([context.seed, context.uav])
 
     def reset(self) -> None:
         self._rng = np.random.default_rng([self.context.seed, self.context.uav])
 
-    def plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> PlanResult:
-        started = time.perf_counter()
-        reason = over_limit(estimate(ProblemSize.of_instance(instance), self.options), ResourceLimits.from_options(self.options))
-        if reason is None:
-            try:
-                return self._plan(instance, started)
-            except MemoryError as err:
-                reason = f"out of memory: {type(err).__name__}: {err}"
-        return finish_plan(instance, None, PlanStatus.FAILED, started, message=reason, weights=self.context.fallback_weights)
+    def work_estimate(self, size: ProblemSize) -> WorkEstimate:
+        return estimate(size, self.options)
 
-    def _plan(self, instance: PlanningInstance, started: float) -> PlanResult:
+    def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> SearchOutcome:
         grid = ControlGrid(instance.params)
         if self.options.keep_altitude_band:
             sequences = self._draw_in_band(instance, grid)
         else:
             sequences = self._rng.integers(0, grid.size, size=(instance.n_uavs, instance.L))
-        controls = grid.controls(sequences)
-        score = score_plan(instance, controls)
-        status = PlanStatus.FEASIBLE if score.feasible else PlanStatus.INFEASIBLE
-        return PlanResult(
-            status,
-            controls,
-            score.objective,
-            time.perf_counter() - started,
-            sequences,
-            fallback=False,
-            total_violation=0.0 if score.feasible else score.total_violation,
-            message="random baseline: constraints are not enforced",
+        return SearchOutcome(
+            grid.controls(sequences), PlanStatus.FEASIBLE, sequences,
+            message="random baseline: constraints are not enforced", keep_if_infeasible=True,
         )
-
 
     def _draw_in_band(self, instance: PlanningInstance, grid: ControlGrid) -> np.ndarray:
         p = instance.params
@@ -111,6 +95,9 @@ def _make(context: PlannerContext, options: RandomOptions) -> RandomPlanner:
     return RandomPlanner(context, options)
 
 
-from covert_nmpc.planners.registry import BackendSpec  # noqa: E402  (registry imports base only)
+from covert_nmpc.planners.registry import BackendCapabilities, BackendSpec  # noqa: E402  (registry imports base only)
 
-SPEC = BackendSpec("random", RandomOptions, _make, "the paper's randomised baseline (uniform grid commands)", estimate)
+SPEC = BackendSpec(
+    "random", RandomOptions, _make, "the paper's randomised baseline (uniform grid commands)", estimate,
+    BackendCapabilities(enforces_constraints=False, in_default_comparison=True),
+)

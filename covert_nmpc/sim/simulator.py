@@ -21,7 +21,7 @@ from covert_nmpc.config.scenario import Scenario, scenario_to_toml
 from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.model import PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
-from covert_nmpc.planners.base import PlanResult, finish_plan
+from covert_nmpc.planners.base import PlanResult, SearchOutcome, finish_plan
 from covert_nmpc.sim.estimation import make_estimator
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.world.nodes import GroundNodes
@@ -190,16 +190,8 @@ class Simulation:
         budget = self.scenario.run.plan_time_budget
         if budget is None or elapsed <= budget:
             return result
-        fallback = finish_plan(
-            instance,
-            None,
-            PlanStatus.FAILED,
-            time.perf_counter(),
-            message=f"planning took {elapsed:.3g} s, over the budget of {budget:g} s",
-            fallback_start=self._shifted_previous(i, instance),
-            weights=self.scenario.planner.fallback,
-        )
-        return fallback
+        over = SearchOutcome.failed(f"planning took {elapsed:.3g} s, over the budget of {budget:g} s", self._shifted_previous(i, instance))
+        return finish_plan(instance, over, time.perf_counter(), self.scenario.planner.fallback)
 
     def _plan_safely(self, i: int, k: int, instance: PlanningInstance, started: float) -> PlanResult:
         """Call UAV i's backend; an exception inside it is caught here, at the backend
@@ -212,15 +204,8 @@ class Simulation:
             with surfacing_interrupts():
                 return self.planners[i].plan(instance)
         except Exception as err:  # a backend bug must not end the mission
-            return finish_plan(
-                instance,
-                None,
-                PlanStatus.FAILED,
-                started,
-                message=f"backend raised {type(err).__name__}: {err}",
-                fallback_start=self._shifted_previous(i, instance),
-                weights=self.scenario.planner.fallback,
-            )
+            raised = SearchOutcome.failed(f"backend raised {type(err).__name__}: {err}", self._shifted_previous(i, instance))
+            return finish_plan(instance, raised, started, self.scenario.planner.fallback)
 
     @staticmethod
     def _record(log: SimLog, k: int, i: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:

@@ -1,0 +1,140 @@
+"""Honesty by construction: ``Planner.plan`` is a template that every backend goes
+through (re-scoring, the shared check, the fallback with the run's weights)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from covert_nmpc.model import ModelParams, ViolationWeights, score_plan
+from covert_nmpc.planners import Planner, PlannerContext, PlanStatus, SearchOutcome, backend_names, get_backend, make_planner
+from covert_nmpc.planners.budget import ProblemSize
+from covert_nmpc.planners.fallback import fallback_plan
+from tests.factories import hand_instance, stationary_nodes
+
+BACKENDS = backend_names()
+#: Weights that prefer breaking (12), the mean distance, to breaking (7), the SNR.
+SNR_FIRST = ViolationWeights(snr_per_db=1000.0, avg_distance_per_m=0.001)
+
+
+def tradeoff_instance(S: float = 400.0):
+    """With S_h = 400 m no plan keeps both (7) and (12): the UAVs are 350 m from the
+    node. The default weights break (7) a little, SNR_FIRST breaks (12) instead. With
+    S_h = 100 m the fallback rule finds a feasible plan."""
+    p = ModelParams(L=2)
+    states = [[350.0, 0.0, 150.0, 0.0, np.pi / 2], [-350.0, 0.0, 150.0, 0.0, -np.pi / 2]]
+    return hand_instance(p, states, stationary_nodes(p, [[0.0, 0.0]]), S=[S, S])
+
+
+def diving_plan(instance) -> np.ndarray:
+    """Full speed, nose down at every slot: below Z_min within L slots (infeasible)."""
+    p = instance.params
+    plan = np.tile([p.V_max, -p.U_max, 0.0], (instance.n_uavs, instance.L, 1))
+    assert not score_plan(instance, plan).feasible
+    return plan
+
+
+def snr_violation(instance, controls) -> float:
+    margins = score_plan(instance, controls).margins
+    return float(np.sum(np.maximum(-margins.snr_db, 0.0)))
+
+
+def test_a_backend_cannot_override_plan():
+    with pytest.raises(TypeError, match="overrides Planner.plan; implement search"):
+
+        class Sneaky(Planner):  # noqa: F841  (refused at definition)
+            def plan(self, instance, seed_controls=None):
+                raise AssertionError("never called")
+
+            def search(self, instance, seed_controls):
+                raise AssertionError("never called")
+
+
+def test_a_search_must_return_an_outcome():
+    class ReturnsAPlan(Planner):
+        def search(self, instance, seed_controls):
+            return make_planner("tree-exact", PlannerContext()).plan(instance)
+
+    with pytest.raises(TypeError, match="not a SearchOutcome"):
+        ReturnsAPlan(PlannerContext()).plan(tradeoff_instance())
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_lying_search_is_corrected_for_every_backend(backend):
+    """Whatever a backend's search claims, plan() reports what the shared model says."""
+    instance = tradeoff_instance()
+    planner = make_planner(backend, PlannerContext())
+    lie = diving_plan(instance)
+    planner.search = lambda inst, seed: SearchOutcome(lie, PlanStatus.OPTIMAL, message="trust me")
+    result = planner.plan(instance)
+    assert result.status is PlanStatus.INFEASIBLE and result.fallback
+    assert "failed the shared check" in result.message and "trust me" in result.message
+    np.testing.assert_array_equal(result.controls, fallback_plan(instance, lie)[0])
+    assert result.objective == score_plan(instance, result.controls).objective
+    # a feasible plan claimed optimal keeps its claim, with the exact J (no claimed objective exists)
+    easy = tradeoff_instance(S=100.0)
+    good = fallback_plan(easy)[0]
+    assert score_plan(easy, good).feasible
+    planner.search = lambda inst, seed: SearchOutcome(good, PlanStatus.OPTIMAL)
+    honest = planner.plan(easy)
+    assert honest.status is PlanStatus.OPTIMAL and not honest.fallback
+    np.testing.assert_array_equal(honest.controls, good)
+    assert honest.objective == score_plan(easy, good).objective
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_every_planner_refuses_by_the_estimate_on_its_registry_entry(backend):
+    spec = get_backend(backend)
+    options = spec.options_type()
+    planner = make_planner(backend, PlannerContext(), options)
+    size = ProblemSize.of_instance(tradeoff_instance())
+    assert planner.work_estimate(size) == spec.work_estimate(size, options)
+
+
+@pytest.mark.parametrize("backend", [b for b in BACKENDS if get_backend(b).capabilities.enforces_constraints])
+def test_the_fallback_weights_reach_every_backend_on_an_infeasible_instance(backend):
+    instance = tradeoff_instance()
+    default = make_planner(backend, PlannerContext()).plan(instance)
+    weighted = make_planner(backend, PlannerContext(fallback_weights=SNR_FIRST)).plan(instance)
+    assert default.status is weighted.status is PlanStatus.INFEASIBLE and default.fallback and weighted.fallback
+    assert not np.array_equal(default.controls, weighted.controls), "the weights did not change the fallback plan"
+    assert snr_violation(instance, weighted.controls) < snr_violation(instance, default.controls)
+    assert weighted.total_violation == pytest.approx(float(score_plan(instance, weighted.controls).margins.total_violation(SNR_FIRST)))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_fallback_weights_reach_every_backend_when_it_is_refused(backend):
+    """The template's refusal (beyond the memory limit) falls back with the run's weights too."""
+    instance = tradeoff_instance()
+    options = get_backend(backend).options_type(memory_limit_gib=1e-9)
+    default = make_planner(backend, PlannerContext(), options).plan(instance)
+    weighted = make_planner(backend, PlannerContext(fallback_weights=SNR_FIRST), options).plan(instance)
+    assert default.status is weighted.status is PlanStatus.FAILED and "refused" in weighted.message
+    np.testing.assert_array_equal(weighted.controls, fallback_plan(instance, None, SNR_FIRST)[0])
+    assert not np.array_equal(default.controls, weighted.controls)
+
+
+def _solve(*args: str) -> dict:
+    done = subprocess.run([sys.executable, "-m", "covert_nmpc.cli", "solve", *args, "--json"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def test_solve_config_honours_the_fallback_table(tmp_path):
+    instance = tradeoff_instance()
+    path = tmp_path / "step.json"
+    instance.save(path)
+    config = tmp_path / "opts.toml"
+    config.write_text("[planner.fallback]\nsnr_per_db = 1000.0\navg_distance_per_m = 0.001\n")
+    plain = _solve(str(path), "--backend", "tree-exact")
+    weighted = _solve(str(path), "--backend", "tree-exact", "--config", str(config))
+    assert plain["status"] == weighted["status"] == "infeasible"
+    np.testing.assert_array_equal(np.array(plain["controls"]), fallback_plan(instance)[0])
+    np.testing.assert_array_equal(np.array(weighted["controls"]), fallback_plan(instance, None, SNR_FIRST)[0])
+    # beside a backend table, and in a whole scenario file, the same
+    config.write_text("[planner.tree-exact]\nmax_nodes = 1000000\n\n[planner.fallback]\nsnr_per_db = 1000.0\navg_distance_per_m = 0.001\n")
+    assert _solve(str(path), "--backend", "tree-exact", "--config", str(config))["controls"] == weighted["controls"]
