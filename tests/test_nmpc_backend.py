@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from covert_nmpc.errors import InputError
-from covert_nmpc.model import ModelParams, PlanningInstance, score_plan
+from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, PlanningInstance, score_plan
 from covert_nmpc.nmpc import AbsMode, NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
 from tests.factories import random_instance
 
-CHECK_TOL = NmpcOptions().check_tol
+CHECK_TOL = FEASIBILITY_TOL  # the one tolerance of the shared checker
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from covert_nmpc.model import ControlGrid, ModelParams, score_plan
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, ModelParams, score_plan
 from covert_nmpc.model.first_step import first_step_margins, safe_first_commands
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcPlanner, ProblemShape
@@ -21,7 +21,7 @@ from covert_nmpc.planners import PlannerContext, PlanStatus
 from tests.factories import hand_instance, random_instance, stationary_nodes
 from tests.test_nmpc_backend import assert_honest
 
-CHECK_TOL = NmpcOptions().check_tol
+CHECK_TOL = FEASIBILITY_TOL  # the one tolerance of the shared checker
 SOLVERS = [NlpSolver.IPOPT, NlpSolver.FATROP]
 
 

@@ -2,7 +2,9 @@
 
 :func:`load_table` checks every key of a table against the fields of a dataclass:
 unknown keys, missing required keys and values of the wrong type are rejected with an
-:class:`~covert_nmpc.errors.InputError` that names the dotted key and the value.
+:class:`~covert_nmpc.errors.InputError` that names the dotted key and the value. A key
+an options class names in its ``REMOVED_OPTIONS`` (key -> what replaced it) is
+rejected with that explanation.
 Supported field types: bool, int, float, str, Enum subclasses, ``X | None``,
 ``tuple[float, ...]``, ``tuple[tuple[float, ...], ...]`` and nested dataclasses.
 """
@@ -77,7 +79,10 @@ def load_table(cls: type, table: Any, path: str) -> Any:
         raise InputError(path, f"must be a table, got {table!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    removed = getattr(cls, "REMOVED_OPTIONS", {})
     for key in table:
+        if key in removed and key not in fields:
+            raise InputError(f"{path}.{key}" if path else key, f"was removed: {removed[key]}")
         if key not in fields:
             known = ", ".join(sorted(fields)) or "none"
             raise InputError(f"{path}.{key}" if path else key, f"unknown key (known: {known})")

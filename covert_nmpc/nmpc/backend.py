@@ -113,10 +113,6 @@ class NmpcPlanner(Planner):
     def work_estimate(self, size: ProblemSize) -> WorkEstimate:
         return estimate(size, self.options)
 
-    @property
-    def check_tol(self) -> float:
-        return self.options.check_tol
-
     def search(self, instance: PlanningInstance, seed_controls: np.ndarray | None = None) -> SearchOutcome:
         self._winner_duals = None
         try:
@@ -295,13 +291,13 @@ class NmpcPlanner(Planner):
                 candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True, outcome.duals))
         candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
         message = "; ".join(notes)
-        scored = score_candidates(instance, candidates, o.check_tol) if candidates else None
+        scored = score_candidates(instance, candidates) if candidates else None
         best = scored.best_feasible() if scored is not None else None
         if best is None and all(s.label != FALLBACK_START for s in starts):
             # last resort before the fallback: the fallback rule's grid plan may be feasible
             extra = fallback_start(instance)
             candidates.append(Candidate(extra.label, extra.controls, False))
-            scored = score_candidates(instance, candidates, o.check_tol)
+            scored = score_candidates(instance, candidates)
             best = scored.best_feasible()
         if best is not None:
             winner = scored.candidates[best]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
@@ -39,6 +40,12 @@ class NmpcOptions:
     Each field's meaning and unit are in its metadata (``covert-nmpc options nmpc``).
     """
 
+    #: Keys of older scenario files that are refused with what replaced them.
+    REMOVED_OPTIONS: ClassVar[dict[str, str]] = {
+        "check_tol": "every plan is checked by the shared model at its one tolerance FEASIBILITY_TOL = 1e-9 "
+        "(docs/model.md section 7); delete the key, and raise planner.nmpc.backoff if the NLP needs more room",
+    }
+
     solver: NlpSolver = option(NlpSolver.IPOPT, "NLP solver: ipopt (MUMPS linear solver) or fatrop (structure-exploiting)")
     abs_mode: AbsMode = option(AbsMode.SMOOTH, "treatment of |x| in the objective (13): smooth (one solve) or sign-fix (signs fixed at the guess, a few rounds)")
     eps: float = option(1e-3, "smoothing of |dd| in smooth mode: |x| ~ sqrt(x^2 + eps^2)", "m")
@@ -52,8 +59,10 @@ class NmpcOptions:
     n_starts: int = option(1, "initial guesses solved per slot (1: the warm start or the seed only)")
     warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
     retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
-    check_tol: float = option(1e-6, "tolerance of the shared checker on the returned plan", "m, dB, rad")
-    backoff: float = option(1e-6, "tightening of every scaled constraint (and of the altitude and theta bounds) in the NLP", "scaled units, m, rad")
+    backoff: float = option(
+        1e-6, "tightening of every scaled constraint (and of the altitude and theta bounds) in the NLP, so its plans pass the shared check at FEASIBILITY_TOL",
+        "scaled units, m, rad",
+    )
     accept_unconverged: bool = option(False, "a non-converged iterate may be returned if it passes the shared check")
     exact_hessian: bool = option(True, "exact Hessian (false: limited-memory BFGS, measured 4x slower at N = 3)")
     mu_init: float = option(0.1, "IPOPT mu_init of a start without multipliers (IPOPT's default)")
@@ -88,7 +97,6 @@ class NmpcOptions:
             raise InputError("warm_bound_push", f"must be in (0, 0.5), got {self.warm_bound_push!r}")
         if not isinstance(self.jit_cache_dir, str):
             raise InputError("jit_cache_dir", f"must be a string (a directory path, or empty for the default), got {self.jit_cache_dir!r}")
-        _positive(self, "check_tol")
         check_memory_limit(self.memory_limit_gib)
         _integer(self, "sign_rounds", 1)
         _integer(self, "max_iter", 0)

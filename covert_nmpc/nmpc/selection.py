@@ -2,7 +2,7 @@
 
 Candidates are the NLP results and the plans the NLP started from (the seed, the
 shifted previous plan, multi-start plans). Every one is scored with the exact J of
-(13) and the exact constraints (shared checker, tolerance ``check_tol``), and the
+(13) and the exact constraints (the shared checker at ``FEASIBILITY_TOL``), and the
 best feasible wins. Since a given seed is always a candidate, a feasible seed can
 never be beaten by a worse NLP result: J(returned) >= J(seed) by construction.
 """
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import PlanningInstance, constraint_margins
+from covert_nmpc.model import FEASIBILITY_TOL, PlanningInstance, constraint_margins
 from covert_nmpc.model.plan import objective_shares, plan_tracks
 from covert_nmpc.nmpc.solver import Duals
 
@@ -49,12 +49,12 @@ class Scored:
         return int(np.argmin(np.nan_to_num(self.violation, nan=np.inf)))
 
 
-def score_candidates(instance: PlanningInstance, candidates: list[Candidate], tol: float) -> Scored:
+def score_candidates(instance: PlanningInstance, candidates: list[Candidate]) -> Scored:
     """Score all candidates at once (batched over the shared model)."""
     stack = np.stack([c.controls for c in candidates])  # (K, N, L, 3)
     tracks = plan_tracks(instance, stack)
     margins = constraint_margins(tracks, instance)
     J = np.sum(objective_shares(instance, tracks), axis=-1)
-    feasible = np.asarray(margins.feasible(tol), dtype=bool) & np.isfinite(J)
+    feasible = np.asarray(margins.feasible(FEASIBILITY_TOL), dtype=bool) & np.isfinite(J)
     violation = np.asarray(margins.total_violation(), dtype=float)
     return Scored(tuple(candidates), J, feasible, violation)

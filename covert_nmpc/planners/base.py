@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, ViolationWeights, score_plan
+from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights, score_plan
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
 
 
@@ -162,7 +162,7 @@ class Planner(abc.ABC):
                 outcome = SearchOutcome.failed(f"out of memory: {type(err).__name__}: {err}", seed)
         if not isinstance(outcome, SearchOutcome):
             raise TypeError(f"{type(self).__name__}.search returned {type(outcome).__name__}, not a SearchOutcome")
-        result = finish_plan(instance, outcome, started, self.context.fallback_weights, getattr(self, "check_tol", FEASIBILITY_TOL))
+        result = finish_plan(instance, outcome, started, self.context.fallback_weights)
         self.observe(result)
         return result
 
@@ -188,7 +188,6 @@ def finish_plan(
     outcome: SearchOutcome,
     started: float,
     weights: ViolationWeights = ViolationWeights(),
-    tol: float = FEASIBILITY_TOL,
 ) -> PlanResult:
     """Re-score a backend's outcome with the shared model and apply the fallback rule.
 
@@ -208,7 +207,7 @@ def finish_plan(
             status, message = PlanStatus.FAILED, (message + "; " if message else "") + f"backend returned invalid controls: {problem}"
             controls = None
     if controls is not None and (status.ok or outcome.keep_if_infeasible):
-        score = score_plan(instance, controls, tol)
+        score = score_plan(instance, controls)
         if score.feasible:
             status = status if status.ok else PlanStatus.FEASIBLE
             return PlanResult(status, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, 0.0, stats, message)

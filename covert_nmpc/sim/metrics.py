@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import ModelParams, pair_list, snr
+from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
 from covert_nmpc.planners.base import PlanStatus
 from covert_nmpc.sim.log import SimLog
 
-#: Tolerance when judging the truth (m, dB).
-JUDGE_TOL = 1e-6
+#: Tolerance when judging the truth (m, dB): the shared model's one feasibility tolerance.
+JUDGE_TOL = FEASIBILITY_TOL
 
 #: ``covert-nmpc run`` warns when more than this share of the UAV-slots flew the
 #: fallback plan: the flight was then more the fallback rule's than the backend's.
