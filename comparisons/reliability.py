@@ -242,7 +242,7 @@ def build_report(quick: bool) -> Document:
             "Breaks at t_k+1 on the true positions, over paper-case1..3: total / with estimation error (some planner's own "
             "plan breaks the truth even if everyone follows it) / caused by disagreement alone (no planner's plan, followed "
             "by all, would have broken it). The last column is the share of first commands that differ from what another "
-            "UAV planned for that UAV."
+            "UAV planned for that UAV (by more than COMMAND_AGREEMENT_TOL = 0.1 % of a command bound, covert_nmpc.model.agreement)."
         )
         doc.table(["backend", "constraints", "runs", "SNR breaks", "separation breaks", "first commands differing (%)"], disagreement_rows(cfg, workdir))
         doc.para(

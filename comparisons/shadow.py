@@ -28,15 +28,13 @@ from covert_nmpc.config.scenario import Scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import StagedDirectory, load_npz, save_npz
 from covert_nmpc.model import Constraint, PlanningInstance, score_plan
+from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, command_distance
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.registry import backend_names
 from covert_nmpc.sim.simulator import SlotRecord
 
 SHADOW_FORMAT = "covert-shadow/1"
-#: First commands agree when every component differs by at most this fraction of its
-#: bound (V_max, U_max, Phi_max).
-AGREE_TOL = 1e-6
 #: Constraints in the order of the last axis of ``ShadowData.worst``.
 CONSTRAINTS = tuple(Constraint)
 
@@ -60,7 +58,7 @@ class ShadowData:
     solve_time: np.ndarray  #: (K, N, B) wall-clock seconds of the plan() call
     first_command: np.ndarray  #: (K, N, B, 3) UAV i's first command [v, mu, phi]
     command_distance: np.ndarray  #: (K, N, B) max |difference| to the flying command, in fractions of the bounds
-    agrees: np.ndarray  #: (K, N, B) command_distance <= AGREE_TOL
+    agrees: np.ndarray  #: (K, N, B) command_distance <= COMMAND_AGREEMENT_TOL
 
     @classmethod
     def empty(cls, meta: dict, slots: int, n: int, lanes: int) -> "ShadowData":
@@ -122,7 +120,6 @@ class ShadowRecorder:
             for i in range(s.n_uavs)
         ]
         p = s.model
-        self._scale = np.maximum(np.array([p.V_max, p.U_max, p.Phi_max]), 1e-12)
         meta = {
             "scenario": s.run.name,
             "fly": s.planner.backend,
@@ -135,7 +132,7 @@ class ShadowRecorder:
             "status_names": [st.value for st in PlanStatus],
             "constraint_names": [c.value for c in CONSTRAINTS],
             "constraint_units": [c.unit for c in CONSTRAINTS],
-            "agree_tol": AGREE_TOL,
+            "agree_tol": COMMAND_AGREEMENT_TOL,
             "slots_done": 0,
         }
         self.data = ShadowData.empty(meta, s.run.slots, s.n_uavs, 1 + len(self.shadows))
@@ -162,9 +159,9 @@ class ShadowRecorder:
         d.worst[k, i, b] = [float(worst[c]) if c in worst else np.nan for c in CONSTRAINTS]
         d.solve_time[k, i, b] = elapsed
         d.first_command[k, i, b] = result.controls[i, 0]
-        distance = float(np.max(np.abs(result.controls[i, 0] - d.first_command[k, i, 0]) / self._scale))
+        distance = float(command_distance(result.controls[i, 0], d.first_command[k, i, 0], self.scenario.model))
         d.command_distance[k, i, b] = distance
-        d.agrees[k, i, b] = distance <= AGREE_TOL
+        d.agrees[k, i, b] = distance <= COMMAND_AGREEMENT_TOL
 
     def __call__(self, record: SlotRecord) -> None:
         k = record.slot

@@ -1,16 +1,22 @@
-"""One feasibility tolerance (the shared model's FEASIBILITY_TOL) for the planners and the truth."""
+"""One feasibility tolerance (the shared model's FEASIBILITY_TOL) for the planners and
+the truth, and one agreement tolerance for first commands."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from comparisons.shadow import ShadowRecorder
 from covert_nmpc.config.planner_file import load_planner_options
-from covert_nmpc.config.scenario import parse_scenario, preset_text
+from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, score_plan
+from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, commands_agree
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext
+from covert_nmpc.sim.disagreement import analyse_disagreement
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 from tests.factories import hand_instance, stationary_nodes
@@ -67,3 +73,46 @@ def test_the_truth_is_judged_at_the_shared_tolerance():
     log.uav_states[2, 0, 2] = p.Z_min - SMALL_BREAK
     assert compute_metrics(log)["altitude_violations"] == 1
 
+
+# -- one agreement tolerance ------------------------------------------------------------
+def test_commands_agree_within_a_thousandth_of_each_bound():
+    p = ModelParams()
+    base = np.array([25.0, 0.2, -0.1])
+    for k, bound in enumerate((p.V_max, p.U_max, p.Phi_max)):
+        close, far = base.copy(), base.copy()
+        close[k] += 0.5 * COMMAND_AGREEMENT_TOL * bound
+        far[k] += 2.0 * COMMAND_AGREEMENT_TOL * bound
+        assert commands_agree(base, close, p) and not commands_agree(base, far, p)
+    assert COMMAND_AGREEMENT_TOL == 1e-3
+
+
+def _first_slot(scenario):
+    records = []
+    Simulation(scenario.with_run(slots=1)).run(on_slot=records.append)
+    return records[0]
+
+
+def _nudged(result, uav: int, share: float, params):
+    """``result`` with UAV ``uav``'s first speed lowered by ``share`` of V_max."""
+    controls = result.controls.copy()
+    controls[uav, 0, 0] -= share * params.V_max
+    return dataclasses.replace(result, controls=controls)
+
+
+@pytest.mark.parametrize("share, agrees", [(0.5 * COMMAND_AGREEMENT_TOL, True), (2.0 * COMMAND_AGREEMENT_TOL, False)])
+def test_shadow_and_disagreement_use_the_one_agreement_tolerance(share, agrees):
+    scenario = load_scenario("paper-case2").with_backend("tree-exact")
+    record = _first_slot(scenario)
+    recorder = ShadowRecorder(scenario, ["tree-exact"])
+    instance, flown = record.instances[0], record.results[0]
+    recorder._store(0, 0, 0, instance, flown, flown.solve_time_s)
+    recorder._store(0, 0, 1, instance, _nudged(flown, 0, share, scenario.model), 0.0)
+    assert bool(recorder.data.agrees[0, 0, 1]) is agrees
+    assert recorder.data.meta["agree_tol"] == COMMAND_AGREEMENT_TOL
+    # the decentralised guarantee: UAV 1's plan for UAV 0 nudged the same way
+    log = Simulation(scenario.with_run(slots=1)).run()
+    log.plans[0, 1, 0, 0] = log.commands[0, 0] - np.array([share * scenario.model.V_max, 0.0, 0.0])
+    log.plans[0, 0, 1, 0] = log.commands[0, 1]
+    result = analyse_disagreement(log)
+    assert result["first_commands_compared"] == 2
+    assert result["first_commands_differing"] == (0 if agrees else 1)

@@ -12,9 +12,10 @@ and compares the true constraints at t_{k+1}:
   caused by the disagreement alone.
 
 Only the instantaneous constraints are judged this way: the SNR (7) and the
-separation (8) at t_{k+1}. Two first commands "differ" when a component differs by
-more than ``AGREE_TOL`` of its bound (V_max, U_max, Phi_max): continuous backends solve
-with slightly different estimates and never agree to the last bit.
+separation (8) at t_{k+1}. Two first commands "differ" when they do not agree within
+:data:`~covert_nmpc.model.agreement.COMMAND_AGREEMENT_TOL` (a component by more than
+0.1 % of its bound V_max, U_max, Phi_max): continuous backends solve with slightly
+different estimates and never agree to the last bit.
 """
 
 from __future__ import annotations
@@ -22,11 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from covert_nmpc.model import ModelParams, snr, step
+from covert_nmpc.model.agreement import commands_agree
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import JUDGE_TOL
-
-#: Relative tolerance (of each command bound) under which two first commands agree.
-AGREE_TOL = 1e-3
 
 
 def _judge(states: np.ndarray, nodes: np.ndarray, alive: np.ndarray, transmitting: np.ndarray, p: ModelParams) -> tuple[bool, bool]:
@@ -54,7 +53,6 @@ def analyse_disagreement(log: SimLog) -> dict:
         f"{c}_{kind}": 0 for c in ("snr", "separation") for kind in ("violated", "with_estimation_error", "disagreement_only")
     }
     differing, compared = 0, 0
-    scale = AGREE_TOL * np.array([p.V_max, max(p.U_max, 1e-12), max(p.Phi_max, 1e-12)])
     for k in range(K):
         alive = log.alive[k]
         if not np.any(alive):
@@ -74,7 +72,7 @@ def analyse_disagreement(log: SimLog) -> dict:
             for h in range(n):
                 if h != i and alive[h] and np.all(np.isfinite(planned[h])):
                     compared += 1
-                    differing += int(np.any(np.abs(planned[h] - log.commands[k, h]) > scale))
+                    differing += int(not commands_agree(planned[h], log.commands[k, h], p))
         for c, name in enumerate(("snr", "separation")):
             if actual[c]:
                 counts[f"{name}_violated"] += 1
