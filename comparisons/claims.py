@@ -10,8 +10,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from comparisons.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
-
-PAPER_METHOD = "tree-paper"  #: the paper's planner
+from covert_nmpc.planners.registry import capabilities_of, paper_method
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not measured"
 DIFFERS_SOME = "differs (held in some scenarios only)"
@@ -35,13 +34,17 @@ def _select(metrics: list[dict], **where) -> list[dict]:
     return [m for m in metrics if all(m.get(k) == v for k, v in where.items())]
 
 
-def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[ClaimRow]:
-    """The claims table from the metrics of all cells of a sweep."""
+def evaluate_claims(metrics: list[dict], method: str | None = None) -> list[ClaimRow]:
+    """The claims table from the metrics of all cells of a sweep. ``method``: the
+    backend the claims are about (default: the one marked ``paper_method``, tree-paper);
+    "the random baseline" is every backend that does not enforce the constraints."""
+    method = method or paper_method()
     rows: list[ClaimRow] = []
     scenarios = sorted({m["scenario"] for m in metrics})
+    baseline = [m for m in metrics if not capabilities_of(m["backend"]).enforces_constraints]
 
-    def per_scenario(metric: Metric, **where) -> dict[str, Interval]:
-        return {s: metric.interval(_select(metrics, scenario=s, **where)) for s in scenarios}
+    def per_scenario(metric: Metric, of: list[dict] = metrics, **where) -> dict[str, Interval]:
+        return {s: metric.interval(_select(of, scenario=s, **where)) for s in scenarios}
 
     def count_text(ci: dict[str, Interval]) -> str:
         return "slots below C per run, " + "; ".join(f"{s}: {v.fmt(1)}" for s, v in ci.items() if v.n)
@@ -77,7 +80,7 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
     )
 
     # 3. random baseline fails it
-    random_below = per_scenario(SLOTS_BELOW_C, backend="random")
+    random_below = per_scenario(SLOTS_BELOW_C, baseline)
     rows.append(
         ClaimRow(
             "The random baseline fails the surveillance requirement",
@@ -91,7 +94,7 @@ def evaluate_claims(metrics: list[dict], method: str = PAPER_METHOD) -> list[Cla
     # 4. disguise: nominal ~ random, robust slightly below
     d_nom = per_scenario(DISGUISE, backend=method, constraints="nominal")
     d_rob = per_scenario(DISGUISE, backend=method, constraints="robust")
-    d_rand = per_scenario(DISGUISE, backend="random")
+    d_rand = per_scenario(DISGUISE, baseline)
     for claim, label, num, den, names, lo, hi in (
         ("Disguise of the nominal method is close to the random baseline's (within 20%)", "nominal disguise close to random",
          d_nom, d_rand, ("nominal", "random"), 0.8, 1.25),

@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from covert_nmpc.io_utils import atomic_write_bytes  # noqa: E402
+from covert_nmpc.planners.registry import capabilities_of  # noqa: E402
 
 #: Resolution of every PNG (dots per inch).
 PRINT_DPI = 300
@@ -58,8 +59,6 @@ BACKEND_STYLES = {
 }
 _OTHER = ("#56B4E9", "P", 2.9), ("#000000", "*", 2.8), ("#F0E442", "h", 2.7)
 
-#: The backend that ignores the constraints (flown once per seed, drawn dotted).
-BASELINE = "random"
 CONSTRAINT_LINESTYLES = {"robust": "-", "nominal": "--"}
 BASELINE_LINESTYLE = ":"
 #: Colours of the UAVs in track and altitude plots, and line styles of the nodes.
@@ -97,15 +96,21 @@ def backend_style(backend: str) -> BackendStyle:
     return BackendStyle(colour, marker, zorder, 0.375)
 
 
+def is_baseline(backend: str) -> bool:
+    """A backend that ignores the constraints (random; its registry entry says
+    ``enforces_constraints = false``): flown in one mode, drawn dotted."""
+    return not capabilities_of(backend).enforces_constraints
+
+
 def constraint_linestyle(backend: str, constraints: str) -> str:
-    """Robust solid, nominal dashed; the baseline, which ignores constraints, dotted."""
-    if backend == BASELINE:
+    """Robust solid, nominal dashed; a baseline, which ignores constraints, dotted."""
+    if is_baseline(backend):
         return BASELINE_LINESTYLE
     return CONSTRAINT_LINESTYLES.get(constraints, "-.")
 
 
 def series_label(backend: str, constraints: str) -> str:
-    return f"{backend} (ignores constraints)" if backend == BASELINE else f"{backend}, {constraints}"
+    return f"{backend} (ignores constraints)" if is_baseline(backend) else f"{backend}, {constraints}"
 
 
 def line_kwargs(backend: str, constraints: str, points: int, marks: int = 10) -> dict:

@@ -22,7 +22,7 @@ from comparisons.fuzz import KINDS, fuzz_instance, fuzz_scenario
 from covert_nmpc.cli import main as cli_main
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
 from covert_nmpc.io_utils import atomic_write_text
-from covert_nmpc.planners.registry import backend_names
+from covert_nmpc.planners.registry import capabilities_of, default_comparison
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.disagreement import analyse_disagreement
 from covert_nmpc.sim.log import SimLog
@@ -47,13 +47,22 @@ class Settings:
     backends: tuple[str, ...]
 
 
+#: The quick form studies the exact grid search and the baseline only (a few minutes).
+QUICK_BACKENDS = ("tree-exact", "random")
+
+
 def settings_for(quick: bool) -> Settings:
-    known = backend_names()
-    wanted = ("tree-exact", "tree-paper", "nmpc", "hybrid", "random")
-    backends = tuple(b for b in wanted if b in known)
+    """The backends of the default comparison (their registry entries say which); the
+    quick form keeps those of :data:`QUICK_BACKENDS`."""
+    backends = default_comparison()
     if quick:
-        return Settings(seeds=1, slots=20, fuzz_cases=3, backends=tuple(b for b in backends if b in ("tree-exact", "random")))
+        return Settings(seeds=1, slots=20, fuzz_cases=3, backends=tuple(b for b in backends if b in QUICK_BACKENDS))
     return Settings(seeds=3, slots=60, fuzz_cases=40, backends=backends)
+
+
+def _enforcing(backends: tuple[str, ...]) -> list[str]:
+    """The backends that enforce the constraints (not a baseline such as random)."""
+    return [b for b in backends if capabilities_of(b).enforces_constraints]
 
 
 def _faulty(fault: str, backend: str, mode: ConstraintMode, seed: int, slots: int):
@@ -64,7 +73,7 @@ def _faulty(fault: str, backend: str, mode: ConstraintMode, seed: int, slots: in
 
 def fault_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
     rows = []
-    backends = [b for b in cfg.backends if b != "random"][:2] or ["random"]
+    backends = _enforcing(cfg.backends)[:2] or list(cfg.backends[:1])
     for label, fault in FAULTS.items():
         for backend in backends:
             below, below_s0, lost, fallbacks, min_sep, cases = 0, 0, 0, 0, np.inf, 0
@@ -89,7 +98,7 @@ def fault_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
 def disagreement_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
     rows = []
     for backend in cfg.backends:
-        modes = (ConstraintMode.ROBUST,) if backend == "random" else (ConstraintMode.ROBUST, ConstraintMode.NOMINAL)
+        modes = (ConstraintMode.ROBUST, ConstraintMode.NOMINAL) if capabilities_of(backend).enforces_constraints else (ConstraintMode.ROBUST,)
         for mode in modes:
             total: dict[str, float] = {}
             for name in ("paper-case1", "paper-case2", "paper-case3"):

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from comparisons.claims import PAPER_METHOD, evaluate_claims
+from comparisons.claims import evaluate_claims
 from comparisons.document import Document
 from comparisons.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
 from comparisons.plot_style import DISGUISE_NOTE, save_figure
@@ -16,6 +16,7 @@ from comparisons.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS
 from comparisons.sweep import reported_cells
 from comparisons.tidy import metrics_tables, write_tables
 from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.planners.registry import backend_order, backends_where, paper_method
 from covert_nmpc.sim.log import SimLog
 
 
@@ -24,17 +25,12 @@ def load_cells(root: Path) -> list[tuple[Path, dict]]:
     return reported_cells(root)
 
 
-def _order(backend: str) -> int:
-    order = ["tree-paper", "tree-exact", "tree-brute", "nmpc", "hybrid", "random"]
-    return order.index(backend) if backend in order else len(order)
-
-
 def summary_rows(metrics: list[dict]) -> list[list[str]]:
     groups: dict[tuple, list[dict]] = {}
     for m in metrics:
         groups.setdefault((m["scenario"], m["backend"], m["constraints"]), []).append(m)
     rows = []
-    for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], _order(kv[0][1]), kv[0][2])):
+    for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2])):
         median_ms = 1e3 * float(sorted(m["solve_time"]["median_s"] for m in ms)[len(ms) // 2])
         rows.append([scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
     return rows
@@ -46,6 +42,16 @@ SUMMARY_HEADER = ["scenario", "backend", "constraints", "seeds"] + [m.label for 
 def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
     runs = _runs(cells, scenario, backend, constraints)
     return runs[0] if runs else None
+
+
+def _baseline_run(cells: list[tuple[Path, dict]], scenario: str) -> Path | None:
+    """The first seed's run of the first baseline (a backend that does not enforce the
+    constraints: random) flown in ``scenario``."""
+    for backend in backends_where(lambda c: not c.enforces_constraints):
+        path = _pick(cells, scenario, backend)
+        if path is not None:
+            return path
+    return None
 
 
 def _runs(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
@@ -66,7 +72,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
     picks = [
         ("no error bounds", _pick(cells, scenario, method, "nominal")),
         ("with error bounds", _pick(cells, scenario, method, "robust")),
-        ("random baseline", _pick(cells, scenario, "random")),
+        ("random baseline", _baseline_run(cells, scenario)),
     ]
     picks = [(label, path) for label, path in picks if path is not None]
     made = []
@@ -80,7 +86,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         seeds = ", ".join(label for label, _ in rows)
         made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
-    compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (_order(bc[0]), bc[1]))
+    compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (backend_order(bc[0]), bc[1]))
     groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
     if groups:
         n = sorted({len(g.logs) for g in groups})
@@ -99,11 +105,12 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
     return made
 
 
-def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str = PAPER_METHOD) -> Path:
+def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str | None = None) -> Path:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``
     (with the scaling section when ``root/scaling/scaling.json`` exists). ``command``,
     the line that regenerates the report, is kept in ``command.txt`` for redraws."""
     root = Path(root)
+    method = method or paper_method()
     command_file = root / "command.txt"
     if command:
         atomic_write_text(command_file, command + "\n")
@@ -120,7 +127,7 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
     doc.para(
         f"{len(cells)} closed-loop runs. Every metric is judged on the true positions; intervals are 95% Student-t "
         f"intervals of the mean over seeds, clipped to the quantity's physical range, and shown from {MIN_SEEDS_FOR_INTERVAL} seeds "
-        "on (below, the mean and the number of seeds n). The paper's method is the tree search with its pruning (tree-paper)."
+        f"on (below, the mean and the number of seeds n). The paper's method is the tree search with its pruning ({method})."
     )
     doc.heading("The paper's claims beside our measurements")
     doc.table(["claim (docs/model.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])

@@ -21,6 +21,7 @@ from typing import Callable, Iterable
 from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.planners.registry import capabilities_of
 from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
 
 
@@ -68,9 +69,10 @@ class SweepSpec:
         for scen in self.scenarios:
             slots = self.slots or load_scenario(scen).run.slots
             for backend in self.backends:
+                enforces = capabilities_of(backend).enforces_constraints
                 for mode in self.constraints:
-                    if backend == "random" and mode is ConstraintMode.NOMINAL and ConstraintMode.ROBUST in self.constraints:
-                        continue  # the baseline ignores constraints: one mode is enough
+                    if not enforces and mode is ConstraintMode.NOMINAL and ConstraintMode.ROBUST in self.constraints:
+                        continue  # a baseline that ignores the constraints: one mode is enough
                     for seed in self.seeds:
                         out.append(Cell(scen, backend, mode, seed, slots))
         return out

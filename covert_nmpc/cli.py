@@ -78,7 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     comp = sub.add_parser("compare", help="closed-loop comparison of backends; writes a report directory")
     comp.add_argument("--scenarios", default="paper-case1,paper-case2,paper-case3", help="comma-separated presets or files")
-    comp.add_argument("--backends", default=None, help=f"comma-separated (default: {','.join(DEFAULT_BACKENDS)}, those installed)")
+    comp.add_argument(
+        "--backends", default=None,
+        help="comma-separated (default: the installed backends marked in_default_comparison on their registry entry; as shipped: tree-paper, tree-exact, nmpc, hybrid, random)",
+    )
     comp.add_argument("--constraints", default="robust,nominal", help="comma-separated: robust, nominal")
     comp.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 20, --quick 2)")
     comp.add_argument("--slots", type=int, default=None, help="slots per run (default the scenario's, --quick 30)")
@@ -90,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scaling", action=argparse.BooleanOptionalAction, default=True,
         help="plan-time study against N and M (Fig. 8); reduced grid with --quick (default: on)",
     )
-    comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and tree-brute)")
+    comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and the backends marked is_reference; as shipped: tree-brute)")
     comp.add_argument("--quiet", action="store_true")
 
     rep = sub.add_parser("report", help="redraw the report of a compare, shadow or run directory")
@@ -112,9 +115,6 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sh.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return parser
-
-
-DEFAULT_BACKENDS = ("tree-paper", "tree-exact", "nmpc", "hybrid", "random")
 
 
 def _version() -> str:
@@ -337,10 +337,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from comparisons.report import write_report
     from comparisons.sweep import SweepSpec, reported_cells, run_sweep
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
-    from covert_nmpc.planners.registry import backend_names
+    from covert_nmpc.planners.registry import backend_names, default_comparison
 
     known = backend_names()
-    backends = _csv(args.backends, "--backends", known) if args.backends else tuple(b for b in DEFAULT_BACKENDS if b in known)
+    backends = _csv(args.backends, "--backends", known) if args.backends else default_comparison()
     scenarios = _csv(args.scenarios, "--scenarios")
     for name in scenarios:
         load_scenario(name)  # bad names fail before any work
@@ -380,13 +380,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: list[str]):
     """The scaling grid of ``compare``: reduced with --quick; backends: --scaling-backends,
-    else the compared ones and tree-brute (the enumeration reference)."""
+    else the compared ones and the references (``is_reference``: tree-brute, the enumeration)."""
     from comparisons.scaling import full_spec, quick_spec
+    from covert_nmpc.planners.registry import backends_where
 
     if args.scaling_backends:
         chosen = _csv(args.scaling_backends, "--scaling-backends", known)
     else:
-        chosen = backends + (("tree-brute",) if "tree-brute" in known and "tree-brute" not in backends else ())
+        chosen = backends + tuple(b for b in backends_where(lambda c: c.is_reference) if b not in backends)
     return quick_spec(chosen) if args.quick else full_spec(chosen)
 
 

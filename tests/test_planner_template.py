@@ -4,6 +4,7 @@ through (re-scoring, the shared check, the fallback with the run's weights)."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -138,3 +139,22 @@ def test_solve_config_honours_the_fallback_table(tmp_path):
     # beside a backend table, and in a whole scenario file, the same
     config.write_text("[planner.tree-exact]\nmax_nodes = 1000000\n\n[planner.fallback]\nsnr_per_db = 1000.0\navg_distance_per_m = 0.001\n")
     assert _solve(str(path), "--backend", "tree-exact", "--config", str(config))["controls"] == weighted["controls"]
+
+
+def test_the_example_backend_of_the_docs_works(tmp_path):
+    """docs/backends.md: its example backend plans through the template."""
+    text = (Path(__file__).parents[1] / "docs" / "backends.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    namespace: dict = {"__name__": "docs_example"}
+    exec(compile(code, "docs/backends.md", "exec", dont_inherit=True), namespace)
+    spec = namespace["SPEC"]
+    planner = spec.factory(PlannerContext(), spec.options_type())
+    straight = np.tile([30.0, 0.0, 0.0], (2, 2, 1))
+    easy, hard = tradeoff_instance(S=100.0), tradeoff_instance()
+    assert score_plan(easy, straight).feasible and not score_plan(hard, straight).feasible
+    result = planner.plan(easy)
+    assert result.status is PlanStatus.FEASIBLE and not result.fallback and result.message == "straight ahead"
+    assert result.objective == score_plan(easy, straight).objective
+    result = planner.plan(hard)
+    assert result.status is PlanStatus.INFEASIBLE and result.fallback and "straight ahead" in result.message
+    np.testing.assert_array_equal(result.controls, fallback_plan(hard, straight)[0])

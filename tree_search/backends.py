@@ -93,7 +93,7 @@ def solve_exact(
     shared fallback, weighted by ``weights``) when no combination is feasible or none
     was found in the budget; ``failed`` (with the fallback) beyond the memory limit.
     """
-    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_exact, exact_estimate, "tree-exact").plan(instance, incumbent_controls)
+    return EXACT_SPEC.factory(PlannerContext(fallback_weights=weights), options).plan(instance, incumbent_controls)
 
 
 def _search_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | None, options: TreeExactOptions) -> SearchOutcome:
@@ -119,7 +119,7 @@ def solve_paper(
     removal rule is a heuristic), so a success is reported ``feasible``, never
     ``optimal``; ``seed_controls`` only seeds the fallback.
     """
-    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_paper, paper_estimate, "tree-paper").plan(instance, seed_controls)
+    return PAPER_SPEC.factory(PlannerContext(fallback_weights=weights), options).plan(instance, seed_controls)
 
 
 def _search_paper(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreePaperOptions) -> SearchOutcome:
@@ -146,7 +146,7 @@ def solve_brute(
     """Plain enumeration; refuses (status ``failed``, the count in the message) above
     ``max_combinations``. For direct use that raises instead, see
     :func:`tree_search.brute.enumerate_all`."""
-    return TreePlanner(PlannerContext(fallback_weights=weights), options, _search_brute, brute_estimate, "tree-brute").plan(instance, seed_controls)
+    return BRUTE_SPEC.factory(PlannerContext(fallback_weights=weights), options).plan(instance, seed_controls)
 
 
 def _search_brute(instance: PlanningInstance, seed_controls: np.ndarray | None, options: TreeBruteOptions) -> SearchOutcome:
