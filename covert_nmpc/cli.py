@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("instance", type=Path)
     solve.add_argument("--backend", default="tree-exact", choices=backend_names())
     solve.add_argument(
-        "--config", help="options of the backend: its [planner.<backend>] table in a planner-only file, a scenario file or a preset"
+        "--config",
+        help="options of the backend and the fallback: its [planner.<backend>] and [planner.fallback] tables in a planner-only file, a scenario file or a preset",
     )
     solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
@@ -77,7 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     comp = sub.add_parser("compare", help="closed-loop comparison of backends; writes a report directory")
     comp.add_argument("--scenarios", default="paper-case1,paper-case2,paper-case3", help="comma-separated presets or files")
-    comp.add_argument("--backends", default=None, help=f"comma-separated (default: {','.join(DEFAULT_BACKENDS)}, those installed)")
+    comp.add_argument(
+        "--backends", default=None,
+        help="comma-separated (default: the installed backends marked in_default_comparison on their registry entry; as shipped: tree-paper, tree-exact, nmpc, hybrid, random)",
+    )
     comp.add_argument("--constraints", default="robust,nominal", help="comma-separated: robust, nominal")
     comp.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 20, --quick 2)")
     comp.add_argument("--slots", type=int, default=None, help="slots per run (default the scenario's, --quick 30)")
@@ -89,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scaling", action=argparse.BooleanOptionalAction, default=True,
         help="plan-time study against N and M (Fig. 8); reduced grid with --quick (default: on)",
     )
-    comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and tree-brute)")
+    comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and the backends marked is_reference; as shipped: tree-brute)")
     comp.add_argument("--quiet", action="store_true")
 
     rep = sub.add_parser("report", help="redraw the report of a compare, shadow or run directory")
@@ -111,9 +115,6 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sh.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return parser
-
-
-DEFAULT_BACKENDS = ("tree-paper", "tree-exact", "nmpc", "hybrid", "random")
 
 
 def _version() -> str:
@@ -260,16 +261,17 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _solve(args: argparse.Namespace) -> int:
-    from covert_nmpc.model import PlanningInstance
+    from covert_nmpc.model import PlanningInstance, ViolationWeights
     from covert_nmpc.solve import solve_instance
 
     instance = PlanningInstance.load(args.instance)
-    options = None
+    options, weights = None, ViolationWeights()
     if args.config:
-        from covert_nmpc.config.planner_file import load_planner_options
+        from covert_nmpc.config.planner_file import load_fallback_weights, load_planner_options
 
         options = load_planner_options(args.config, args.backend)
-    solved = solve_instance(instance, args.backend, options)
+        weights = load_fallback_weights(args.config)
+    solved = solve_instance(instance, args.backend, options, weights)
     result, out = solved.result, solved.to_json_dict()
     if args.json:
         print(json.dumps(out))
@@ -338,10 +340,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from comparisons.reporting.claims import evaluate_claims
     from comparisons.reporting.report import write_report
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
-    from covert_nmpc.planners.registry import backend_names
+    from covert_nmpc.planners.registry import backend_names, default_comparison
 
     known = backend_names()
-    backends = _csv(args.backends, "--backends", known) if args.backends else tuple(b for b in DEFAULT_BACKENDS if b in known)
+    backends = _csv(args.backends, "--backends", known) if args.backends else default_comparison()
     scenarios = _csv(args.scenarios, "--scenarios")
     for name in scenarios:
         load_scenario(name)  # bad names fail before any work
@@ -381,13 +383,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _scaling_spec(args: argparse.Namespace, backends: tuple[str, ...], known: list[str]):
     """The scaling grid of ``compare``: reduced with --quick; backends: --scaling-backends,
-    else the compared ones and tree-brute (the enumeration reference)."""
+    else the compared ones and the references (``is_reference``: tree-brute, the enumeration)."""
     from comparisons.experiments.scaling import full_spec, quick_spec
+    from covert_nmpc.planners.registry import backends_where
 
     if args.scaling_backends:
         chosen = _csv(args.scaling_backends, "--scaling-backends", known)
     else:
-        chosen = backends + (("tree-brute",) if "tree-brute" in known and "tree-brute" not in backends else ())
+        chosen = backends + tuple(b for b in backends_where(lambda c: c.is_reference) if b not in backends)
     return quick_spec(chosen) if args.quick else full_spec(chosen)
 
 

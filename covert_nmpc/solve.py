@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from covert_nmpc.model import PlanningInstance
+from covert_nmpc.model import PlanningInstance, ViolationWeights
 from covert_nmpc.planners import PlannerContext, PlanResult, get_backend, make_planner
 from covert_nmpc.planners.budget import ProblemSize
 
@@ -31,9 +31,12 @@ class SolveOutcome:
         return out
 
 
-def solve_instance(instance: PlanningInstance, backend: str, options: object | None = None) -> SolveOutcome:
-    """Plan ``instance`` with ``backend`` and its ``options`` (the defaults if None)."""
-    planner = make_planner(backend, PlannerContext(uav=instance.planner), options)
+def solve_instance(
+    instance: PlanningInstance, backend: str, options: object | None = None, fallback_weights: ViolationWeights = ViolationWeights()
+) -> SolveOutcome:
+    """Plan ``instance`` with ``backend`` and its ``options`` (the defaults if None); the
+    shared fallback, when it flies, weighs violations by ``fallback_weights``."""
+    planner = make_planner(backend, PlannerContext(uav=instance.planner, fallback_weights=fallback_weights), options)
     started = time.perf_counter()
     get_backend(backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated
     result = planner.plan(instance)

@@ -27,12 +27,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from comparisons.experiments.shadow_data import AGREE_TOL, CONSTRAINTS, ShadowData, lane_labels
+from comparisons.experiments.shadow_data import CONSTRAINTS, ShadowData, lane_labels
 from covert_nmpc.config.scenario import Scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import StagedDirectory
 from covert_nmpc.model import PlanningInstance, score_plan
+from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, command_distance
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
+from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.registry import backend_names
 from covert_nmpc.runs import FigureWriter, prepare_out_dir, run_scenario
 from covert_nmpc.sim.simulator import SlotRecord
@@ -58,7 +60,6 @@ class ShadowRecorder:
             for i in range(s.n_uavs)
         ]
         p = s.model
-        self._scale = np.maximum(np.array([p.V_max, p.U_max, p.Phi_max]), 1e-12)
         meta = {
             "scenario": s.run.name,
             "fly": s.planner.backend,
@@ -71,7 +72,7 @@ class ShadowRecorder:
             "status_names": [st.value for st in PlanStatus],
             "constraint_names": [c.value for c in CONSTRAINTS],
             "constraint_units": [c.unit for c in CONSTRAINTS],
-            "agree_tol": AGREE_TOL,
+            "agree_tol": COMMAND_AGREEMENT_TOL,
             "slots_done": 0,
         }
         self.data = ShadowData.empty(meta, s.run.slots, s.n_uavs, 1 + len(self.shadows))
@@ -83,10 +84,7 @@ class ShadowRecorder:
         try:
             result = self.planners[i][b].plan(instance)
         except Exception as err:
-            result = finish_plan(
-                instance, None, PlanStatus.FAILED, started,
-                message=f"backend raised {type(err).__name__}: {err}", weights=self.scenario.planner.fallback,
-            )
+            result = finish_plan(instance, SearchOutcome.failed(f"backend raised {type(err).__name__}: {err}"), started, self.scenario.planner.fallback)
         return result, time.perf_counter() - started
 
     def _store(self, k: int, i: int, b: int, instance: PlanningInstance, result: PlanResult, elapsed: float) -> None:
@@ -101,9 +99,9 @@ class ShadowRecorder:
         d.worst[k, i, b] = [float(worst[c]) if c in worst else np.nan for c in CONSTRAINTS]
         d.solve_time[k, i, b] = elapsed
         d.first_command[k, i, b] = result.controls[i, 0]
-        distance = float(np.max(np.abs(result.controls[i, 0] - d.first_command[k, i, 0]) / self._scale))
+        distance = float(command_distance(result.controls[i, 0], d.first_command[k, i, 0], self.scenario.model))
         d.command_distance[k, i, b] = distance
-        d.agrees[k, i, b] = distance <= AGREE_TOL
+        d.agrees[k, i, b] = distance <= COMMAND_AGREEMENT_TOL
 
     def __call__(self, record: SlotRecord) -> None:
         k = record.slot

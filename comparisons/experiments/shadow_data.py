@@ -16,9 +16,6 @@ from covert_nmpc.io_utils import load_npz, save_npz
 from covert_nmpc.model import Constraint
 
 SHADOW_FORMAT = "covert-shadow/1"
-#: First commands agree when every component differs by at most this fraction of its
-#: bound (V_max, U_max, Phi_max).
-AGREE_TOL = 1e-6
 #: Constraints in the order of the last axis of ``ShadowData.worst``.
 CONSTRAINTS = tuple(Constraint)
 
@@ -42,7 +39,7 @@ class ShadowData:
     solve_time: np.ndarray  #: (K, N, B) wall-clock seconds of the plan() call
     first_command: np.ndarray  #: (K, N, B, 3) UAV i's first command [v, mu, phi]
     command_distance: np.ndarray  #: (K, N, B) max |difference| to the flying command, in fractions of the bounds
-    agrees: np.ndarray  #: (K, N, B) command_distance <= AGREE_TOL
+    agrees: np.ndarray  #: (K, N, B) command_distance <= COMMAND_AGREEMENT_TOL (covert_nmpc.model.agreement)
 
     @classmethod
     def empty(cls, meta: dict, slots: int, n: int, lanes: int) -> "ShadowData":

@@ -13,6 +13,7 @@ from typing import Callable
 
 from covert_nmpc.planners.base import Planner, PlannerContext
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, require_within
+from covert_nmpc.planners.capabilities import BackendCapabilities
 
 
 @dataclass(frozen=True)
@@ -21,7 +22,8 @@ class BackendSpec:
 
     ``estimate(size, options)``, if given, is the backend's memory and work estimate
     of one plan call (:mod:`covert_nmpc.planners.budget`); a backend without one is
-    never refused for its size.
+    never refused for its size. ``capabilities``: its roles in comparisons
+    (:mod:`covert_nmpc.planners.capabilities`; the defaults unless it says otherwise).
     """
 
     name: str
@@ -29,6 +31,7 @@ class BackendSpec:
     factory: Callable[[PlannerContext, object], Planner]
     summary: str
     estimate: Callable[[ProblemSize, object], WorkEstimate] | None = None
+    capabilities: BackendCapabilities = BackendCapabilities()
 
     def work_estimate(self, size: ProblemSize, options: object | None = None) -> WorkEstimate | None:
         """The estimate for ``size`` with ``options`` (the defaults if None)."""
