@@ -67,8 +67,8 @@ def test_nominal_margins_by_hand() -> None:
     np.testing.assert_allclose(m.collision, [[math.hypot(160, 20) - 100, 0.0, 50 - 100]], atol=1e-9)
     assert m.pairs == ((0, 1),)
     expected_snr = [db(G_LINK / d0**3 + G_LINK / d1**3) - 5 for d0, d1 in zip((100, 50, 250), D1_A)]
-    np.testing.assert_allclose(m.snr_db, [expected_snr], atol=1e-9)
-    assert m.snr_db[0, 0] == pytest.approx(db(112.5) - 5, abs=1e-9)  # 100 + 12.5 linear
+    np.testing.assert_allclose(m.snr, [expected_snr], atol=1e-9)
+    assert m.snr[0, 0] == pytest.approx(db(112.5) - 5, abs=1e-9)  # 100 + 12.5 linear
     np.testing.assert_allclose(m.avg_distance, [[400 / 3 - 160], [sum(D1_A) / 3 - 140]], atol=1e-9)
     assert m.flight_path is None
     assert not m.feasible()
@@ -81,8 +81,8 @@ def test_robust_margins_by_hand() -> None:
     np.testing.assert_allclose(m.altitude, [[40, -10, -10], [50, 60, 20]], atol=1e-12)  # Z in [70, 230] for UAV 1
     np.testing.assert_allclose(m.collision, [[math.hypot(160, 20) - 110, -10.0, -60.0]], atol=1e-9)
     expected_snr = [db(G_LINK / (d0 + 20) ** 3 + G_LINK / (d1 + 30) ** 3) - 5 for d0, d1 in zip((100, 50, 250), D1_A)]
-    np.testing.assert_allclose(m.snr_db, [expected_snr], atol=1e-9)
-    assert m.snr_db[0, 0] == pytest.approx(db(1e8 / 120**3 + 1e8 / 230**3) - 5, abs=1e-9)
+    np.testing.assert_allclose(m.snr, [expected_snr], atol=1e-9)
+    assert m.snr[0, 0] == pytest.approx(db(1e8 / 120**3 + 1e8 / 230**3) - 5, abs=1e-9)
     np.testing.assert_allclose(m.avg_distance, [[400 / 3 - 180], [sum(D1_A) / 3 - 170]], atol=1e-9)
     # nominal() drops every margin
     np.testing.assert_allclose(constraint_margins(tracks, inst.nominal()).altitude, [[40, -10, -10], [60, 70, 30]])
@@ -125,12 +125,12 @@ def test_schedule_switches_the_snr_constraint_off() -> None:
     tracks = hand_tracks([[[200, 0, 150]] * 4])
     always = hand_instance(P, tracks[:, 0], far, S=[160.0])
     m = constraint_margins(tracks, always)
-    assert np.all(m.snr_db[1] < 0) and np.all(m.snr_db[0] > 0)
+    assert np.all(m.snr[1] < 0) and np.all(m.snr[0] > 0)
     schedule = np.array([[1, 1, 1, 1], [1, 0, 0, 1]], dtype=float)  # node 1 silent at l = 1, 2
     inst = always.replace(schedule=schedule)
     ms = constraint_margins(tracks, inst)
-    assert np.all(np.isinf(ms.snr_db[1, :2])) and ms.snr_db[1, 2] == pytest.approx(m.snr_db[1, 2])
-    np.testing.assert_array_equal(ms.snr_db[0], m.snr_db[0])
+    assert np.all(np.isinf(ms.snr[1, :2])) and ms.snr[1, 2] == pytest.approx(m.snr[1, 2])
+    np.testing.assert_array_equal(ms.snr[0], m.snr[0])
     assert [v.index for v in ms.violations() if v.constraint is Constraint.SNR] == [(1, 3)]
     # s_j at l = 0 is never checked; a node that is silent all horizon has no SNR constraint
     silent = always.replace(schedule=np.array([[1, 1, 1, 1], [1, 0, 0, 0]], dtype=float))
@@ -191,7 +191,7 @@ def test_batched_margins_equal_single() -> None:
     for a in range(4):
         for b in range(5):
             ms = constraint_margins(tracks[a, b], inst)
-            for name in ("altitude", "snr_db", "collision", "avg_distance", "flight_path"):
+            for name in ("altitude", "snr", "collision", "avg_distance", "flight_path"):
                 np.testing.assert_array_equal(getattr(mb, name)[a, b], getattr(ms, name))
             assert feas[a, b] == ms.feasible()
             assert tv[a, b] == pytest.approx(ms.total_violation(), rel=1e-12)
@@ -233,7 +233,7 @@ def true_margins(inst: PlanningInstance, controls: np.ndarray, e_uav: np.ndarray
     return constraint_margins(plan_tracks(truth, controls), truth)
 
 
-FIELDS = ("altitude", "snr_db", "collision", "avg_distance")
+FIELDS = ("altitude", "snr", "collision", "avg_distance")
 
 
 def worst_gaps(inst: PlanningInstance, controls: np.ndarray, samples) -> dict[str, np.ndarray]:
@@ -360,7 +360,7 @@ def test_robust_bounds_are_tight_for_snr_and_avg_distance_without_node_errors() 
     for inst, controls, _ in robust_cases(31, 4):
         inst = inst.replace(node_margins=np.zeros(inst.n_nodes))
         gaps = worst_gaps(inst, controls, aligned_samples(inst, controls))
-        assert np.max(gaps["snr_db"]) < 1e-9, f"SNR gaps (dB) {gaps['snr_db']}"
+        assert np.max(gaps['snr']) < 1e-9, f"SNR gaps (dB) {gaps['snr']}"
         # (20) holds the error constant over the horizon while the direction turns a
         # little: within 2 % of the margin D_h (exact for a straight radial track)
         slack = 0.02 * inst.uav_margins[:, None] + 1e-9

@@ -95,7 +95,7 @@ def test_constraint_rows_are_scaled_model_margins(problem):
         g, _, _ = evaluate(problem, inst, controls)
         m = constraint_margins(plan_tracks(inst, controls), inst)
         for l, rows in rows_of(problem, g, RowKind.SNR):
-            np.testing.assert_allclose(rows * 10 / math.log(10), m.snr_db[:, l - 1], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(rows * 10 / math.log(10), m.snr[:, l - 1], rtol=0, atol=1e-9)
         D = inst.uav_margins
         radius = np.array([inst.params.S0 + D[h] + D[k] for h, k in pair_list(3)])
         for l, rows in rows_of(problem, g, RowKind.COLLISION):

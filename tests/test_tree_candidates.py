@@ -6,16 +6,8 @@ import numpy as np
 import pytest
 
 from covert_nmpc.model import ControlGrid, constraint_margins, rollout, uav_objective
-from covert_nmpc.model.constraints import (
-    altitude_margin,
-    avg_distance_margin,
-    collision_clear,
-    collision_margin,
-    flight_path_margin,
-    pair_list,
-    snr_floor,
-    snr_terms,
-)
+from covert_nmpc.model.constraints import altitude_margin, collision_clear, collision_margin, flight_path_margin
+from covert_nmpc.model.specs import Leaves, Scope, TrackView, active_constraints, pair_list
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.plan import objective_shares, plan_tracks
 from tests.factories import paper_params, random_instance
@@ -23,32 +15,53 @@ from tree_search.candidates import build_problem, grow_trees
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_per_uav_pieces_agree_with_constraint_margins(seed):
+def test_tree_hooks_of_every_spec_decide_as_the_shared_checker(seed):
+    """Guards that the tree search prunes exactly what the shared checker refuses: for
+    every registered constraint, its vertex test on one UAV's state at depth l, its leaf
+    test on one UAV's track and its pair test agree with the checker's margins of that
+    UAV (pair) at l on random joint plans. (The checker's margins themselves are pinned
+    against hand-computed values in tests/test_model_constraints.py.)"""
     rng = np.random.default_rng(seed)
-    params = paper_params(theta_max=0.6) if seed % 2 else paper_params()
-    inst = random_instance(rng, 3, 3, params, robust=True, planner=seed % 3)
+    params = paper_params(theta_max=0.3) if seed % 2 else paper_params()
+    inst = random_instance(rng, 3, 3, params, robust=True, planner=seed % 3).replace(first_step_safe=seed % 3 == 0)
     grid = ControlGrid(params)
-    controls = grid.controls(rng.integers(0, grid.size, size=(5, 3, params.L)))  # 5 joint plans
-    tracks = plan_tracks(inst, controls)  # (5, N, L+1, 5)
-    ref = constraint_margins(tracks, inst)
-    d_future = track_distances(tracks, inst.node_trajectories)[..., 1:]  # (5, N, M, L)
-    F = 0.0
-    for h in range(3):
-        np.testing.assert_array_equal(altitude_margin(tracks[:, h, 1:, 2], inst, h), ref.altitude[:, h])
-        np.testing.assert_allclose(avg_distance_margin(d_future[:, h], inst, h), ref.avg_distance[:, h], rtol=0, atol=1e-9)
-        F = F + snr_terms(d_future[:, h], inst, h)
-    np.testing.assert_allclose(10 * np.log10(F) - params.C_db, ref.snr_db, rtol=0, atol=1e-9)
-    for k, (h, g) in enumerate(pair_list(3)):
-        margin = collision_margin(tracks[:, h, 1:, :3], tracks[:, g, 1:, :3], inst, h, g)
-        np.testing.assert_allclose(margin, ref.collision[:, k], rtol=0, atol=1e-9)
-    fp = flight_path_margin(tracks[:, :, 1:, 3], inst)
-    if params.theta_max is None:
-        assert fp is None and ref.flight_path is None
-    else:
-        np.testing.assert_array_equal(fp, ref.flight_path)
-    # the linear SNR floor is the dB check's boundary
-    floor = snr_floor(inst)
-    assert 10 * np.log10(floor) - params.C_db == pytest.approx(-1e-9, abs=1e-12)
+    controls = grid.controls(rng.integers(0, grid.size, size=(40, 3, params.L)))  # 40 joint plans
+    tracks = plan_tracks(inst, controls)  # (40, N, L+1, 5)
+    margins = constraint_margins(tracks, inst)
+    view = TrackView(tracks, inst)
+    tol = 1e-9
+    seen = set()
+    for spec in active_constraints(inst):
+        m = margins[spec]
+        rows = spec.row_uavs(inst)
+        for h in range(3):
+            owner = np.full(40, h)
+            for l in range(1, params.L + 1):
+                got = spec.vertex_ok(tracks[:, h, l], owner, l, inst, tol)
+                if got is None:
+                    continue
+                seen.add(spec.scope)
+                if spec.scope is Scope.PLANNER:  # the planner's first position only
+                    want = np.all(m[..., 0] >= -tol, axis=-1) if (h == inst.planner and l == 1) else np.ones(40, bool)
+                else:
+                    want = np.all(m[:, rows == h, l - 1] >= -tol, axis=-1)
+                np.testing.assert_array_equal(got, want, err_msg=f"{spec.name} h={h} l={l}")
+            got = spec.leaf_ok(Leaves(tracks[:, h, 1:, :3], view.d_future[:, h], h), inst, tol)
+            if got is not None:
+                seen.add("leaf")
+                np.testing.assert_array_equal(got, np.all(m[:, rows == h] >= -tol, axis=(-2, -1)), err_msg=spec.name)
+        if spec.scope is Scope.PER_PAIR:
+            for k, (h, g) in enumerate(pair_list(3)):
+                table = spec.clear(tracks[:, h, 1:, :3], tracks[:, g, 1:, :3], inst, h, g, tol)
+                np.testing.assert_array_equal(np.diag(table), np.all(m[:, k] >= -tol, axis=-1))
+        if spec.scope is Scope.UAV_SUM:  # the per-UAV terms summed in order h = 0..N-1 give the checker's margins
+            terms = spec.terms(Leaves(tracks[:, :, 1:, :3], view.d_future, np.arange(3)), inst)
+            np.testing.assert_array_equal(spec.sum_margins(terms[:, 0] + terms[:, 1] + terms[:, 2], inst), m)
+            floor = spec.floor(inst, tol)
+            assert spec.sum_margins(np.full(m.shape[1:], floor), inst)[spec.columns(inst)[:, 0], spec.columns(inst)[:, 1]] == pytest.approx(-tol, abs=1e-12)
+    assert Scope.PER_UAV in seen and "leaf" in seen
+    if inst.first_step_safe:
+        assert Scope.PLANNER in seen
 
 
 @pytest.mark.parametrize("seed", range(4))

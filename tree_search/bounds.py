@@ -1,9 +1,9 @@
 """Bounds and propagation of the exact search (:mod:`tree_search.exact`).
 
 * broad phase: per-UAV boxes of the candidate positions tell which UAV pairs can
-  collide at all (:func:`pair_may_collide`);
-* root propagation: candidates without a collision-free partner in another UAV's set,
-  or unable to reach C with the others' best SNR terms, are dropped (:func:`propagate`);
+  break a pair constraint (collision) at all (:func:`pair_may_collide`);
+* root propagation: candidates without a compatible partner in another UAV's set, or
+  unable to reach the floors with the others' best sum terms, are dropped (:func:`propagate`);
 * :class:`LastUavTable`: the best share the last UAV can have while bringing the SNR
   still missing, column by column, and the same for the last two UAVs together.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.constraints import collision_margin
+from covert_nmpc.model.specs import Scope, active_constraints, of_scope
 from tree_search.candidates import SearchProblem, UavCandidates, snr_prefilter
 
 #: Slack (m) of the broad-phase collision test, far above the rounding of distances.
@@ -79,31 +79,45 @@ def boxes(u: UavCandidates) -> tuple[np.ndarray, np.ndarray]:
     return u.positions.min(axis=0), u.positions.max(axis=0)
 
 
-def pair_may_collide(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> bool:
-    """Broad phase: can any candidate of ``a`` come within the (19) distance of one of ``b``?
+def pair_specs(problem: SearchProblem) -> tuple:
+    """The active pair constraints of the problem's instance (collision (19))."""
+    return of_scope(active_constraints(problem.instance), Scope.PER_PAIR)
+
+
+def conflicting_specs(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> tuple:
+    """Broad phase: the pair constraints that some candidates of ``a`` and ``b`` may break.
 
     Bounds each tree's positions at slot l by their axis-aligned box (``box_a``,
-    ``box_b`` from :func:`boxes`, computed if not given); if the boxes stay further
-    apart than S_0 + D_a + D_b at every slot, no pair of candidates can collide.
+    ``box_b`` from :func:`boxes`, computed if not given); a pair constraint that holds
+    for the shortest offsets between the boxes at every slot (for collision: boxes
+    further apart than S_0 + D_a + D_b) holds for every pair of candidates.
     """
     if a.size == 0 or b.size == 0:
-        return False
+        return ()
     (lo_a, hi_a), (lo_b, hi_b) = box_a or boxes(a), box_b or boxes(b)
     gap = np.maximum(0.0, np.maximum(lo_b - hi_a, lo_a - hi_b))  # shortest offset between the boxes
-    margin = collision_margin(gap, np.zeros(3), problem.instance, a.uav, b.uav)
-    return bool(np.any(margin <= _BROAD_PHASE_SLACK))
+    return tuple(spec for spec in pair_specs(problem) if spec.may_conflict(gap, problem.instance, a.uav, b.uav, _BROAD_PHASE_SLACK))
+
+
+def pair_may_collide(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> bool:
+    """Broad phase: can any candidate of ``a`` break a pair constraint with one of ``b``?"""
+    return bool(conflicting_specs(a, b, problem, box_a, box_b))
 
 
 def compatible(problem: SearchProblem, a: UavCandidates, row: int, b: UavCandidates, rows: np.ndarray) -> np.ndarray:
-    """Mask over ``rows`` of ``b`` of the candidates that keep (19) with candidate ``row`` of ``a``."""
-    margin = collision_margin(a.positions[row], b.positions[rows], problem.instance, a.uav, b.uav)  # (n, L)
-    return np.all(margin >= -problem.tol, axis=-1)
+    """Mask over ``rows`` of ``b`` of the candidates that keep every pair constraint (19)
+    with candidate ``row`` of ``a``."""
+    ok = np.ones(len(rows), dtype=bool)
+    for spec in pair_specs(problem):
+        margin = spec.pair_margins(a.positions[row], b.positions[rows], problem.instance, a.uav, b.uav)  # (n, L)
+        ok &= np.all(margin >= -problem.tol, axis=-1)
+    return ok
 
 
 def propagate(problem: SearchProblem, clear: dict[tuple[int, int], np.ndarray]) -> tuple[SearchProblem, dict[tuple[int, int], np.ndarray]]:
-    """Root propagation: drop candidates without a collision-free partner in some other
-    UAV's set (from the pair tables ``clear``), then those that cannot reach C with the
-    others' best terms (:func:`~tree_search.candidates.snr_prefilter`), until nothing
+    """Root propagation: drop candidates without a compatible partner in some other
+    UAV's set (from the pair tables ``clear``), then those that cannot reach the floors
+    with the others' best terms (:func:`~tree_search.candidates.snr_prefilter`), until nothing
     changes. Only candidates of no feasible combination are dropped.
     """
     alive = [np.ones(u.size, dtype=bool) for u in problem.uavs]

@@ -3,11 +3,13 @@
 All (K^L)^N combinations are visited in the order of docs/model.md section 6 (UAV 0's
 sequence code most significant), in vectorised chunks. Each UAV's K^L tracks come
 from the shared :func:`~covert_nmpc.model.rollout` of every sequence (not from the
-tree growth of :mod:`tree_search.candidates`), and every constraint is checked for
-every combination: altitude (17), flight path, average distance (20), collision
-(19), SNR (18), and first-step safety when the instance asks for it. J and F are summed over UAVs in the order h = 0..N-1, the same sums
-as the branch and bound, so both report the same J bit for bit; the first
-combination of largest J wins.
+tree growth of :mod:`tree_search.candidates`), and every registered constraint
+(:mod:`covert_nmpc.model.specs`) is checked for every combination: the per-UAV ones
+(altitude (17), flight path, average distance (20), first-step safety when the instance
+asks for it) on each UAV's sequences, the pair ones (collision (19)) by the direct
+margin on every pair of sequences, the sum ones (SNR (18)) on every combination. J and
+the sums are summed over UAVs in the order h = 0..N-1, the same sums as the branch and
+bound, so both report the same J bit for bit; the first combination of largest J wins.
 
 Direct library use (:func:`enumerate_all`) raises :class:`TooManyCombinations`, a
 ``ValueError`` naming the number of combinations, above ``max_combinations``; the
@@ -23,10 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, rollout, uav_objective
-from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, collision_margin, flight_path_margin, pair_list, snr_floor, snr_terms
 from covert_nmpc.model.disguise import track_distances
-from covert_nmpc.model.first_step import safe_first_commands
-from tree_search.candidates import active_columns, active_pairs
+from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope, pair_list
+from tree_search.candidates import leaf_mask, sum_columns
 from tree_search.exact import SearchOutcome
 
 
@@ -46,32 +47,37 @@ class _Tables:
     feasible: np.ndarray  # (N, T) bool
     shares: np.ndarray  # (N, T), -inf where infeasible
     positions: np.ndarray  # (N, T, L, 3) at l = 1..L
-    snr: np.ndarray  # (N, T, Q)
+    snr: np.ndarray  # (N, T, Q): the terms of every sum constraint on its columns
+    floor: np.ndarray  # (Q,)
 
 
 def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Tables:
     p = instance.params
     controls = grid.controls(grid.sequences())  # (T, L, 3)
-    active = active_pairs(instance)
+    specs = active_constraints(instance)
     feasible, shares, positions, snr = [], [], [], []
     for h in range(instance.n_uavs):
         tracks = rollout(instance.uav_states[h], controls, p.tau, p.g)  # (T, L+1, 5)
         future = tracks[:, 1:]
-        ok = np.all(altitude_margin(future[..., 2], instance, h) >= -tol, axis=-1)
-        fp = flight_path_margin(future[..., 3], instance)
-        if fp is not None:
-            ok &= np.all(fp >= -tol, axis=-1)
-        if instance.first_step_safe and h == instance.planner:
-            ok &= safe_first_commands(instance, tol)[grid.sequences()[:, 0]]
+        owner = np.full(tracks.shape[0], h)
+        ok = np.ones(tracks.shape[0], dtype=bool)
+        for l in range(1, p.L + 1):  # the constraints on single states, at every instant
+            for spec in specs:
+                spec_ok = spec.vertex_ok(tracks[:, l], owner, l, instance, tol)
+                if spec_ok is not None:
+                    ok &= spec_ok
         d_future = track_distances(tracks, instance.node_trajectories)[..., 1:]
-        ok &= np.all(avg_distance_margin(d_future, instance, h) >= -tol, axis=-1)
+        leaves = Leaves(future[..., :3], d_future, h)
+        ok &= leaf_mask(leaves, instance, tol)
+        sums = sum_columns(leaves, instance, tol)
         share = np.full(ok.shape, -np.inf)
         share[ok] = uav_objective(tracks[ok], instance.node_trajectories, p, float(instance.objective_weights[h]))
         feasible.append(ok)
         shares.append(share)
         positions.append(future[..., :3])
-        snr.append(active_columns(snr_terms(d_future, instance, h), active))
-    return _Tables(np.array(feasible), np.array(shares), np.array(positions), np.array(snr))
+        snr.append(np.concatenate([terms for _, terms, _ in sums], axis=1))
+    floor = np.concatenate([np.full(columns.shape[0], floor) for columns, _, floor in sums])
+    return _Tables(np.array(feasible), np.array(shares), np.array(positions), np.array(snr), floor)
 
 
 def combination_count(instance: PlanningInstance) -> int:
@@ -101,14 +107,18 @@ def enumerate_all(
     tabled = time.perf_counter()
     n = instance.n_uavs
     T = grid.size**instance.L
-    floor = snr_floor(instance, tol)
+    floor = tab.floor
     pairs = pair_list(n)
     powers = T ** np.arange(n - 1, -1, -1, dtype=np.int64)
-    # (19) for every pair of sequences of every pair of UAVs: (T, T) tables
-    clear = [
-        np.all(collision_margin(tab.positions[h][:, None], tab.positions[g][None, :], instance, h, g) >= -tol, axis=-1)
-        for h, g in pairs
-    ]
+    # the pair constraints (19) for every pair of sequences of every pair of UAVs, by their
+    # direct margins: (T, T) tables
+    pair_specs = of_scope(active_constraints(instance), Scope.PER_PAIR)
+    clear = []
+    for h, g in pairs:
+        table = np.ones((T, T), dtype=bool)
+        for spec in pair_specs:
+            table &= np.all(spec.pair_margins(tab.positions[h][:, None], tab.positions[g][None, :], instance, h, g) >= -tol, axis=-1)
+        clear.append(table)
     best_J, best_codes = -math.inf, None
     for start in range(0, count, chunk_size):
         r = np.arange(start, min(start + chunk_size, count), dtype=np.int64)

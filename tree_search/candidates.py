@@ -4,18 +4,20 @@ Each UAV's tree has the K commands of the grid (14) as children of every vertex;
 vertex at depth l is the state after the prefix (k_1..k_l), and a leaf is one of the
 K^L sequences. The tree is grown depth by depth with the shared slot step, so every
 state is computed once per prefix (vectorised over all UAVs and prefixes). Pruning
-that concerns one UAV alone happens here, before any joint work:
+that concerns one UAV alone happens here, before any joint work, with the registered
+constraint specs (:mod:`covert_nmpc.model.specs`) of the instance:
 
-1. altitude band (2)/(17), the optional flight-path bound |theta| <= theta_max, and,
-   when the instance asks for first-step safety, the planner's own unsafe first commands
-   (:func:`~covert_nmpc.model.first_step.safe_first_commands`): a vertex outside removes
-   itself and its subtree;
-2. average distance (12)/(20): a leaf whose mean distance to a node is too small.
+1. vertices: every spec that judges single states (the per-UAV instant constraints:
+   altitude band (2)/(17), the optional flight-path bound; the planner's own first
+   command under first-step safety) -- a vertex that breaks one removes itself and its
+   subtree (:meth:`~covert_nmpc.model.specs.ConstraintSpec.vertex_ok`);
+2. leaves: every spec on whole per-UAV tracks (average distance (12)/(20),
+   :meth:`~covert_nmpc.model.specs.ConstraintSpec.leaf_ok`).
 
-For the surviving sequences the per-UAV share of the objective (13) and the
-worst-case SNR terms f(d_hj + D_h + E_j) of (18) at every (node, slot) where the node
-transmits are computed once. Slots where a node is silent impose no SNR constraint
-(Remark II.1) and are left out.
+For the surviving sequences the per-UAV share of the objective (13) and the terms of
+every sum constraint (the worst-case SNR terms f(d_hj + D_h + E_j) of (18)) at every
+column where it applies (a (node, slot) where the node transmits) are computed once.
+Slots where a node is silent impose no SNR constraint (Remark II.1) and are left out.
 """
 
 from __future__ import annotations
@@ -25,19 +27,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
-from covert_nmpc.model.constraints import altitude_margin, avg_distance_margin, flight_path_margin, snr_floor, snr_terms
 from covert_nmpc.model.disguise import geometry, slot_disguise, slot_share
 from covert_nmpc.model.kinematics import advance
-from covert_nmpc.model.first_step import safe_first_commands
+from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope
 
 
 @dataclass(frozen=True)
 class PruneCounts:
     """How many of one UAV's sequences survive each pruning stage.
 
-    ``vertices_outside``: vertices outside the altitude band or flight-path bound (or
-    unsafe first commands of the planner, with first-step safety) whose parent was
-    inside (each removes itself and its subtree); ``sequences``: K^L;
+    ``vertices_outside``: vertices that break a constraint on single states (outside the
+    altitude band or flight-path bound, unsafe first commands of the planner with
+    first-step safety) whose parent did not (each removes itself and its subtree);
+    ``sequences``: K^L;
     ``after_altitude``, ``after_avg_distance`` and ``after_snr``: sequences left after
     each stage (``after_snr`` equals ``after_avg_distance`` without the SNR prefilter).
     """
@@ -83,10 +85,11 @@ class UavCandidates:
 class SearchProblem:
     """Everything a joint search needs: one :class:`UavCandidates` per UAV.
 
-    ``active (Q, 2)`` lists the (node j, slot l) pairs, l = 1..L, where node j
-    transmits. The candidates' ``snr`` rows hold the Q terms of (18) and then the
-    aggregated rows of :func:`aggregate_terms`; ``floor`` has one threshold per column
-    (the smallest combined SNR that passes the shared check for the first Q).
+    ``active (Q, 2)`` lists the columns of the sum constraints (for the SNR (18), the
+    (node j, slot l - 1) pairs, l = 1..L, where node j transmits). The candidates' ``snr``
+    rows hold, for each sum constraint in registry order, its terms on its columns and
+    then its aggregated rows of :func:`aggregate_terms`; ``floor`` has one threshold per
+    column (for a real column, the smallest sum that passes the shared check).
     """
 
     instance: PlanningInstance
@@ -109,11 +112,6 @@ class SearchProblem:
 
     def sequences(self, codes: np.ndarray) -> np.ndarray:
         return self.grid.decode(np.asarray(codes, dtype=np.int64))
-
-
-def active_pairs(instance: PlanningInstance) -> np.ndarray:
-    """``(Q, 2)`` (node, slot-1) indices where the node transmits at l = 1..L."""
-    return np.argwhere(instance.transmitting[:, 1:] > 0)
 
 
 def active_columns(values: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -165,7 +163,9 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
 
 
 def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> _Forest:
-    """Grow every UAV's tree depth by depth, dropping vertices outside (17) / theta_max.
+    """Grow every UAV's tree depth by depth, dropping vertices that break a constraint on
+    single states (:meth:`~covert_nmpc.model.specs.ConstraintSpec.vertex_ok` of every
+    active spec: (17), theta_max, the planner's first-step safety).
 
     A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
     applied to its parent's state (as :func:`~covert_nmpc.model.kinematics.advance` with
@@ -189,16 +189,15 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     acc = None
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
+    specs = active_constraints(instance)
     for l in range(1, p.L + 1):
         children = advance(states[:, None, :], rates).reshape(-1, 5)  # (P*K, 5), the shared step
         child_owner = np.repeat(owner, K)
-        ok = altitude_margin(children[:, 2], instance, child_owner) >= -tol
-        fp = flight_path_margin(children[:, 3], instance)
-        if fp is not None:
-            ok &= fp >= -tol
-        if l == 1 and instance.first_step_safe:  # the planner's own first command, against every grid command of the others
-            own = child_owner == instance.planner
-            ok[own] &= safe_first_commands(instance, tol)
+        ok = np.ones(children.shape[0], dtype=bool)
+        for spec in specs:
+            spec_ok = spec.vertex_ok(children, child_owner, l, instance, tol)
+            if spec_ok is not None:
+                ok &= spec_ok
         outside += np.bincount(child_owner[~ok], minlength=n)
         keep = np.nonzero(ok)[0]
         parent = keep // K
@@ -285,30 +284,59 @@ def snr_prefilter(terms: list[np.ndarray], floor: np.ndarray) -> list[np.ndarray
     return masks
 
 
+def leaf_mask(leaves: Leaves, instance: PlanningInstance, tol: float) -> np.ndarray:
+    """``(C,)``: the per-UAV tracks of ``leaves`` that satisfy every constraint on whole
+    per-UAV tracks (:meth:`~covert_nmpc.model.specs.ConstraintSpec.leaf_ok`)."""
+    ok = np.ones(np.shape(leaves.positions)[0], dtype=bool)
+    for spec in active_constraints(instance):
+        spec_ok = spec.leaf_ok(leaves, instance, tol)
+        if spec_ok is not None:
+            ok &= spec_ok
+    return ok
+
+
+def sum_columns(leaves: Leaves, instance: PlanningInstance, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Per sum constraint (registry order): its columns ``(Q, 2)``, the terms ``(C, Q)``
+    of the tracks of ``leaves`` on them, and its floor."""
+    out = []
+    for spec in of_scope(active_constraints(instance), Scope.UAV_SUM):
+        columns = spec.columns(instance)
+        out.append((columns, active_columns(spec.terms(leaves, instance), columns), spec.floor(instance, tol)))
+    return out
+
+
+def _joined(parts: list[np.ndarray], axis: int, empty: tuple[int, ...]) -> np.ndarray:
+    """``parts`` joined along ``axis`` (one part: itself, no copy; none: zeros of ``empty``)."""
+    if not parts:
+        return np.zeros(empty)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=axis)
+
+
 def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, prefilter: bool = True, aggregate: bool = False) -> SearchProblem:
-    """Candidates of every UAV after the per-UAV pruning, with shares and SNR terms.
+    """Candidates of every UAV after the per-UAV pruning, with shares and sum terms.
 
     ``prefilter`` adds :func:`snr_prefilter` (used by the exact search; the paper's
     procedure does not have it); ``aggregate`` adds the implied rows of
-    :func:`aggregate_terms` to the SNR terms (bounds only: they never change an
+    :func:`aggregate_terms` to the sum terms (bounds only: they never change an
     answer). Shares are computed last, for the survivors only.
     """
     grid = ControlGrid(instance.params)
-    active = active_pairs(instance)
-    groups = aggregate_groups(active) if aggregate else []
-    floor = snr_floor(instance, tol)
     weights = instance.objective_weights
     total = grid.size**instance.L
     forest = grow_forest(instance, grid, tol)
-    # (20) and the SNR terms of (18) for every UAV's leaves in one call each
-    feasible = np.all(avg_distance_margin(forest.d_future, instance, forest.owner) >= -tol, axis=-1)
-    all_terms = active_columns(snr_terms(forest.d_future, instance, forest.owner), active)
+    # the constraints on whole per-UAV tracks and the sum terms, every UAV's leaves in one call each
+    leaves = Leaves(forest.positions, forest.d_future, forest.owner)
+    feasible = leaf_mask(leaves, instance, tol)
+    sums = sum_columns(leaves, instance, tol)
+    groups = [aggregate_groups(columns) if aggregate else [] for columns, _, _ in sums]
     stage = []
     for h in range(instance.n_uavs):
         a, b = forest.bounds[h], forest.bounds[h + 1]
         keep = feasible[a:b]
-        terms, floors = aggregate_terms(all_terms[a:b][keep], groups, floor)
-        stage.append((a + np.nonzero(keep)[0], terms))
+        kept = a + np.nonzero(keep)[0]
+        parts = [aggregate_terms(terms[a:b][keep], g, floor) for (_, terms, floor), g in zip(sums, groups)]
+        stage.append((kept, _joined([t for t, _ in parts], 1, (kept.size, 0))))
+        floors = _joined([f for _, f in parts], 0, (0,))
     masks = snr_prefilter([t for _, t in stage], floors) if prefilter else [np.ones(t.shape[0], bool) for _, t in stage]
     uavs = []
     for h, ((kept, terms), mask) in enumerate(zip(stage, masks)):
@@ -319,4 +347,5 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
         size = int(forest.bounds[h + 1] - forest.bounds[h])
         counts = PruneCounts(total, int(forest.outside[h]), size, int(kept.size), int(rows.size))
         uavs.append(UavCandidates(h, codes[order], forest.positions[rows[order]], shares[order], np.ascontiguousarray(terms[mask][order]), counts))
+    active = _joined([columns for columns, _, _ in sums], 0, (0, 2))
     return SearchProblem(instance, grid, tuple(uavs), active, floors, tol)

@@ -3,8 +3,10 @@
 The problem has the structure that makes branch and bound work:
 
 * the objective (13) is a sum of per-UAV shares, J = s_0 + s_1 + ... + s_{N-1};
-* the SNR constraint (7)/(18) is, per (node, slot), a sum of per-UAV terms >= C;
-* collisions (8)/(19) are pairwise.
+* the SNR constraint (7)/(18) is, per (node, slot), a sum of per-UAV terms >= C (as is
+  every sum constraint: :class:`~covert_nmpc.model.specs.Scope` ``UAV_SUM``);
+* collisions (8)/(19) are pairwise (as is every pair constraint), the rest per UAV
+  (pruned before the search, :mod:`tree_search.candidates`).
 
 UAVs are fixed one at a time in the order h = 0..N-1, each UAV's candidates in
 order of share descending. At a node with UAVs 0..d-1 fixed:
@@ -41,8 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model.constraints import collision_clear
-from tree_search.bounds import BOUND_SLACK, LastUavTable, boxes, compatible, pair_may_collide, propagate
+from tree_search.bounds import BOUND_SLACK, LastUavTable, boxes, compatible, conflicting_specs, propagate
 from tree_search.candidates import SearchProblem
 
 #: Nodes before the SNR-aware share bounds switch on (a deterministic warm-up).
@@ -90,8 +91,12 @@ class BranchAndBound:
         n = problem.n_uavs
         us = problem.uavs
         box = [boxes(u) if u.size else None for u in us]
-        flagged = [(h, g) for h in range(n) for g in range(h + 1, n) if pair_may_collide(us[h], us[g], problem, box[h], box[g])]
-        clear = {(h, g): collision_clear(us[h].positions, us[g].positions, problem.instance, h, g, problem.tol) for h, g in flagged}
+        clear = {}
+        for h in range(n):
+            for g in range(h + 1, n):
+                for spec in conflicting_specs(us[h], us[g], problem, box[h], box[g]):  # (19): collision_clear
+                    table = spec.clear(us[h].positions, us[g].positions, problem.instance, h, g, problem.tol)
+                    clear[h, g] = table if (h, g) not in clear else clear[h, g] & table
         self.problem, self.clear = propagate(problem, clear) if clear else (problem, clear)
         self.uavs = self.problem.uavs
         # pair bound: best share of g among the candidates clear of candidate c of h

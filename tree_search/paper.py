@@ -30,9 +30,9 @@ import enum
 
 import numpy as np
 
-from covert_nmpc.model.constraints import collision_margin, pair_list
+from covert_nmpc.model.specs import pair_list
 from tree_search.candidates import SearchProblem
-from tree_search.bounds import pair_may_collide
+from tree_search.bounds import conflicting_specs
 
 
 class CollisionTie(enum.Enum):
@@ -82,7 +82,8 @@ def paper_collision_rule(problem: SearchProblem, tie: CollisionTie = CollisionTi
     K, L = problem.grid.size, problem.instance.L
     trees = [_Tree(u.codes, u.positions, K, L) for u in problem.uavs]
     for h, g in pair_list(problem.n_uavs):
-        if not pair_may_collide(problem.uavs[h], problem.uavs[g], problem):
+        specs = conflicting_specs(problem.uavs[h], problem.uavs[g], problem)  # (19)
+        if not specs:
             continue
         a, b = trees[h], trees[g]
         for l in range(1, L + 1):
@@ -90,7 +91,9 @@ def paper_collision_rule(problem: SearchProblem, tie: CollisionTie = CollisionTi
             pre_b, pos_b = b.vertices(l)
             if pre_a.size == 0 or pre_b.size == 0:
                 break
-            close = collision_margin(pos_a[:, None], pos_b[None, :], problem.instance, h, g) < -problem.tol
+            close = np.zeros((pre_a.size, pre_b.size), dtype=bool)
+            for spec in specs:
+                close |= spec.pair_margins(pos_a[:, None], pos_b[None, :], problem.instance, h, g) < -problem.tol
             dead_b = np.zeros(pre_b.size, dtype=bool)  # removals at depth l touch no other depth-l vertex
             for v in np.nonzero(close.any(axis=1))[0]:
                 for w in np.nonzero(close[v] & ~dead_b)[0]:

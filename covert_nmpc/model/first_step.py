@@ -10,19 +10,22 @@ state):
     SNR         f(d_ij(1) + E_j) + sum_{h != i} min_k f(d(p_h^k, q_j(1)) + D_h + E_j) >= C s_j(1)
 
 so the first slot is safe even if the others deviate from UAV i's plan within the grid.
-Later slots are replanned anyway. The margins are added to the shared constraint check
-(:func:`covert_nmpc.model.constraints.constraint_margins`), so every backend is judged
-by them.
+Later slots are replanned anyway. The two constraints are specs of the shared checker
+(:mod:`covert_nmpc.model.specs.first_step`), so every backend is judged by them.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from covert_nmpc.model.channel import snr
 from covert_nmpc.model.control_grid import ControlGrid
-from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.kinematics import step
+
+if TYPE_CHECKING:
+    from covert_nmpc.model.instance import PlanningInstance
 
 
 def reachable_first_positions(instance: PlanningInstance) -> np.ndarray:
@@ -45,34 +48,43 @@ def others_worst_snr(instance: PlanningInstance, reachable: np.ndarray | None = 
     return np.sum(worst[others], axis=0)
 
 
-def first_step_margins(
-    instance: PlanningInstance, own_position: np.ndarray, reachable: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Margins of the first-step safety constraints for the planner's position after
-    slot 1, ``own_position (..., 3)``.
-
-    Returns ``collision (..., (N-1) K)`` in metres (others in index order, their
-    commands in grid order) and ``snr_db (..., M)`` in dB (+inf for silent nodes).
-    """
+def first_step_collision_margins(instance: PlanningInstance, own_position: np.ndarray, reachable: np.ndarray | None = None) -> np.ndarray:
+    """Margins ``(..., (N-1) K)`` in metres of the first-step collision constraint for the
+    planner's position after slot 1, ``own_position (..., 3)``: the others in index
+    order, their commands in grid order."""
     p = instance.params
     i = instance.planner
     reachable = reachable_first_positions(instance) if reachable is None else reachable
     others = [h for h in range(instance.n_uavs) if h != i]
     own = np.asarray(own_position, dtype=float)
-    if others:
-        pts = reachable[others]  # (N-1, K, 3)
-        sep = np.linalg.norm(own[..., None, None, :] - pts, axis=-1)  # (..., N-1, K)
-        need = p.S0 + instance.uav_margins[others][:, None]
-        collision = (sep - need).reshape(own.shape[:-1] + (-1,))
-    else:
-        collision = np.zeros(own.shape[:-1] + (0,))
+    if not others:
+        return np.zeros(own.shape[:-1] + (0,))
+    pts = reachable[others]  # (N-1, K, 3)
+    sep = np.linalg.norm(own[..., None, None, :] - pts, axis=-1)  # (..., N-1, K)
+    need = p.S0 + instance.uav_margins[others][:, None]
+    return (sep - need).reshape(own.shape[:-1] + (pts.shape[0] * pts.shape[1],))
+
+
+def first_step_snr_margins(instance: PlanningInstance, own_position: np.ndarray, reachable: np.ndarray | None = None) -> np.ndarray:
+    """Margins ``(..., M)`` in dB of the first-step SNR constraint for the planner's
+    position after slot 1, ``own_position (..., 3)`` (+inf for silent nodes)."""
+    p = instance.params
+    own = np.asarray(own_position, dtype=float)
     node = instance.node_trajectories[:, 1, :]
     d_own = np.linalg.norm(own[..., None, :] - node, axis=-1)  # (..., M)
     F = snr(d_own + instance.node_margins, p) + others_worst_snr(instance, reachable)
     with np.errstate(divide="ignore"):
         snr_db = 10.0 * np.log10(F) - p.C_db
-    snr_db = np.where(instance.transmitting[:, 1] > 0, snr_db, np.inf)
-    return collision, snr_db
+    return np.where(instance.transmitting[:, 1] > 0, snr_db, np.inf)
+
+
+def first_step_margins(
+    instance: PlanningInstance, own_position: np.ndarray, reachable: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both first-step margins for ``own_position (..., 3)``: collision ``(..., (N-1) K)``
+    (m) and SNR ``(..., M)`` (dB)."""
+    reachable = reachable_first_positions(instance) if reachable is None else reachable
+    return first_step_collision_margins(instance, own_position, reachable), first_step_snr_margins(instance, own_position, reachable)
 
 
 def safe_first_commands(instance: PlanningInstance, tol: float = 1e-9) -> np.ndarray:

@@ -1,0 +1,77 @@
+"""The registered constraints: one spec each (:mod:`covert_nmpc.model.specs.base`).
+
+Every consumer (the shared checker, the NLP builder, the tree search, the brute-force
+reference, the fallback rule, the metrics and the feasibility check) loops over
+:data:`CONSTRAINTS` in this order, which is also the order of the checker's sums and of
+the NLP's rows. Adding a constraint is one module and one entry here (docs/extending.md).
+"""
+
+from __future__ import annotations
+
+from covert_nmpc.model.specs.altitude import ALTITUDE
+from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
+from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Leaves, Scope, TrackView, pair_list
+from covert_nmpc.model.specs.collision import COLLISION
+from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
+from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
+from covert_nmpc.model.specs.snr import SNR
+
+#: Every constraint, in the order of the shared checker, its sums and the NLP's rows.
+CONSTRAINTS: tuple[ConstraintSpec, ...] = (
+    ALTITUDE,
+    SNR,
+    COLLISION,
+    AVG_DISTANCE,
+    FLIGHT_PATH,
+    FIRST_STEP_COLLISION,
+    FIRST_STEP_SNR,
+)
+
+
+def active_constraints(instance) -> tuple[ConstraintSpec, ...]:
+    """The registered constraints that apply to ``instance``, in registry order."""
+    return tuple(spec for spec in CONSTRAINTS if spec.active(instance))
+
+
+def of_scope(specs, scope: Scope) -> tuple[ConstraintSpec, ...]:
+    return tuple(spec for spec in specs if spec.scope is scope)
+
+
+class ConstraintRegistry:
+    """The registered specs by name, in the spelling of the enum they replaced:
+    ``Constraint.ALTITUDE``, ``Constraint("altitude")``, ``tuple(Constraint)``."""
+
+    def __iter__(self):
+        return iter(CONSTRAINTS)
+
+    def __len__(self) -> int:
+        return len(CONSTRAINTS)
+
+    def __call__(self, name: str) -> ConstraintSpec:
+        for spec in CONSTRAINTS:
+            if spec.name == name:
+                return spec
+        raise ValueError(f"{name!r} is not a registered constraint (known: {', '.join(s.name for s in CONSTRAINTS)})")
+
+    def __getattr__(self, attr: str) -> ConstraintSpec:
+        for spec in CONSTRAINTS:
+            if spec.name.upper() == attr:
+                return spec
+        raise AttributeError(attr)
+
+
+Constraint = ConstraintRegistry()
+
+__all__ = [
+    "CONSTRAINTS",
+    "Constraint",
+    "ConstraintRegistry",
+    "ConstraintSpec",
+    "Judged",
+    "Leaves",
+    "Scope",
+    "TrackView",
+    "active_constraints",
+    "of_scope",
+    "pair_list",
+]

@@ -1,0 +1,40 @@
+"""Average distance (12), robust (20): (1/L) sum_l d_hj(l) >= S_h + D_h + E_j.
+
+Margin mean_l d_hj - (S_h + D_h + E_j) in metres, per UAV h and node j: a constraint on
+one UAV's whole track, so the tree search tests it on leaves, not vertices. In the NLP
+one row per (h, j) on the horizon's distance sums; on the truth every window of L flown
+instants is judged, and a window where some UAV is too close on average counts in
+``avg_distance_windows_violated``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covert_nmpc.model.specs.base import Judged, UavHorizonConstraint
+
+
+def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
+    """Average-distance margin (12)/(20) of UAV ``h``.
+
+    ``d_future (..., M, L)`` are its distances to the nodes at l = 1..L; returns
+    ``(..., M)``: mean_l d_hj - (S_h + D_h + E_j). ``h`` may be an array of UAV indices
+    ``(N,)`` for distances ``(..., N, M, L)``.
+    """
+    D = np.asarray(instance.uav_margins[h], dtype=float)[..., None]
+    S = np.asarray(instance.uav_S[h], dtype=float)[..., None]
+    return np.mean(d_future, axis=-1) - (S + (D + instance.node_margins))
+
+
+class AvgDistance(UavHorizonConstraint):
+    name = "avg_distance"
+    unit = "m"
+    weight_field = "avg_distance_per_m"
+    judged = Judged.WINDOW
+    metric = "avg_distance_windows_violated"
+
+    def leaf_margins(self, leaves, instance):
+        return avg_distance_margin(leaves.d_future, instance, leaves.owner)
+
+
+AVG_DISTANCE = AvgDistance()

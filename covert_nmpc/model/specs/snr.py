@@ -1,0 +1,60 @@
+"""Surveillance (7), robust (18): sum_h f(d_hj(l) + D_h + E_j) >= C s_j(l).
+
+Margin 10 log10(sum_h f(d_hj + D_h + E_j)) - C_dB in dB, per node j and instant l =
+1..L; +inf where node j is silent (s_j(l) = 0: no constraint, Remark II.1). A sum over
+the UAVs of per-UAV terms f(d_hj + D_h + E_j) (linear), summed in the order h = 0..N-1
+everywhere: the tree search keeps each candidate's terms and bounds the sums. In the NLP
+one row per node and stage, log(sum_h f) - log C >= 0. On the truth an instant where a
+transmitting node is below C counts in ``slots_below_C``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from covert_nmpc.model.channel import snr
+from covert_nmpc.model.specs.base import SumConstraint
+
+
+def snr_terms(d_future: np.ndarray, instance, h) -> np.ndarray:
+    """UAV ``h``'s worst-case terms f(d_hj + D_h + E_j) of (18), linear, shape of ``d_future (..., M, L)``.
+
+    F_j(l) of (18) is the sum of these terms over the UAVs, in the order h = 0..N-1.
+    ``h`` may be an array of UAV indices ``(N,)`` for distances ``(..., N, M, L)``.
+    """
+    extra = np.asarray(instance.uav_margins[h], dtype=float)[..., None] + instance.node_margins
+    return snr(d_future + extra[..., None], instance.params)
+
+
+def snr_floor(instance, tol: float | None = None) -> float:
+    """Smallest linear F_j that passes the SNR check (7)/(18) with tolerance ``tol`` (dB;
+    default the shared checker's)."""
+    if tol is None:
+        from covert_nmpc.model.constraints import FEASIBILITY_TOL as tol
+    return float(10.0 ** ((instance.params.C_db - tol) / 10.0))
+
+
+class Snr(SumConstraint):
+    name = "snr"
+    unit = "dB"
+    weight_field = "snr_per_db"
+    metric = "slots_below_C"
+
+    def terms(self, leaves, instance):
+        return snr_terms(leaves.d_future, instance, leaves.owner)
+
+    def sum_margins(self, total, instance):
+        with np.errstate(divide="ignore"):
+            margin = 10.0 * np.log10(total) - instance.params.C_db
+        return np.where(instance.transmitting[:, 1:] > 0, margin, np.inf)  # silent: no constraint
+
+    def floor(self, instance, tol):
+        return snr_floor(instance, tol)
+
+    def columns(self, instance):
+        return np.argwhere(instance.transmitting[:, 1:] > 0)
+
+
+SNR = Snr()
