@@ -13,7 +13,8 @@ from covert_nmpc.model import ControlGrid, ModelParams, score_plan
 from covert_nmpc.model.first_step import first_step_margins, safe_first_commands
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcPlanner, ProblemShape
-from covert_nmpc.nmpc.constraints import RowKind, constraint_bounds
+from covert_nmpc.model import Constraint
+from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
@@ -46,7 +47,8 @@ def test_shape_key_holds_the_flag_and_the_owner():
     inst = random_instance(np.random.default_rng(1), 3, 2, planner=2)
     assert ProblemShape.of(inst) == ProblemShape(3, 2, inst.L)
     safe = ProblemShape.of(inst.replace(first_step_safe=True))
-    assert safe == ProblemShape(3, 2, inst.L, 2, ControlGrid(inst.params).size) and safe.n_first_step_collision == 2 * 9
+    K = ControlGrid(inst.params).size
+    assert safe == ProblemShape(3, 2, inst.L, (("first_step_collision", (2, K)), ("first_step_snr", (2, K)))) and K == 9
     one = random_instance(np.random.default_rng(2), 1, 2).replace(first_step_safe=True)
     assert ProblemShape.of(one) == ProblemShape(1, 2, one.L), "one UAV: the SNR rows of l = 1 are the first-step rows"
     pl = planner()
@@ -74,7 +76,7 @@ def test_first_step_rows_are_scaled_model_margins(stagewise, owner):
         lbg, _ = constraint_bounds(list(problem.groups), inst, 1e-6)
         rows, bounds, at = {}, {}, 0
         for grp in problem.groups:
-            if grp.kind in (RowKind.FIRST_STEP_COLLISION, RowKind.FIRST_STEP_SNR):
+            if grp.kind in (Constraint.FIRST_STEP_COLLISION, Constraint.FIRST_STEP_SNR):
                 assert grp.l == 1
                 rows[grp.kind], bounds[grp.kind] = g[at : at + grp.size], lbg[at : at + grp.size]
             at += grp.size
@@ -82,26 +84,27 @@ def test_first_step_rows_are_scaled_model_margins(stagewise, owner):
         others = [h for h in range(3) if h != owner]
         radius = np.repeat(inst.params.S0 + inst.uav_margins[others], grid.size)
         sep = collision + radius
-        np.testing.assert_allclose(rows[RowKind.FIRST_STEP_COLLISION] * radius**2, sep**2 - radius**2, rtol=1e-9, atol=1e-6)
+        np.testing.assert_allclose(rows[Constraint.FIRST_STEP_COLLISION] * radius**2, sep**2 - radius**2, rtol=1e-9, atol=1e-6)
         on = inst.transmitting[:, 1] > 0
-        np.testing.assert_allclose(rows[RowKind.FIRST_STEP_SNR][on] * 10 / math.log(10), snr_db[on], rtol=0, atol=1e-9)
-        assert list(bounds[RowKind.FIRST_STEP_SNR]) == [1e-6 if s else -np.inf for s in on]
-        assert np.all(bounds[RowKind.FIRST_STEP_COLLISION] == 1e-6)
+        np.testing.assert_allclose(rows[Constraint.FIRST_STEP_SNR][on] * 10 / math.log(10), snr_db[on], rtol=0, atol=1e-9)
+        assert list(bounds[Constraint.FIRST_STEP_SNR]) == [1e-6 if s else -np.inf for s in on]
+        assert np.all(bounds[Constraint.FIRST_STEP_COLLISION] == 1e-6)
 
 
 def test_first_step_rows_are_path_rows_of_stage_one():
     """Stage-wise order for fatrop: stage 1 is its gap, then its path rows, the first-step
     rows last, then stage 2 begins."""
-    problem = build_problem(ProblemShape(3, 2, 3, 0, 9), NmpcOptions(), stagewise=True)
+    safe = random_instance(np.random.default_rng(0), 3, 2, planner=0).replace(first_step_safe=True)
+    problem = build_problem(ProblemShape.of(safe), NmpcOptions(), stagewise=True)
     kinds = [(grp.kind, grp.l) for grp in problem.groups]
     assert kinds[:7] == [
-        (RowKind.GAP, 0),
-        (RowKind.GAP, 1),
-        (RowKind.SNR, 1),
-        (RowKind.COLLISION, 1),
-        (RowKind.FIRST_STEP_COLLISION, 1),
-        (RowKind.FIRST_STEP_SNR, 1),
-        (RowKind.GAP, 2),
+        (GAP, 0),
+        (GAP, 1),
+        (Constraint.SNR, 1),
+        (Constraint.COLLISION, 1),
+        (Constraint.FIRST_STEP_COLLISION, 1),
+        (Constraint.FIRST_STEP_SNR, 1),
+        (GAP, 2),
     ]
 
 

@@ -10,7 +10,8 @@ import pytest
 
 from covert_nmpc.model import ControlGrid, ModelParams, constraint_margins, pair_list, step
 from covert_nmpc.model.plan import plan_tracks
-from covert_nmpc.nmpc.constraints import RowKind, constraint_bounds
+from covert_nmpc.model import Constraint
+from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.options import NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
@@ -67,7 +68,7 @@ def test_shooting_gaps_vanish_on_rollouts(problem):
     for _ in range(5):
         inst = random_instance(rng, 3, 2)
         g, _, _ = evaluate(problem, inst, random_controls(rng, inst))
-        gaps = np.concatenate([rows for _, rows in rows_of(problem, g, RowKind.GAP)])
+        gaps = np.concatenate([rows for _, rows in rows_of(problem, g, GAP)])
         assert gaps.size == 3 * 3 * (5 + (2 if problem.variables.stagewise else 0))
         assert np.max(np.abs(gaps)) < 1e-9, f"largest shooting gap {np.max(np.abs(gaps)):.3g}"
 
@@ -94,15 +95,15 @@ def test_constraint_rows_are_scaled_model_margins(problem):
         controls = random_controls(rng, inst)
         g, _, _ = evaluate(problem, inst, controls)
         m = constraint_margins(plan_tracks(inst, controls), inst)
-        for l, rows in rows_of(problem, g, RowKind.SNR):
+        for l, rows in rows_of(problem, g, Constraint.SNR):
             np.testing.assert_allclose(rows * 10 / math.log(10), m.snr[:, l - 1], rtol=0, atol=1e-9)
         D = inst.uav_margins
         radius = np.array([inst.params.S0 + D[h] + D[k] for h, k in pair_list(3)])
-        for l, rows in rows_of(problem, g, RowKind.COLLISION):
+        for l, rows in rows_of(problem, g, Constraint.COLLISION):
             sep = m.collision[:, l - 1] + radius
             np.testing.assert_allclose(rows * radius**2, sep**2 - radius**2, rtol=1e-9, atol=1e-6)
         thr = inst.uav_S[:, None] + D[:, None] + inst.node_margins[None, :]
-        ((_, rows),) = rows_of(problem, g, RowKind.AVG_DISTANCE)
+        ((_, rows),) = rows_of(problem, g, Constraint.AVG_DISTANCE)
         np.testing.assert_allclose(rows.reshape(3, 2) * thr, m.avg_distance, rtol=0, atol=1e-9)
 
 
@@ -116,11 +117,11 @@ def test_silent_node_slots_are_relaxed():
     lbg, ubg = constraint_bounds(list(problem.groups), inst, 1e-6)
     at = 0
     for grp in problem.groups:
-        if grp.kind is RowKind.SNR:
+        if grp.kind is Constraint.SNR:
             expected = [1e-6, -np.inf] if grp.l == 2 else [1e-6, 1e-6]
             assert list(lbg[at : at + 2]) == expected, f"SNR lower bounds at l={grp.l}"
         at += grp.size
-    assert np.all(ubg[np.array([k for grp in problem.groups for k in [grp.kind is RowKind.GAP] * grp.size])] == 0)
+    assert np.all(ubg[np.array([k for grp in problem.groups for k in [grp.kind is GAP] * grp.size])] == 0)
 
 
 def test_variable_bounds_are_the_grid_hull_and_robust_altitude():

@@ -9,7 +9,7 @@ import pytest
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import step
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner, ProblemShape
-from covert_nmpc.nmpc.constraints import RowKind
+from covert_nmpc.model import Constraint
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.solver import Duals
 from covert_nmpc.nmpc.warm_start import shifted_duals
@@ -43,7 +43,7 @@ def test_shifted_duals_move_every_stage_one_slot_ahead(problem):
         src = blocks.get((kind, l + 1), rows)
         np.testing.assert_array_equal(out.lam_g[rows], duals.lam_g[src], err_msg=f"{kind} l={l}")
     # the average-distance rows (one block, l = L) and the last stage keep their own
-    avg = blocks[(RowKind.AVG_DISTANCE, L)]
+    avg = blocks[(Constraint.AVG_DISTANCE, L)]
     np.testing.assert_array_equal(out.lam_g[avg], duals.lam_g[avg])
     assert not np.shares_memory(out.lam_x, duals.lam_x)
 

@@ -1,11 +1,13 @@
 """Assembly of the NLP of one problem shape: variables, gaps, path rows, objective.
 
 Rows are ordered stage by stage, [gap_0, gap_1, path_1, gap_2, path_2, ...,
-gap_{L-1}, path_{L-1}, path_L, avg], the order fatrop's structure detection needs:
+gap_{L-1}, path_{L-1}, path_L, horizon], the order fatrop's structure detection needs:
 the rows of stage l are its gap X[l+1] - F(X[l], U[l]) followed by its path rows on
-X[l] (none at l = 0, whose state is fixed), and no row spans two stages. The
-first-step safety rows (shapes with ``first_step_safe``) are path rows of stage 1:
-they follow the SNR and collision rows of l = 1 and depend on X[1] only.
+X[l] (none at l = 0, whose state is fixed), and no row spans two stages. Path and
+horizon rows are those of the constraint specs of the shape, in registry order
+(:func:`~covert_nmpc.nmpc.constraints.path_rows`): at each l the SNR and collision
+rows, at l = 1 then the first-step safety rows (on X[1] only); the horizon rows (the
+average distance (20)) close the last stage.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from covert_nmpc.nmpc.constraints import RowGroup, RowKind, avg_distance_rows, first_step_rows, flat_distances, gap_group, path_rows, positions_of, uav_node_distances
+from covert_nmpc.model.specs.base import NlpHorizon, NlpStage
+from covert_nmpc.nmpc.constraints import RowGroup, flat_distances, gap_group, horizon_rows, path_rows, positions_of, uav_node_distances
 from covert_nmpc.nmpc.cost import stage_objective
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import ParamLayout
@@ -46,13 +49,12 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
     S = stage_symbols(V, P)
 
     L = shape.L
+    specs = shape.specs()
     path, path_groups, d = {}, {}, {0: uav_node_distances(positions_of(S.states[0]), P, 0)}
     for l in range(1, L + 1):
-        path[l], path_groups[l], d[l] = path_rows(S.states[l], P, l)
-    if shape.first_step_safe:
-        first, first_groups = first_step_rows(S.states[1], d[1], P)
-        path[1] = ca.vertcat(path[1], first)
-        path_groups[1] = path_groups[1] + first_groups
+        positions = positions_of(S.states[l])
+        d[l] = uav_node_distances(positions, P, l)
+        path[l], path_groups[l] = path_rows(NlpStage(l, S.states[l], positions, d[l]), P, specs)
     rows, groups = [], []
     objective = 0
     for l in range(L):
@@ -72,9 +74,9 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
             groups.extend(path_groups[l])
     rows.append(path[L])
     groups.extend(path_groups[L])
-    distance_sum = sum(flat_distances(d[l]) for l in range(1, L + 1))
-    avg = avg_distance_rows(S.sums[L] if stagewise else distance_sum, P)
-    rows.append(avg)
-    groups.append(RowGroup(RowKind.AVG_DISTANCE, shape.L, avg.numel()))
+    distance_sums = S.sums[L] if stagewise else sum(flat_distances(d[l]) for l in range(1, L + 1))
+    horizon, horizon_groups = horizon_rows(NlpHorizon(distance_sums), P, specs)
+    rows.append(horizon)
+    groups.extend(horizon_groups)
     # common subexpressions (distances, steps) shared once: ~20 % fewer instructions
     return NlpProblem(shape, V, layout, tuple(groups), S.w, P.vector, ca.cse(-objective), ca.cse(ca.vertcat(*rows)))

@@ -1,8 +1,8 @@
 """Options of the NMPC backend and the shape that keys its NLP cache.
 
-One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots, and with
-first-step safety the planner's index and the grid size) and per options of a
-planner, then reused every slot with new parameter values (states, node predictions,
+One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots, and what the
+constraint specs add: with first-step safety the planner's index and the grid size)
+and per options of a planner, then reused every slot with new parameter values (states, node predictions,
 margins, weights, schedule and the model parameters).
 """
 
@@ -11,10 +11,12 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import Hashable
 
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
-from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.model import PlanningInstance
+from covert_nmpc.model.specs import active_constraints, registered_constraints
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 
 
@@ -106,43 +108,41 @@ class NmpcOptions:
 class ProblemShape:
     """What fixes the structure of the NLP; everything else is a parameter.
 
-    theta_max is a plain variable bound (docs/model.md section 2), so whether it is set
-    does not change the NLP and is not part of the shape.
+    N UAVs, M nodes, L slots, and ``keys``: for each constraint spec whose rows need
+    more than these (:meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_key`), its name
+    and key. theta_max is a plain variable bound (docs/model.md section 2), so whether it
+    is set does not change the NLP and is not part of the shape.
 
-    With first-step safety (:mod:`covert_nmpc.model.first_step`) the NLP has rows
-    on the planner's own slot-1 position only, so the planner's index
-    ``first_step_owner`` and the grid size K (``n_commands``, one collision row per
-    other UAV and grid command) are part of the shape; both are None / 0 without it.
-    A planner plans for one UAV, so this costs one NLP per planner, not per slot.
-    With one UAV there are no others: first-step safety is then the SNR rows (18) of
-    l = 1 themselves, and the plain NLP is used.
+    With first-step safety (:mod:`covert_nmpc.model.first_step`) the NLP has rows on the
+    planner's own slot-1 position only, so the planner's index and the grid size K (one
+    collision row per other UAV and grid command) are the first-step specs' keys. A
+    planner plans for one UAV, so this costs one NLP per planner, not per slot. With one
+    UAV there are no others: first-step safety is then the SNR rows (18) of l = 1
+    themselves, and the plain NLP is used.
     """
 
     n_uavs: int
     n_nodes: int
     L: int
-    first_step_owner: int | None = None
-    n_commands: int = 0
+    keys: tuple[tuple[str, Hashable], ...] = ()
 
     @classmethod
     def of(cls, instance: PlanningInstance) -> ProblemShape:
-        """The shape of an instance (its planner and grid size only with ``first_step_safe``)."""
-        if not instance.first_step_safe or instance.n_uavs == 1:
-            return cls(instance.n_uavs, instance.n_nodes, instance.L)
-        return cls(instance.n_uavs, instance.n_nodes, instance.L, int(instance.planner), ControlGrid(instance.params).size)
+        """The shape of an instance: N, M, L and the keys of the specs that need one."""
+        keys = tuple((spec.name, key) for spec in active_constraints(instance) if (key := spec.nlp_key(instance)) is not None)
+        return cls(instance.n_uavs, instance.n_nodes, instance.L, keys)
 
-    @property
-    def first_step_safe(self) -> bool:
-        return self.first_step_owner is not None
+    def key(self, name: str) -> Hashable | None:
+        """The key of the spec ``name`` (None: it has none in this NLP)."""
+        return dict(self.keys).get(name)
+
+    def specs(self) -> tuple:
+        """The registered constraint specs whose rows and parameters this NLP has."""
+        return tuple(spec for spec in registered_constraints() if spec.nlp_present(self))
 
     @property
     def n_pairs(self) -> int:
         return self.n_uavs * (self.n_uavs - 1) // 2
-
-    @property
-    def n_first_step_collision(self) -> int:
-        """Rows of the first-step collision constraint: (N - 1) K, 0 without it."""
-        return (self.n_uavs - 1) * self.n_commands if self.first_step_safe else 0
 
 
 def _is_number(value: object) -> bool:

@@ -1,10 +1,16 @@
 """The parameter vector of the NLP: what changes from slot to slot.
 
 Everything an instance holds enters the NLP as a parameter value, never as a
-constant baked into the expressions, so one NLP serves every slot of a shape:
+constant baked into the expressions, so one NLP serves every slot of a shape. The
+blocks, in order:
 
     x0       (N, 5)        planner's estimates of the UAV states at l = 0
     q        (M, L+1, 3)   predicted node positions at l = 0..L
+
+then the blocks of every constraint spec of the shape, in registry order (each spec's
+module lists them: :meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_blocks`), for
+the paper's constraints
+
     snr_shift(N, M)        D_h + E_j, added to d_hj in the robust SNR (18)
     gain     ()            link gain P P0 / sigma0^2 of f(d) = gain / d^a, (4)-(5)
     log_C    ()            log C, so that (18) reads log(sum_h f) - log C >= 0
@@ -13,20 +19,21 @@ constant baked into the expressions, so one NLP serves every slot of a shape:
     coll_inv (P,)          1 / max(coll_r2, 1 m^2), the scale of (19)
     avg_thr  (N, M)        S_h + D_h + E_j of the robust average distance (20)
     avg_inv  (N, M)        1 / max(avg_thr, 1 m), the scale of (20)
+
+and with first-step safety (planner i, the N-1 others h in index order, the K grid
+commands in index order)
+
+    fs_pos   (N-1, K, 3)   p_h^k, the others' positions after slot 1 for each command
+    fs_r2    (N-1,)        (S_0 + D_h)^2 of the first-step collision constraint
+    fs_inv   (N-1,)        1 / max(fs_r2, 1 m^2), its scale
+    fs_worst (M,)          W_j, the others' smallest SNR contribution to node j at l = 1
+
+then the objective's and the dynamics'
+
     weight   (N, L)        w_h lambda^l of the objective (13)
     kappa    ()            angle weight of (10)
     tau, g   ()            slot length and gravity of the step (1)
     sign     (N, M, L)     signs of dd for AbsMode.SIGN_FIX only
-
-and with first-step safety only (:attr:`ProblemShape.first_step_safe`; planner i,
-the N-1 others h in index order, the K grid commands in index order):
-
-    fs_pos   (N-1, K, 3)   p_h^k, the others' positions after slot 1 for each command
-                           (:func:`covert_nmpc.model.first_step.reachable_first_positions`)
-    fs_r2    (N-1,)        (S_0 + D_h)^2 of the first-step collision constraint
-    fs_inv   (N-1,)        1 / max(fs_r2, 1 m^2), its scale
-    fs_worst (M,)          W_j, the others' smallest SNR contribution to node j at l = 1
-                           (:func:`covert_nmpc.model.first_step.others_worst_snr`)
 """
 
 from __future__ import annotations
@@ -37,36 +44,22 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from covert_nmpc.model import PlanningInstance, pair_list
-from covert_nmpc.model.first_step import others_worst_snr, reachable_first_positions
+from covert_nmpc.model import PlanningInstance
+from covert_nmpc.model.specs.base import MIN_SCALE
 from covert_nmpc.nmpc.options import ProblemShape
 
-#: the average-distance scale never drops below this (m), so S_h = 0 stays finite
-MIN_DISTANCE_SCALE = 1.0
+#: the distance scales never drop below this (m), so S_h = 0 stays finite
+MIN_DISTANCE_SCALE = MIN_SCALE
 
 
 def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int, ...]], ...]:
     N, M, L = shape.n_uavs, shape.n_nodes, shape.L
-    blocks = [
-        ("x0", (N, 5)),
-        ("q", (M, L + 1, 3)),
-        ("snr_shift", (N, M)),
-        ("gain", ()),
-        ("log_C", ()),
-        ("a", ()),
-        ("coll_r2", (shape.n_pairs,)),
-        ("coll_inv", (shape.n_pairs,)),
-        ("avg_thr", (N, M)),
-        ("avg_inv", (N, M)),
-        ("weight", (N, L)),
-        ("kappa", ()),
-        ("tau", ()),
-        ("g", ()),
-    ]
+    blocks = [("x0", (N, 5)), ("q", (M, L + 1, 3))]
+    for spec in shape.specs():
+        blocks += spec.nlp_blocks(shape)
+    blocks += [("weight", (N, L)), ("kappa", ()), ("tau", ()), ("g", ())]
     if with_signs:
         blocks.append(("sign", (N, M, L)))
-    if shape.first_step_safe:
-        blocks += [("fs_pos", (N - 1, shape.n_commands, 3)), ("fs_r2", (N - 1,)), ("fs_inv", (N - 1,)), ("fs_worst", (M,))]
     return tuple(blocks)
 
 
@@ -125,43 +118,20 @@ class ParamSymbols:
 
 def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, np.ndarray]:
     """Parameter blocks of an instance (sign block: all +1, set later by the caller;
-    first-step blocks when the instance asks for first-step safety)."""
+    each constraint spec's blocks from its :meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_values`)."""
     p = instance.params
-    D, E = instance.uav_margins, instance.node_margins
-    pairs = pair_list(instance.n_uavs)
-    radius = np.array([p.S0 + D[h] + D[g] for h, g in pairs])
-    thr = instance.uav_S[:, None] + D[:, None] + E[None, :]
-    values = {
-        "x0": instance.uav_states,
-        "q": instance.node_trajectories,
-        "snr_shift": D[:, None] + E[None, :],
-        "gain": np.array(p.link_gain),
-        "log_C": np.array(math.log(p.C)),
-        "a": np.array(p.a),
-        "coll_r2": radius**2,
-        "coll_inv": 1.0 / np.maximum(radius, MIN_DISTANCE_SCALE) ** 2,
-        "avg_thr": thr,
-        "avg_inv": 1.0 / np.maximum(thr, MIN_DISTANCE_SCALE),
-        "weight": instance.objective_weights[:, None] * np.asarray(p.horizon_weights)[None, :],
-        "kappa": np.array(p.kappa),
-        "tau": np.array(p.tau),
-        "g": np.array(p.g),
-    }
+    shape = ProblemShape.of(instance)
+    values = {"x0": instance.uav_states, "q": instance.node_trajectories}
+    for spec in shape.specs():
+        values.update(spec.nlp_values(instance, shape))
+    values.update(
+        {
+            "weight": instance.objective_weights[:, None] * np.asarray(p.horizon_weights)[None, :],
+            "kappa": np.array(p.kappa),
+            "tau": np.array(p.tau),
+            "g": np.array(p.g),
+        }
+    )
     if with_signs:
         values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L))
-    if ProblemShape.of(instance).first_step_safe:
-        values.update(first_step_values(instance))
     return values
-
-
-def first_step_values(instance: PlanningInstance) -> dict[str, np.ndarray]:
-    """The first-step blocks: the others' reachable slot-1 positions, radii and W_j."""
-    reachable = reachable_first_positions(instance)  # (N, K, 3)
-    others = np.array([h for h in range(instance.n_uavs) if h != instance.planner], dtype=int)
-    radius = instance.params.S0 + instance.uav_margins[others]
-    return {
-        "fs_pos": reachable[others],
-        "fs_r2": radius**2,
-        "fs_inv": 1.0 / np.maximum(radius, MIN_DISTANCE_SCALE) ** 2,
-        "fs_worst": others_worst_snr(instance, reachable),
-    }

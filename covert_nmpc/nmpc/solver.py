@@ -23,7 +23,7 @@ import numpy as np
 
 from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.nmpc.compiled import compiled_library
-from covert_nmpc.nmpc.constraints import RowKind, equality_flags
+from covert_nmpc.nmpc.constraints import GAP, equality_flags
 from covert_nmpc.nmpc.nlp import NlpProblem, build_problem
 from covert_nmpc.nmpc.options import NlpSolver, NmpcOptions, ProblemShape
 
@@ -114,13 +114,11 @@ def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: floa
 def fatrop_structure(problem: NlpProblem) -> dict[str, object]:
     """fatrop's manual stage structure of the stage-wise NLP: N = L stages, nx state and nu
     control variables per stage (none at the last), and the non-gap rows of every stage
-    (the average distance (20) belongs to the last)."""
+    (the horizon rows, such as the average distance (20), belong to the last: l = L)."""
     V, L = problem.variables, problem.shape.L
     ng = [0] * (L + 1)
     for grp in problem.groups:
-        if grp.kind is RowKind.AVG_DISTANCE:
-            ng[L] += grp.size
-        elif grp.kind is not RowKind.GAP:
+        if grp.kind is not GAP:
             ng[grp.l] += grp.size
     return {"N": L, "nx": [V.nx] * (L + 1), "nu": [V.nu] * L + [0], "ng": ng}
 

@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, step_casadi
+from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.nmpc.options import ProblemShape
 from covert_nmpc.nmpc.parameters import ParamSymbols
 
@@ -90,8 +91,10 @@ class VarLayout:
         return out
 
     def bounds(self, instance: PlanningInstance, backoff: float) -> tuple[np.ndarray, np.ndarray]:
-        """Variable bounds: the box of the grid hull (docs/model.md section 6), the robust
-        altitude band (17) and the optional |theta| <= theta_max, tightened by ``backoff`` (m, rad).
+        """Variable bounds: the box of the grid hull (docs/model.md section 6) and, on the
+        states at l = 1..L, the bounds of every constraint spec that is a box on single
+        states (the robust altitude band (17), the optional |theta| <= theta_max),
+        tightened by ``backoff`` (m, rad).
 
         Stage-wise, X0 is fixed to the instance's states and R(0) to 0.
         """
@@ -100,10 +103,10 @@ class VarLayout:
         N = self.shape.n_uavs
         lbx, ubx = np.full(self.size, -np.inf), np.full(self.size, np.inf)
         state_lb, state_ub = np.full((N, STATE_DIM), -np.inf), np.full((N, STATE_DIM), np.inf)
-        state_lb[:, 2] = p.Z_min + instance.uav_margins + backoff
-        state_ub[:, 2] = p.Z_max - instance.uav_margins - backoff
-        if p.theta_max is not None:
-            state_lb[:, 3], state_ub[:, 3] = -p.theta_max + backoff, p.theta_max - backoff
+        for spec in active_constraints(instance):
+            box = spec.nlp_state_bounds(instance, backoff)
+            if box is not None:
+                state_lb, state_ub = np.maximum(state_lb, box[0]), np.minimum(state_ub, box[1])
         for l in range(1, self.shape.L + 1):
             at = self.x_offset(l)
             lbx[at : at + N * STATE_DIM] = state_lb.reshape(-1)

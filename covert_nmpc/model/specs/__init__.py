@@ -28,6 +28,11 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
 )
 
 
+def registered_constraints() -> tuple[ConstraintSpec, ...]:
+    """Every registered constraint, in registry order (read when called)."""
+    return CONSTRAINTS
+
+
 def active_constraints(instance) -> tuple[ConstraintSpec, ...]:
     """The registered constraints that apply to ``instance``, in registry order."""
     return tuple(spec for spec in CONSTRAINTS if spec.active(instance))
@@ -42,7 +47,7 @@ class ConstraintRegistry:
     ``Constraint.ALTITUDE``, ``Constraint("altitude")``, ``tuple(Constraint)``."""
 
     def __iter__(self):
-        return iter(CONSTRAINTS)
+        return iter(registered_constraints())
 
     def __len__(self) -> int:
         return len(CONSTRAINTS)
@@ -74,4 +79,5 @@ __all__ = [
     "active_constraints",
     "of_scope",
     "pair_list",
+    "registered_constraints",
 ]

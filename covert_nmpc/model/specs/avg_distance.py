@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import Judged, UavHorizonConstraint
+from covert_nmpc.model.specs.base import MIN_SCALE, Judged, UavHorizonConstraint
 
 
 def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
@@ -35,6 +35,25 @@ class AvgDistance(UavHorizonConstraint):
 
     def leaf_margins(self, leaves, instance):
         return avg_distance_margin(leaves.d_future, instance, leaves.owner)
+
+    # NLP: avg_thr (N, M) = S_h + D_h + E_j and its scale avg_inv = 1 / max(., 1 m)
+    def nlp_blocks(self, shape):
+        return (("avg_thr", (shape.n_uavs, shape.n_nodes)), ("avg_inv", (shape.n_uavs, shape.n_nodes)))
+
+    def nlp_values(self, instance, shape):
+        thr = instance.uav_S[:, None] + instance.uav_margins[:, None] + instance.node_margins[None, :]
+        return {"avg_thr": thr, "avg_inv": 1.0 / np.maximum(thr, MIN_SCALE)}
+
+    def nlp_horizon_rows(self, horizon, P, shape):
+        """One row per (h, j), h major, from the distance sums: (mean_l d_hj - thr) / max(thr, 1 m)."""
+        import casadi as ca
+
+        rows = []
+        for h in range(shape.n_uavs):
+            for j in range(shape.n_nodes):
+                mean = horizon.distance_sums[h * shape.n_nodes + j] / shape.L
+                rows.append((mean - P.get("avg_thr", h, j)) * P.get("avg_inv", h, j))
+        return ca.vertcat(*rows)
 
 
 AVG_DISTANCE = AvgDistance()

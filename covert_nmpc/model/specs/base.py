@@ -48,6 +48,11 @@ class Judged(enum.Enum):
     PLAN = "not in flight"  #: a rule of one planning step (what the others might do), not a property of the truth
 
 
+#: NLP rows are scaled by 1 / max(distance, MIN_SCALE) (or its square): a zero
+#: threshold (S_h = 0, a zone of radius 0) keeps a finite scale (m).
+MIN_SCALE = 1.0
+
+
 def _registered(name: str) -> "ConstraintSpec":
     from covert_nmpc.model.specs import Constraint
 

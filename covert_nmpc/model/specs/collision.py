@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import PairConstraint, pair_list
+from covert_nmpc.model.specs.base import MIN_SCALE, PairConstraint, pair_list
 
 
 def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance, h, g) -> np.ndarray:
@@ -90,6 +90,31 @@ class Collision(PairConstraint):
 
     def clear(self, positions_h, positions_g, instance, h, g, tol):
         return collision_clear(positions_h, positions_g, instance, h, g, tol)
+
+    # NLP: coll_r2 (P,) = (S_0 + D_h + D_g)^2 and its scale coll_inv = 1 / max(., 1 m^2)
+    def nlp_blocks(self, shape):
+        n_pairs = len(pair_list(shape.n_uavs))
+        return (("coll_r2", (n_pairs,)), ("coll_inv", (n_pairs,)))
+
+    def nlp_values(self, instance, shape):
+        radius = self._radius(instance)
+        return {"coll_r2": radius**2, "coll_inv": 1.0 / np.maximum(radius, MIN_SCALE) ** 2}
+
+    @staticmethod
+    def _radius(instance) -> np.ndarray:
+        D = instance.uav_margins
+        return np.array([instance.params.S0 + D[h] + D[g] for h, g in pair_list(instance.n_uavs)])
+
+    def nlp_path_rows(self, stage, P, shape):
+        """One row per pair h < g on squared distances: (|p_h - p_g|^2 - r^2) / max(r, 1 m)^2."""
+        import casadi as ca
+
+        pos = stage.positions
+        rows = [(ca.sumsqr(pos[h] - pos[g]) - P.get("coll_r2", k)) * P.get("coll_inv", k) for k, (h, g) in enumerate(pair_list(len(pos)))]
+        return ca.vertcat(*rows) if rows else None
+
+    def nlp_bounds(self, instance, l, size, backoff):
+        return np.where(self._radius(instance) > 0, backoff, -np.inf), np.full(size, np.inf)
 
     def start_refusals(self, start):
         p = start.params

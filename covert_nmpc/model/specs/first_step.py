@@ -17,23 +17,96 @@ from typing import Callable
 
 import numpy as np
 
-from covert_nmpc.model.first_step import first_step_collision_margins, first_step_snr_margins
-from covert_nmpc.model.specs.base import PlannerConstraint
+from covert_nmpc.model.channel import snr_casadi
+from covert_nmpc.model.control_grid import ControlGrid
+from covert_nmpc.model.first_step import first_step_collision_margins, first_step_snr_margins, others_worst_snr, reachable_first_positions
+from covert_nmpc.model.specs.base import MIN_SCALE, PlannerConstraint
 
 
 class FirstStep(PlannerConstraint):
-    """One of the two first-step constraints: its margins are ``margins_of(instance, own_position)``."""
+    """What both first-step constraints share: active with ``first_step_safe``; in the NLP,
+    rows at stage 1 only, on an NLP keyed by the planner and the grid size K. Its margins
+    are ``margins_of(instance, own_position)``."""
 
     def __init__(self, name: str, unit: str, weight_field: str, margins_of: Callable[..., np.ndarray]) -> None:
         self.name, self.unit, self.weight_field = name, unit, weight_field
         self._margins_of = margins_of
 
-    def active(self, instance):
-        return instance.first_step_safe
-
     def first_margins(self, own_position, instance):
         return self._margins_of(instance, own_position)
 
+    def active(self, instance):
+        return instance.first_step_safe
 
-FIRST_STEP_COLLISION = FirstStep("first_step_collision", "m", "collision_per_m", first_step_collision_margins)
-FIRST_STEP_SNR = FirstStep("first_step_snr", "dB", "snr_per_db", first_step_snr_margins)
+    def nlp_key(self, instance):
+        """(planner, K); None with one UAV, whose first-step SNR rows are the SNR rows of l = 1."""
+        if not instance.first_step_safe or instance.n_uavs == 1:
+            return None
+        return (int(instance.planner), ControlGrid(instance.params).size)
+
+    def nlp_present(self, shape):
+        return shape.key(self.name) is not None
+
+    def _others(self, instance) -> np.ndarray:
+        return np.array([h for h in range(instance.n_uavs) if h != instance.planner], dtype=int)
+
+
+class FirstStepCollision(FirstStep):
+    """||p_i(1) - p_h^k|| >= S_0 + D_h for every other UAV h and grid command k; NLP blocks
+    fs_pos (N-1, K, 3) = p_h^k, fs_r2 (N-1,) = (S_0 + D_h)^2 and fs_inv = 1 / max(., 1 m^2)."""
+
+    def nlp_blocks(self, shape):
+        _, K = shape.key(self.name)
+        return (("fs_pos", (shape.n_uavs - 1, K, 3)), ("fs_r2", (shape.n_uavs - 1,)), ("fs_inv", (shape.n_uavs - 1,)))
+
+    def nlp_values(self, instance, shape):
+        others = self._others(instance)
+        radius = instance.params.S0 + instance.uav_margins[others]
+        return {"fs_pos": reachable_first_positions(instance)[others], "fs_r2": radius**2, "fs_inv": 1.0 / np.maximum(radius, MIN_SCALE) ** 2}
+
+    def nlp_path_rows(self, stage, P, shape):
+        """At l = 1: (|p_i(1) - p_h^k|^2 - r_h^2) / max(r_h, 1 m)^2, others in index order,
+        commands in grid order (as :func:`first_step_collision_margins` orders them)."""
+        import casadi as ca
+
+        if stage.l != 1:
+            return None
+        i, K = shape.key(self.name)
+        own = stage.positions[i]
+        rows = []
+        for a in range(shape.n_uavs - 1):
+            r2, inv = P.get("fs_r2", a), P.get("fs_inv", a)
+            rows += [(ca.sumsqr(own - P.get("fs_pos", a, k)) - r2) * inv for k in range(K)]
+        return ca.vertcat(*rows)
+
+    def nlp_bounds(self, instance, l, size, backoff):
+        radius = instance.params.S0 + instance.uav_margins[self._others(instance)]
+        return np.repeat(np.where(radius > 0, backoff, -np.inf), size // radius.size), np.full(size, np.inf)
+
+
+class FirstStepSnr(FirstStep):
+    """f(d_ij(1) + E_j) + W_j >= C s_j(1); NLP block fs_worst (M,) = W_j (the SNR's blocks for the rest)."""
+
+    def nlp_blocks(self, shape):
+        return (("fs_worst", (shape.n_nodes,)),)
+
+    def nlp_values(self, instance, shape):
+        return {"fs_worst": others_worst_snr(instance)}
+
+    def nlp_path_rows(self, stage, P, shape):
+        """At l = 1: log(f(d_ij(1) + E_j) + W_j) - log C per node (snr_shift[i, j] = E_j: D_i = 0)."""
+        import casadi as ca
+
+        if stage.l != 1:
+            return None
+        i, _ = shape.key(self.name)
+        gain, a, log_C = P.get("gain"), P.get("a"), P.get("log_C")
+        d = stage.distances
+        return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + P.get("snr_shift", i, j), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
+
+    def nlp_bounds(self, instance, l, size, backoff):
+        return np.where(instance.transmitting[:, 1] > 0, backoff, -np.inf), np.full(size, np.inf)
+
+
+FIRST_STEP_COLLISION = FirstStepCollision("first_step_collision", "m", "collision_per_m", first_step_collision_margins)
+FIRST_STEP_SNR = FirstStepSnr("first_step_snr", "dB", "snr_per_db", first_step_snr_margins)

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from covert_nmpc.model.channel import snr
+from covert_nmpc.model.channel import snr, snr_casadi
 from covert_nmpc.model.specs.base import SumConstraint
 
 
@@ -55,6 +55,35 @@ class Snr(SumConstraint):
 
     def columns(self, instance):
         return np.argwhere(instance.transmitting[:, 1:] > 0)
+
+    # NLP: snr_shift (N, M) = D_h + E_j, gain, log_C and a (also used by the first-step SNR)
+    def nlp_blocks(self, shape):
+        return (("snr_shift", (shape.n_uavs, shape.n_nodes)), ("gain", ()), ("log_C", ()), ("a", ()))
+
+    def nlp_values(self, instance, shape):
+        p = instance.params
+        return {
+            "snr_shift": instance.uav_margins[:, None] + instance.node_margins[None, :],
+            "gain": np.array(p.link_gain),
+            "log_C": np.array(math.log(p.C)),
+            "a": np.array(p.a),
+        }
+
+    def nlp_path_rows(self, stage, P, shape):
+        """One row per node: log(sum_h f(d_hj + D_h + E_j)) - log C."""
+        import casadi as ca
+
+        gain, a, log_C = P.get("gain"), P.get("a"), P.get("log_C")
+        d = stage.distances
+        rows = []
+        for j in range(shape.n_nodes):
+            total = sum(snr_casadi(d[h][j] + P.get("snr_shift", h, j), gain, a) for h in range(len(d)))
+            rows.append(ca.log(total) - log_C)
+        return ca.vertcat(*rows)
+
+    def nlp_bounds(self, instance, l, size, backoff):
+        """A silent node-slot keeps its row with lower bound -inf (the schedule is a parameter)."""
+        return np.where(instance.transmitting[:, l] > 0, backoff, -np.inf), np.full(size, np.inf)
 
 
 SNR = Snr()
