@@ -85,7 +85,7 @@ def test_tree_growth_matches_rollout_bit_for_bit(seed):
         np.testing.assert_array_equal(leaves.positions, ref[ok][:, 1:, :3])
         np.testing.assert_array_equal(leaves.d_future, track_distances(ref[ok], inst.node_trajectories)[..., 1:])
         # shares accumulated along the tree equal the model's uav_objective bit for bit
-        np.testing.assert_array_equal(leaves.raw_shares, uav_objective(ref[ok], inst.node_trajectories, params, 1.0))
+        np.testing.assert_array_equal(leaves.raw_shares[0], uav_objective(ref[ok], inst.node_trajectories, params, 1.0))
         if h == 0:
             assert leaves.vertices_outside > 0 and leaves.codes.size < grid.size**params.L
 

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, rollout, uav_objective
+from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, rollout
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope, pair_list
+from covert_nmpc.model.specs.objective import objective_shares
 from tree_search.candidates import leaf_mask, sum_columns
 from tree_search.exact import SearchOutcome
 
@@ -71,7 +72,7 @@ def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Table
         ok &= leaf_mask(leaves, instance, tol)
         sums = sum_columns(leaves, instance, tol)
         share = np.full(ok.shape, -np.inf)
-        share[ok] = uav_objective(tracks[ok], instance.node_trajectories, p, float(instance.objective_weights[h]))
+        share[ok] = objective_shares(instance, tracks[ok], h)
         feasible.append(ok)
         shares.append(share)
         positions.append(future[..., :3])

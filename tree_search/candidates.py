@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
-from covert_nmpc.model.disguise import geometry, slot_disguise, slot_share
 from covert_nmpc.model.kinematics import advance
-from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope
+from covert_nmpc.model.specs import Leaves, Scope, active_constraints, active_terms, of_scope
+from covert_nmpc.model.specs.objective import Instant, combine, extend
 
 
 @dataclass(frozen=True)
@@ -129,12 +129,12 @@ def active_columns(values: np.ndarray, active: np.ndarray) -> np.ndarray:
 class _Leaves:
     """One UAV's leaves after the vertex pruning: codes, positions ``(C, L, 3)`` at
     l = 1..L, distances to the nodes ``(C, M, L)`` at l = 1..L and the unweighted
-    objective share ``(C,)``."""
+    share ``(C,)`` of each active objective term."""
 
     codes: np.ndarray
     positions: np.ndarray
     d_future: np.ndarray
-    raw_shares: np.ndarray
+    raw_shares: tuple[np.ndarray, ...]
     vertices_outside: int
 
 
@@ -147,13 +147,14 @@ class _Forest:
     codes: np.ndarray
     positions: np.ndarray
     d_future: np.ndarray
-    raw_shares: np.ndarray
+    raw_shares: tuple[np.ndarray, ...]
     outside: np.ndarray
     bounds: np.ndarray
 
     def leaves(self, h: int) -> _Leaves:
         a, b = self.bounds[h], self.bounds[h + 1]
-        return _Leaves(self.codes[a:b], self.positions[a:b], self.d_future[a:b], self.raw_shares[a:b], int(self.outside[h]))
+        raw = tuple(r[a:b] for r in self.raw_shares)
+        return _Leaves(self.codes[a:b], self.positions[a:b], self.d_future[a:b], raw, int(self.outside[h]))
 
 
 def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> list[_Leaves]:
@@ -169,24 +170,24 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
 
     A vertex's state is computed once, by the shared :func:`~covert_nmpc.model.step`
     applied to its parent's state (as :func:`~covert_nmpc.model.kinematics.advance` with
-    the grid's :attr:`~covert_nmpc.model.ControlGrid.rates`, the same bits), and so are its bearing and distance to every node
-    and its slot's part of the objective (:func:`~covert_nmpc.model.disguise.slot_share`
-    of :func:`~covert_nmpc.model.disguise.slot_disguise` against its parent), summed
-    along the path in the order of :func:`~covert_nmpc.model.uav_objective`, so a
-    leaf's share is bit for bit the model's. All UAVs' vertices of one depth go through
-    one vectorised call.
+    the grid's :attr:`~covert_nmpc.model.ControlGrid.rates`, the same bits), and so are its
+    bearing and distance to every node and, for each objective term, the sum of its slot
+    parts along the path: :func:`~covert_nmpc.model.specs.objective.extend` of its
+    parent's sum, the function the shared scorer sums every share with, so a leaf's
+    share is bit for bit the model's. All UAVs' vertices of one depth go through one
+    vectorised call.
     """
     p = instance.params
     K = grid.size
     n = instance.n_uavs
     nodes = instance.node_trajectories
-    fade = p.horizon_weights
     rates = grid.rates  # the K commands' part of the step, made once
     owner = np.arange(n)
     codes = np.zeros(n, dtype=np.int64)
     states = instance.uav_states
-    gamma, d = (x[..., 0] for x in geometry(states[:, None, :], nodes[:, 0:1]))  # (n, M) at l = 0
-    acc = None
+    before = Instant(states, nodes[:, 0])  # the vertices of depth l - 1
+    terms = active_terms(instance)
+    acc: list[np.ndarray | None] = [None] * len(terms)
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
     specs = active_constraints(instance)
@@ -204,13 +205,13 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
         codes = (codes[parent] * K + keep % K)
         owner = child_owner[keep]
         states = children[keep]
-        gamma_l, d_l = (x[..., 0] for x in geometry(states[:, None, :], nodes[:, l : l + 1]))  # (V, M)
-        part = slot_share(slot_disguise(gamma[parent], d[parent], gamma_l, d_l, p.kappa), float(fade[l - 1]))
-        acc = part if acc is None else acc[parent] + part
-        gamma, d = gamma_l, d_l
+        after = Instant(states, nodes[:, l])
+        parents_at = before.take(parent)
+        acc = [extend(term, None if a is None else a[parent], parents_at, after, l, instance) for term, a in zip(terms, acc)]
+        before = after
         parents.append(parent)
         levels.append(states[:, :3])
-        dists.append(d_l)
+        dists.append(after.geometry[1])
     # walk back from the leaves to collect each leaf's path
     rows = np.arange(owner.size)
     positions = np.empty((owner.size, p.L, 3))
@@ -219,7 +220,8 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
         positions[:, l - 1] = levels[l - 1][rows]
         d_future[:, :, l - 1] = dists[l - 1][rows]
         rows = parents[l - 1][rows]
-    return _Forest(owner, codes, positions, d_future, acc, outside, np.searchsorted(owner, np.arange(n + 1)))
+    raw = tuple(a if a is not None else np.zeros(owner.size) for a in acc)
+    return _Forest(owner, codes, positions, d_future, raw, outside, np.searchsorted(owner, np.arange(n + 1)))
 
 
 #: Relative slack of the aggregated SNR rows, far above their rounding (about 1e-15).
@@ -321,7 +323,7 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     answer). Shares are computed last, for the survivors only.
     """
     grid = ControlGrid(instance.params)
-    weights = instance.objective_weights
+    objective_terms = active_terms(instance)
     total = grid.size**instance.L
     forest = grow_forest(instance, grid, tol)
     # the constraints on whole per-UAV tracks and the sum terms, every UAV's leaves in one call each
@@ -342,7 +344,7 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     for h, ((kept, terms), mask) in enumerate(zip(stage, masks)):
         rows = kept[mask]
         codes = forest.codes[rows]
-        shares = float(weights[h]) * forest.raw_shares[rows]  # as uav_objective weights its sum
+        shares = combine(instance, objective_terms, [raw[rows] for raw in forest.raw_shares], h)  # as the scorer weighs and adds them
         order = np.lexsort((codes, -shares))
         size = int(forest.bounds[h + 1] - forest.bounds[h])
         counts = PruneCounts(total, int(forest.outside[h]), size, int(kept.size), int(rows.size))

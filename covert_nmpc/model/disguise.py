@@ -68,9 +68,9 @@ def disguise_terms(uav_track: np.ndarray, node_track: np.ndarray, kappa: float) 
 def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
     """One slot's unweighted part of (13): sum_j lambda^l g_j for ``g (..., M)``.
 
-    The sum runs over the nodes in order j = 0..M-1 and (in :func:`uav_objective`) the
-    slots in order l = 1..L, so that a search that accumulates these slot parts along a
-    tree (``tree_search``) computes every share bit for bit as this module does.
+    The sum runs over the nodes in order j = 0..M-1; the slots are added in order
+    l = 1..L by :func:`covert_nmpc.model.specs.objective.extend`, for the scorer and the
+    tree search alike (the disguise term, :mod:`covert_nmpc.model.specs.disguise_term`).
     """
     if g.shape[-1] == 0:
         return np.zeros(g.shape[:-1])
@@ -83,14 +83,21 @@ def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
 def unweighted_share(uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams) -> np.ndarray:
     """``sum_l sum_j lambda^l g_hj(l)`` of (13) for ``uav_track (..., L+1, 3+)``: shape ``(...)``.
 
-    The sums run in the order of :func:`slot_share`, slots outermost.
+    The disguise term's unweighted share (:mod:`covert_nmpc.model.specs.disguise_term`),
+    summed as every share is (:func:`covert_nmpc.model.specs.objective.raw_share`).
     """
-    g = disguise_terms(uav_track, node_track, params.kappa)
-    fade = params.horizon_weights
-    total = slot_share(g[..., 0], float(fade[0]))
-    for l in range(1, g.shape[-1]):
-        total = total + slot_share(g[..., l], float(fade[l]))
-    return total
+    from covert_nmpc.model.specs.disguise_term import DISGUISE
+    from covert_nmpc.model.specs.objective import raw_share
+
+    return raw_share(DISGUISE, np.asarray(uav_track, dtype=float), _TermInputs(np.asarray(node_track, dtype=float), params))
+
+
+class _TermInputs:
+    """What the disguise term reads of an instance: the node tracks and the parameters."""
+
+    def __init__(self, node_trajectories: np.ndarray, params: ModelParams) -> None:
+        self.node_trajectories = node_trajectories
+        self.params = params
 
 
 def uav_objective(

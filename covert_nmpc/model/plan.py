@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, constraint_margins
-from covert_nmpc.model.disguise import unweighted_share
+from covert_nmpc.model.specs.objective import objective_shares as _term_shares
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.kinematics import rollout
 
@@ -48,10 +48,11 @@ def plan_tracks(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
 def objective_shares(instance: PlanningInstance, tracks: np.ndarray) -> np.ndarray:
     """Per-UAV shares of J for tracks ``(..., N, L+1, 5)``; J is their sum over N.
 
-    Each share is ``w_h`` times :func:`~covert_nmpc.model.disguise.unweighted_share`,
-    the same bits as :func:`~covert_nmpc.model.uav_objective` UAV by UAV.
+    Each share is the weighted shares of the objective terms added in registry order
+    (:func:`covert_nmpc.model.specs.objective.objective_shares`; today the disguise
+    term's w_h times its sum over slots and nodes), the same bits as the tree search's.
     """
-    return instance.objective_weights * unweighted_share(tracks, instance.node_trajectories, instance.params)
+    return _term_shares(instance, tracks)
 
 
 def check_controls(instance: PlanningInstance, controls: np.ndarray) -> None:

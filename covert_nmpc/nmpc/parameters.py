@@ -28,12 +28,15 @@ commands in index order)
     fs_inv   (N-1,)        1 / max(fs_r2, 1 m^2), its scale
     fs_worst (M,)          W_j, the others' smallest SNR contribution to node j at l = 1
 
-then the objective's and the dynamics'
+then the blocks of every objective term, in registry order (the disguise term's)
 
     weight   (N, L)        w_h lambda^l of the objective (13)
     kappa    ()            angle weight of (10)
-    tau, g   ()            slot length and gravity of the step (1)
     sign     (N, M, L)     signs of dd for AbsMode.SIGN_FIX only
+
+and the dynamics'
+
+    tau, g   ()            slot length and gravity of the step (1)
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ import casadi as ca
 import numpy as np
 
 from covert_nmpc.model import PlanningInstance
+from covert_nmpc.model.specs import registered_terms
 from covert_nmpc.model.specs.base import MIN_SCALE
 from covert_nmpc.nmpc.options import ProblemShape
 
@@ -57,9 +61,9 @@ def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int
     blocks = [("x0", (N, 5)), ("q", (M, L + 1, 3))]
     for spec in shape.specs():
         blocks += spec.nlp_blocks(shape)
-    blocks += [("weight", (N, L)), ("kappa", ()), ("tau", ()), ("g", ())]
-    if with_signs:
-        blocks.append(("sign", (N, M, L)))
+    for term in registered_terms():
+        blocks += term.nlp_blocks(shape, with_signs)
+    blocks += [("tau", ()), ("g", ())]
     return tuple(blocks)
 
 
@@ -124,14 +128,7 @@ def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, n
     values = {"x0": instance.uav_states, "q": instance.node_trajectories}
     for spec in shape.specs():
         values.update(spec.nlp_values(instance, shape))
-    values.update(
-        {
-            "weight": instance.objective_weights[:, None] * np.asarray(p.horizon_weights)[None, :],
-            "kappa": np.array(p.kappa),
-            "tau": np.array(p.tau),
-            "g": np.array(p.g),
-        }
-    )
-    if with_signs:
-        values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L))
+    for term in registered_terms():
+        values.update(term.nlp_values(instance, with_signs))
+    values.update({"tau": np.array(p.tau), "g": np.array(p.g)})
     return values

@@ -1,9 +1,11 @@
-"""The registered constraints: one spec each (:mod:`covert_nmpc.model.specs.base`).
+"""The registered constraints and objective terms: one spec each
+(:mod:`covert_nmpc.model.specs.base`, :mod:`covert_nmpc.model.specs.objective`).
 
 Every consumer (the shared checker, the NLP builder, the tree search, the brute-force
 reference, the fallback rule, the metrics and the feasibility check) loops over
 :data:`CONSTRAINTS` in this order, which is also the order of the checker's sums and of
-the NLP's rows. Adding a constraint is one module and one entry here (docs/extending.md).
+the NLP's rows; J is the sum of the :data:`OBJECTIVE_TERMS` in their order. Adding a
+constraint or a term is one module and one entry here (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ from covert_nmpc.model.specs.altitude import ALTITUDE
 from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
 from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Leaves, Scope, TrackView, pair_list
 from covert_nmpc.model.specs.collision import COLLISION
+from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
+from covert_nmpc.model.specs.objective import ObjectiveTerm
 from covert_nmpc.model.specs.snr import SNR
 
 #: Every constraint, in the order of the shared checker, its sums and the NLP's rows.
@@ -26,6 +30,19 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
     FIRST_STEP_COLLISION,
     FIRST_STEP_SNR,
 )
+
+#: Every objective term, in the order their weighted shares are added.
+OBJECTIVE_TERMS: tuple[ObjectiveTerm, ...] = (DISGUISE,)
+
+
+def registered_terms() -> tuple[ObjectiveTerm, ...]:
+    """Every registered objective term, in registry order (read when called)."""
+    return OBJECTIVE_TERMS
+
+
+def active_terms(instance) -> tuple[ObjectiveTerm, ...]:
+    """The registered objective terms of ``instance``, in registry order."""
+    return tuple(term for term in OBJECTIVE_TERMS if term.active(instance))
 
 
 def registered_constraints() -> tuple[ConstraintSpec, ...]:
@@ -69,6 +86,10 @@ Constraint = ConstraintRegistry()
 
 __all__ = [
     "CONSTRAINTS",
+    "OBJECTIVE_TERMS",
+    "ObjectiveTerm",
+    "active_terms",
+    "registered_terms",
     "Constraint",
     "ConstraintRegistry",
     "ConstraintSpec",

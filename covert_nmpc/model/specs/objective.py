@@ -1,0 +1,155 @@
+"""What an objective term is, and the one place where J is summed.
+
+J of (13) is a sum over the UAVs of per-UAV shares, and each share is a sum over the
+registered objective terms (:data:`covert_nmpc.model.specs.OBJECTIVE_TERMS`; today the
+disguise term of (10)/(13)) of the term's per-UAV weight times its unweighted share, a
+sum over the slots l = 1..L of the term's slot parts. A term says what its slot part
+is (from the UAV's states at the two ends of the slot, :class:`Instant`), its weights,
+and its NLP surrogate.
+
+The order of every sum is fixed here, once: :func:`extend` adds slot l's part to the
+parts of slots 1..l-1 (slots in order), :func:`weighted_share` weighs a term's share
+and :func:`objective_shares` adds the terms in registry order. The shared scorer runs
+them over whole tracks, the tree search along its trees (a vertex extends its parent's
+sum), so both compute every share with the same operations on the same numbers, bit for
+bit, and equal J is a reliable tie (docs/model.md section 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from covert_nmpc.model.disguise import geometry
+
+if TYPE_CHECKING:
+    from covert_nmpc.model.instance import PlanningInstance
+
+
+class Instant:
+    """UAV states ``(..., 5)`` at one instant l, with the bearings and distances to the
+    nodes at l (each ``(..., M)``) computed on first use (or given)."""
+
+    def __init__(self, states: np.ndarray, nodes_at: np.ndarray, geometry_: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.states = states
+        self.nodes_at = nodes_at  # (M, 3)
+        self._geometry = geometry_
+
+    @property
+    def geometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bearings gamma and 3-D distances d to the nodes, each ``(..., M)``."""
+        if self._geometry is None:
+            gamma, d = geometry(self.states[..., None, :], self.nodes_at[:, None, :])
+            self._geometry = (gamma[..., 0], d[..., 0])
+        return self._geometry
+
+    def take(self, rows: np.ndarray) -> "Instant":
+        """The instant of the UAV tracks ``rows`` (a tree's parents of the next depth)."""
+        geo = None if self._geometry is None else (self._geometry[0][rows], self._geometry[1][rows])
+        return Instant(self.states[rows], self.nodes_at, geo)
+
+
+def track_instants(tracks: np.ndarray, instance: PlanningInstance) -> list[Instant]:
+    """The instants l = 0..L of UAV tracks ``(..., L+1, 5)`` (geometry of all at once)."""
+    nodes = instance.node_trajectories
+    gamma, d = geometry(tracks, nodes)  # (..., M, L+1)
+    return [Instant(tracks[..., l, :], nodes[:, l], (gamma[..., l], d[..., l])) for l in range(tracks.shape[-2])]
+
+
+@dataclass(frozen=True)
+class Surrogate:
+    """How the NLP smooths the objective (from the NMPC's options): ``smooth`` |x| as
+    sqrt(x^2 + eps^2) (else s x with signs fixed at the guess), ``eps_angle`` and
+    ``softening`` of the bearing surrogate (docs/nmpc.md)."""
+
+    smooth: bool
+    eps: float
+    eps_angle: float
+    softening: float
+
+
+class ObjectiveTerm:
+    """One term of the objective: a per-UAV share sum_l part(l), weighted per UAV."""
+
+    name: str = ""
+
+    def __repr__(self) -> str:
+        return f"<objective term {self.name}>"
+
+    def __reduce__(self):  # a term is its registered singleton, also across processes
+        return (_registered_term, (self.name,))
+
+    def active(self, instance: PlanningInstance) -> bool:
+        return True
+
+    def weights(self, instance: PlanningInstance) -> np.ndarray:
+        """``(N,)`` per-UAV weights of the term's shares."""
+        raise NotImplementedError
+
+    def part(self, before: Instant, after: Instant, l: int, instance: PlanningInstance) -> np.ndarray:
+        """Slot l's unweighted part ``(...)`` for UAVs at ``before`` (l - 1) and ``after`` (l)."""
+        raise NotImplementedError
+
+    # -- the NLP --------------------------------------------------------------------------
+    def nlp_blocks(self, shape: Any, signs: bool) -> tuple[tuple[str, tuple[int, ...]], ...]:
+        """Parameter blocks of its surrogate; ``signs``: the NLP has sign parameters (sign-fix)."""
+        return ()
+
+    def nlp_values(self, instance: PlanningInstance, signs: bool) -> dict[str, np.ndarray]:
+        return {}
+
+    def nlp_stage(self, prev_pos: list[Any], next_pos: list[Any], d_prev: list[list[Any]], d_next: list[list[Any]], P: Any, l: int, surrogate: Surrogate) -> Any:
+        """Surrogate of slot l's weighted part, summed over the UAVs (what the NLP maximises)."""
+        raise NotImplementedError
+
+
+def _registered_term(name: str) -> ObjectiveTerm:
+    from covert_nmpc.model.specs import registered_terms
+
+    return next(t for t in registered_terms() if t.name == name)
+
+
+def extend(term: ObjectiveTerm, acc: np.ndarray | None, before: Instant, after: Instant, l: int, instance: PlanningInstance) -> np.ndarray:
+    """The term's unweighted sum over slots 1..l: ``acc`` (slots 1..l-1, None at l = 1)
+    plus slot l's part. Every share is summed by this function, slots in order."""
+    part = term.part(before, after, l, instance)
+    return part if acc is None else acc + part
+
+
+def raw_share(term: ObjectiveTerm, tracks: np.ndarray, instance: PlanningInstance) -> np.ndarray:
+    """The term's unweighted share ``(...)`` of UAV tracks ``(..., L+1, 5)``."""
+    instants = track_instants(tracks, instance)
+    acc = None
+    for l in range(1, len(instants)):
+        acc = extend(term, acc, instants[l - 1], instants[l], l, instance)
+    return acc if acc is not None else np.zeros(tracks.shape[:-2])
+
+
+def weighted_share(term: ObjectiveTerm, instance: PlanningInstance, raw: np.ndarray, owner) -> np.ndarray:
+    """``w_h`` times the term's unweighted share ``raw`` of UAVs ``owner`` (an index, or
+    an index array broadcastable against ``raw``)."""
+    return np.asarray(term.weights(instance))[owner] * raw
+
+
+def combine(instance: PlanningInstance, terms, raws, owner) -> np.ndarray:
+    """A UAV's share of J: the weighted shares of ``terms`` (unweighted ``raws``) added in
+    registry order."""
+    total = None
+    for term, raw in zip(terms, raws):
+        share = weighted_share(term, instance, raw, owner)
+        total = share if total is None else total + share
+    return total
+
+
+def objective_shares(instance: PlanningInstance, tracks: np.ndarray, owner=None) -> np.ndarray:
+    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)`` (J is their sum over N, in
+    order h = 0..N-1), or for tracks ``(..., L+1, 5)`` of UAVs ``owner``."""
+    from covert_nmpc.model.specs import active_terms
+
+    tracks = np.asarray(tracks, dtype=float)
+    if owner is None:
+        owner = np.arange(instance.n_uavs)
+    terms = active_terms(instance)
+    return combine(instance, terms, [raw_share(term, tracks, instance) for term in terms], owner)
