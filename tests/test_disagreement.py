@@ -26,7 +26,7 @@ def test_equal_information_gives_every_uav_the_same_combination():
 
 def _two_uav_log() -> SimLog:
     p = ModelParams()
-    meta = {"params": p.to_dict(), "slots_done": 1}
+    meta = {"params": p.to_dict(), "uav_S": [160.0, 140.0], "slots_done": 1}
     log = SimLog.empty(meta, 1, 2, 1, p.L)
     log.uav_states[0] = [[0.0, 0.0, 150.0, 0.0, 0.0], [0.0, 0.0, 255.0, 0.0, 0.0]]
     log.node_positions[:] = [[0.0, 0.0, 0.0]]

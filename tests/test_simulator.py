@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covert_nmpc.config.scenario import load_scenario
+from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import ModelParams, PlanningInstance, snr, step
 from covert_nmpc.planners import PlanStatus
@@ -89,6 +89,24 @@ def test_metrics_recomputed_by_hand():
     assert m["disguise_cumulative_total"] == pytest.approx(ser.disguise.sum())
     # mean per UAV per node per slot
     assert m["disguise_mean_per_uav_per_node_per_slot"] == pytest.approx(ser.disguise.sum() / (12 * 2 * 3))
+
+
+def test_flight_path_bound_is_judged_on_the_truth():
+    """theta_max is judged in flight like every other constraint: (instant, UAV) pairs
+    beyond it, counted by hand from the true states (the unconstrained random walk of
+    the baseline breaks it)."""
+    text = preset_text("paper-case1").replace("fading = 1.0", "fading = 1.0\ntheta_max = 0.15")
+    text += "\n[planner.random]\nkeep_altitude_band = false\n"
+    s = parse_scenario(text).with_backend("random").with_run(slots=15)
+    log = Simulation(s).run()
+    m = compute_metrics(log)
+    beyond = np.abs(log.uav_states[1:16, :, 3]) > 0.15 + 1e-6  # (K, N)
+    assert beyond.sum() > 0
+    assert m["flight_path_violations"] == int(beyond.sum())
+    assert [u["flight_path_violations"] for u in m["per_uav"]] == [int(v) for v in beyond.sum(axis=0)]
+    # without the bound there is nothing to judge
+    free = compute_metrics(Simulation(load_scenario("paper-case1").with_backend("random").with_run(slots=3)).run())
+    assert free["flight_path_violations"] == 0
 
 
 def test_feasibility_check():

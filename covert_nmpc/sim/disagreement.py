@@ -11,38 +11,41 @@ and compares the true constraints at t_{k+1}:
 * a violation that happens in the flown state but in no planner's counterfactual is
   caused by the disagreement alone.
 
-Only the instantaneous constraints are judged this way: the SNR (7) and the
-separation (8) at t_{k+1}. Two first commands "differ" when a component differs by
-more than ``AGREE_TOL`` of its bound (V_max, U_max, Phi_max): continuous backends solve
-with slightly different estimates and never agree to the last bit.
+Only the instantaneous constraints the planners' plans can break through one another
+are judged this way: the SNR (7) and the separation (8) at t_{k+1}, by the shared
+checker on the true states with zero margins (:func:`covert_nmpc.sim.truth.truth_margins`;
+an instant with no UAV flying is not judged). Two first commands "differ" when a
+component differs by more than ``AGREE_TOL`` of its bound (V_max, U_max, Phi_max):
+continuous backends solve with slightly different estimates and never agree to the
+last bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model import ModelParams, snr, step
+from covert_nmpc.model import ModelParams, step
+from covert_nmpc.model.specs import COLLISION, SNR
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import JUDGE_TOL
+from covert_nmpc.sim.truth import truth_margins
+
+#: The constraints judged, with the names of their counts.
+JUDGED = (("snr", SNR), ("separation", COLLISION))
 
 #: Relative tolerance (of each command bound) under which two first commands agree.
 AGREE_TOL = 1e-3
 
 
-def _judge(states: np.ndarray, nodes: np.ndarray, alive: np.ndarray, transmitting: np.ndarray, p: ModelParams) -> tuple[bool, bool]:
-    """(SNR violated, separation violated) of true ``states (N, 5)`` at one instant."""
+def _judge(before: np.ndarray, states: np.ndarray, nodes: np.ndarray, alive: np.ndarray, transmitting: np.ndarray, p: ModelParams, S: np.ndarray) -> tuple[bool, ...]:
+    """Per constraint of :data:`JUDGED`: violated by the true ``states (N, 5)`` (reached
+    from ``before``) of the UAVs ``alive``, at one instant?"""
     live = np.flatnonzero(alive)
-    pos = states[live, :3]
-    d = np.linalg.norm(pos[:, None, :] - nodes[None, :, :], axis=-1)
-    F = np.sum(snr(d, p), axis=0)
-    with np.errstate(divide="ignore"):
-        F_db = 10 * np.log10(F)
-    snr_bad = bool(np.any((F_db < p.C_db - JUDGE_TOL) & (transmitting > 0)))
-    sep_bad = False
-    if len(live) > 1:
-        sep = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-        sep_bad = bool(np.min(sep[np.triu_indices(len(live), 1)]) < p.S0 - JUDGE_TOL)
-    return snr_bad, sep_bad
+    if live.size == 0:
+        return tuple(False for _ in JUDGED)
+    tracks = np.stack([before[live], states[live]])
+    margins = truth_margins(p, tracks, np.stack([nodes, nodes]), np.stack([transmitting, transmitting]), S[live])
+    return tuple(bool(np.any(margins[spec] < -JUDGE_TOL)) for _, spec in JUDGED)
 
 
 def analyse_disagreement(log: SimLog) -> dict:
@@ -50,9 +53,8 @@ def analyse_disagreement(log: SimLog) -> dict:
     p = ModelParams(**log.meta["params"])
     K = log.slots_done
     n = log.uav_states.shape[1]
-    counts = {
-        f"{c}_{kind}": 0 for c in ("snr", "separation") for kind in ("violated", "with_estimation_error", "disagreement_only")
-    }
+    S = np.asarray(log.meta["uav_S"], dtype=float)
+    counts = {f"{c}_{kind}": 0 for c, _ in JUDGED for kind in ("violated", "with_estimation_error", "disagreement_only")}
     differing, compared = 0, 0
     scale = AGREE_TOL * np.array([p.V_max, max(p.U_max, 1e-12), max(p.Phi_max, 1e-12)])
     for k in range(K):
@@ -62,7 +64,7 @@ def analyse_disagreement(log: SimLog) -> dict:
         truth = log.uav_states[k]
         nodes = log.node_positions[k + 1]
         tx = log.transmitting[k + 1]
-        actual = _judge(log.uav_states[k + 1], nodes, log.alive[k + 1] & alive, tx, p)
+        actual = _judge(truth, log.uav_states[k + 1], nodes, log.alive[k + 1] & alive, tx, p, S)
         planners = [i for i in np.flatnonzero(alive)]
         cf = []
         for i in planners:
@@ -70,12 +72,12 @@ def analyse_disagreement(log: SimLog) -> dict:
             cmd = np.where(np.isfinite(planned), planned, log.commands[k])
             cmd = np.where(alive[:, None], cmd, [p.V_max, 0.0, 0.0])
             moved = step(truth, cmd, p.tau, p.g)
-            cf.append(_judge(np.where(alive[:, None], moved, truth), nodes, log.alive[k + 1] & alive, tx, p))
+            cf.append(_judge(truth, np.where(alive[:, None], moved, truth), nodes, log.alive[k + 1] & alive, tx, p, S))
             for h in range(n):
                 if h != i and alive[h] and np.all(np.isfinite(planned[h])):
                     compared += 1
                     differing += int(np.any(np.abs(planned[h] - log.commands[k, h]) > scale))
-        for c, name in enumerate(("snr", "separation")):
+        for c, (name, _) in enumerate(JUDGED):
             if actual[c]:
                 counts[f"{name}_violated"] += 1
                 if any(v[c] for v in cf):

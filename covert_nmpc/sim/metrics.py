@@ -1,8 +1,11 @@
 """Metrics of a closed-loop run, judged on the true positions (docs/log_format.md).
 
 Instants k = 1..K (after each flown slot) are judged; t_0 is the given initial state.
-Disguise is the paper's g_hj (10) per slot on the flown trajectory, without the 1/S_h
-weights (the paper's Figs. 5h-7d plot it so).
+Every constraint is judged by the shared checker on the true tracks with zero margins
+(:mod:`covert_nmpc.sim.truth`); the series here (combined SNR, separation, disguise) are
+measurements for the figures and the ``min_*`` values. Disguise is the paper's g_hj
+(10) per slot on the flown trajectory, without the 1/S_h weights (the paper's Figs.
+5h-7d plot it so).
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ import numpy as np
 
 from covert_nmpc.model import ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
+from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Scope, registered_constraints
 from covert_nmpc.planners.base import PlanStatus
 from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.truth import SpecVerdict, judge_run
 
 #: Tolerance when judging the truth (m, dB).
 JUDGE_TOL = 1e-6
@@ -38,10 +43,11 @@ class RunSeries:
     snr_db: np.ndarray  #: (T, M) F_j in dB
     min_separation: np.ndarray  #: (T,) smallest UAV-UAV distance (inf for one UAV)
     disguise: np.ndarray  #: (T-1, N, M) g_hj per slot (NaN where the UAV was not flying)
-    window_avg_margin: np.ndarray  #: (W, N, M) mean_l d_hj - S_h over flown windows (NaN: UAV not flying)
+    window_avg_margin: np.ndarray  #: (W, N, M) mean_l d_hj - S_h over flown windows (NaN: UAV not flying), by the shared checker
 
 
-def series(log: SimLog) -> RunSeries:
+def series(log: SimLog, verdicts: dict | None = None) -> RunSeries:
+    """The time series of a run (``verdicts``: the run's :func:`~covert_nmpc.sim.truth.judge_run`, if made)."""
     params = ModelParams(**log.meta["params"])
     K = log.slots_done
     T = K + 1
@@ -73,15 +79,8 @@ def series(log: SimLog) -> RunSeries:
     g = disguise_terms(states.transpose(1, 0, 2), nodes.transpose(1, 0, 2), params.kappa)  # (N, M, T-1)
     flying = (alive[:-1] & alive[1:]).T  # (N, T-1): slots a UAV flew from start to end
     g = np.where(flying[:, None, :], g, np.nan)
-    L = params.L
-    S = np.asarray(log.meta["uav_S"], dtype=float)
-    windows = max(T - L, 0)
-    avg = np.stack([np.mean(d[w + 1 : w + L + 1], axis=0) for w in range(windows)]) if windows else np.zeros((0,) + d.shape[1:])
-    avg_margin = avg - S[None, :, None]
-    if windows:
-        whole = np.stack([np.all(alive[w : w + L + 1], axis=0) for w in range(windows)])  # (W, N)
-        avg_margin = np.where(whole[:, :, None], avg_margin, np.nan)
-    return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), avg_margin)
+    verdicts = judge_run(log, JUDGE_TOL) if verdicts is None else verdicts
+    return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), verdicts[AVG_DISTANCE].margins)
 
 
 def _time_stats(values: np.ndarray) -> dict[str, float]:
@@ -137,19 +136,43 @@ def _first_messages(log: SimLog) -> dict[str, dict]:
     return out
 
 
+def _judged_counts(verdicts: dict, n: int) -> tuple[dict[str, int], list[dict[str, float | int | None]]]:
+    """The violation counts of every registered constraint judged in flight (0 where it
+    does not apply), run-level and per UAV: a per-UAV constraint judged at instants
+    counts (instant, UAV) pairs, the others instants or windows."""
+    run: dict[str, int] = {}
+    per_uav: list[dict[str, float | int | None]] = [{} for _ in range(n)]
+    for spec in registered_constraints():
+        if spec.judged is Judged.PLAN or spec.metric is None:
+            continue
+        v: SpecVerdict | None = verdicts.get(spec)
+        uav_level = spec.scope is Scope.PER_UAV
+        if v is None:
+            run[spec.metric] = 0
+        elif uav_level and spec.judged is Judged.INSTANT:
+            run[spec.metric] = int(np.sum(v.bad_uav))
+        else:
+            run[spec.metric] = int(np.sum(v.bad))
+        if not uav_level:
+            continue
+        for h in range(n):
+            per_uav[h][spec.metric] = 0 if v is None else int(np.sum(v.bad_uav[:, h]))
+            if spec.min_margin_metric is not None:
+                per_uav[h][spec.min_margin_metric] = None if v is None else _nanmin(v.margins[:, h])
+    return run, per_uav
+
+
 def compute_metrics(log: SimLog) -> dict:
     """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
-    s = series(log)
+    verdicts = judge_run(log, JUDGE_TOL)
+    s = series(log, verdicts)
     K = log.slots_done
     n = log.uav_states.shape[1]
     judged = slice(1, K + 1)
     min_db = s.min_snr_db[judged]
-    below = np.nan_to_num(min_db, nan=np.inf) < params.C_db - JUDGE_TOL
-    z = log.uav_states[judged, :, 2]
-    alive = log.alive[judged]
-    alt_bad = ((z < params.Z_min - JUDGE_TOL) | (z > params.Z_max + JUDGE_TOL)) & alive
     sep = s.min_separation[judged]
+    counts, judged_per_uav = _judged_counts(verdicts, n)
     status = log.status[:K]
     infeasible = np.isin(status, [PlanStatus.INFEASIBLE.code, PlanStatus.FAILED.code])
     per_uav = []
@@ -161,9 +184,7 @@ def compute_metrics(log: SimLog) -> dict:
                 "name": names[h],
                 "infeasible_slots": int(np.sum(infeasible[:, h])),
                 "fallback_slots": int(np.sum(log.fallback[:K, h])),
-                "altitude_violations": int(np.sum(alt_bad[:, h])),
-                "avg_distance_windows_violated": int(np.sum(np.any(s.window_avg_margin[:, h, :] < -JUDGE_TOL, axis=-1))),
-                "avg_distance_min_margin_m": _nanmin(s.window_avg_margin[:, h, :]),
+                **judged_per_uav[h],
                 "disguise_mean_per_slot_per_node": [_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])],
                 "disguise_cumulative_per_node": [float(v) for v in np.nansum(disguise[:, h, :], axis=0)],
                 "estimation_error_m": _estimation_errors(log, h),
@@ -171,7 +192,6 @@ def compute_metrics(log: SimLog) -> dict:
                 "status_counts": {st.value: int(np.sum(status[:, h] == st.code)) for st in PlanStatus},
             }
         )
-    windows = s.window_avg_margin
     return {
         "scenario": log.meta["scenario"],
         "backend": log.meta["backend"],
@@ -183,11 +203,8 @@ def compute_metrics(log: SimLog) -> dict:
         "C_db": params.C_db,
         "S0_m": params.S0,
         "min_snr_db": float(np.nanmin(min_db)) if np.any(np.isfinite(min_db)) else None,
-        "slots_below_C": int(np.sum(below)),
         "min_separation_m": float(np.min(sep)) if sep.size and np.isfinite(np.min(sep)) else None,
-        "slots_below_S0": int(np.sum(sep < params.S0 - JUDGE_TOL)),
-        "altitude_violations": int(np.sum(alt_bad)),
-        "avg_distance_windows_violated": int(np.sum(np.any(windows < -JUDGE_TOL, axis=(-2, -1)))) if windows.size else 0,
+        **counts,
         "disguise_mean_per_uav_per_node_per_slot": _nanmean(disguise),
         "disguise_cumulative_total": float(np.nansum(disguise)),
         "uavs_lost": int(np.sum(~log.alive[K])),

@@ -85,6 +85,14 @@ class ConstraintRegistry:
 Constraint = ConstraintRegistry()
 
 __all__ = [
+    "ALTITUDE",
+    "AVG_DISTANCE",
+    "COLLISION",
+    "DISGUISE",
+    "FIRST_STEP_COLLISION",
+    "FIRST_STEP_SNR",
+    "FLIGHT_PATH",
+    "SNR",
     "CONSTRAINTS",
     "OBJECTIVE_TERMS",
     "ObjectiveTerm",

@@ -139,8 +139,12 @@ class ConstraintSpec:
     judged: Judged
     #: margins of this instant depend on the states of this instant only (the tree prunes vertices)
     instant: bool = True
-    #: ``metrics.json`` key counting its violations on the truth (None: not judged in flight)
+    #: ``metrics.json`` key counting its violations on the truth (None: not judged in flight);
+    #: a per-UAV constraint judged at instants counts (instant, UAV) pairs, others
+    #: instants or windows
     metric: str | None = None
+    #: per-UAV ``metrics.json`` key of the smallest margin on the truth (None: none reported)
+    min_margin_metric: str | None = None
 
     @property
     def value(self) -> str:
