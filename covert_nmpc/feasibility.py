@@ -8,7 +8,9 @@ that make infeasible steps likely but do not prove them.
   planned by UAV i, is sum_h f(Z_min + 2 D_ih + E_ij) (the robust distance (18) adds
   D_ih + E_ij once more). Below C there is no feasible plan at all.
 * The altitude band Z_min + D_ih <= Z_max - D_ih must be non-empty.
-* The initial true state must satisfy (2) and (8).
+* The initial true state must satisfy every constraint that can be judged on it
+  (:meth:`~covert_nmpc.model.specs.ConstraintSpec.start_refusals`: the altitude band
+  (2), the separation (8), the no-fly zones).
 * Warning: the average-distance thresholds (12)/(20) against the range at which N
   UAVs at equal distance reach C.
 * Memory of the scenario's backend (:mod:`covert_nmpc.planners.budget`): its estimate
@@ -28,10 +30,12 @@ import numpy as np
 from covert_nmpc.config.scenario import MAX_DISTANCE, ConstraintMode, Scenario
 from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InfeasibleScenarioError, InputError
-from covert_nmpc.model import range_for_threshold, snr
+from covert_nmpc.model import PlanningInstance, range_for_threshold, snr
+from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.model.params import linear_to_db
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
 from covert_nmpc.planners.registry import backend_names, get_backend
+from covert_nmpc.sim.truth import truth_margins
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,19 @@ def _budget(s: Scenario, facts: list[str], warnings: list[str]) -> tuple[str, st
     return None
 
 
+def start_instance(s: Scenario) -> PlanningInstance:
+    """The true initial state as a zero-margin planning instance (the nodes' true
+    positions over the first horizon), for the constraints' start checks."""
+    from covert_nmpc.sim.simulator import build_world
+
+    p = s.model
+    world = build_world(s)
+    nodes = world.positions(np.arange(p.L + 1) * p.tau).transpose(1, 0, 2)  # (L+1, M, 3)
+    schedule = world.schedule(np.arange(p.L + 1)).T if world.has_schedule else np.ones((p.L + 1, s.n_nodes))
+    states = np.repeat(np.array([u.state for u in s.uavs], dtype=float)[None], p.L + 1, axis=0)  # only l = 0 is read
+    return truth_margins(p, states, nodes, schedule, np.array([u.S for u in s.uavs]), s.no_fly).instance
+
+
 def check_scenario(s: Scenario) -> FeasibilityReport:
     p = s.model
     n, m = s.n_uavs, s.n_nodes
@@ -134,15 +151,9 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
             f"the UAVs could fly {reach:.3g} m from the origin in {s.run.slots} slots (model.V_max = {p.V_max:g} m/s, "
             f"model.tau = {p.tau:g} s, scenario.slots), beyond the supported {MAX_DISTANCE:g} m"
         )
-    for h, u in enumerate(s.uavs):
-        z = u.state[2]
-        if not p.Z_min <= z <= p.Z_max:
-            refusals.append(f"UAV {h + 1} starts at z = {z:g} m (uavs[{h}].state), outside [{p.Z_min:g}, {p.Z_max:g}] m")
-    for h in range(n):
-        for g in range(h + 1, n):
-            sep = float(np.linalg.norm(states[h, :3] - states[g, :3]))
-            if sep < p.S0:
-                refusals.append(f"UAVs {h + 1} and {g + 1} start {sep:.1f} m apart (uavs[].state), closer than S_0 = {p.S0:g} m (model.S0)")
+    start = start_instance(s)
+    for spec in active_constraints(start):
+        refusals += spec.start_refusals(start)
     far = []  # per UAV h: the largest average distance it must keep, as planned by any UAV
     for h, u in enumerate(s.uavs):
         needs = np.array([u.S + float(np.max(D[i, h] + E[i])) for i in range(n)])

@@ -1,9 +1,10 @@
 """Scenario files: TOML loaded into typed, frozen dataclasses.
 
 A scenario holds the model parameters (``[model]``), the UAV team (``[[uavs]]``), the
-roads and nodes (``[[roads]]``, ``[[nodes]]``), estimation (``[estimation]``), the
-planner (``[planner]`` with ``backend`` and a table per backend for its options) and the
-run (``[scenario]``). See docs/configuration.md for every key.
+roads and nodes (``[[roads]]``, ``[[nodes]]``), optional no-fly zones (``[[no_fly]]``),
+estimation (``[estimation]``), the planner (``[planner]`` with ``backend`` and a table
+per backend for its options) and the run (``[scenario]``). See docs/configuration.md
+for every key.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
+from covert_nmpc.model.specs.no_fly import NoFlyZone
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
@@ -171,6 +173,7 @@ class Scenario:
     estimation: EstimationConfig
     planner: PlannerConfig
     faults: tuple[FaultConfig, ...] = ()
+    no_fly: tuple[NoFlyZone, ...] = ()
 
     @property
     def fault_schedule(self) -> FaultSchedule:
@@ -252,7 +255,7 @@ def parse_toml(text: str) -> dict[str, Any]:
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate scenario TOML text."""
     data = parse_toml(text)
-    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults"}
+    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly"}
     for key in data:
         if key not in known:
             raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
@@ -264,7 +267,8 @@ def parse_scenario(text: str) -> Scenario:
     estimation = load_table(EstimationConfig, data.get("estimation", {}), "estimation")
     planner = planner_table(data.get("planner", {}))
     faults = _array_of_tables(FaultConfig, data, "faults") if "faults" in data else ()
-    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults)
+    no_fly = _array_of_tables(NoFlyZone, data, "no_fly") if "no_fly" in data else ()
+    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults, no_fly)
     _cross_check(scenario)
     return scenario
 
@@ -370,6 +374,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "estimation": table_of(s.estimation),
         "planner": planner,
         **({"faults": [table_of(f) for f in s.faults]} if s.faults else {}),
+        **({"no_fly": [table_of(z) for z in s.no_fly]} if s.no_fly else {}),
     }
 
 

@@ -64,6 +64,7 @@ class ViolationWeights:
     collision_per_m: float = 1.0
     avg_distance_per_m: float = 1.0
     flight_path_per_rad: float = 100.0
+    no_fly_per_m: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,6 +16,7 @@ import numpy as np
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model.params import ModelParams
+from covert_nmpc.model.specs.no_fly import NoFlyZone, zones_from_list
 
 FORMAT = "covert-instance/1"
 #: Largest coordinate, threshold or margin accepted (m): a sanity bound on input.
@@ -46,6 +47,7 @@ class PlanningInstance:
     meta: free-form provenance (scenario, slot, seed), kept on round trips.
     first_step_safe: also require the planner's own first command to be safe against
         every grid command of the others (:mod:`covert_nmpc.model.first_step`).
+    no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
     """
 
     params: ModelParams
@@ -59,8 +61,10 @@ class PlanningInstance:
     weights: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     first_step_safe: bool = False
+    no_fly: tuple[NoFlyZone, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         if self.schedule is not None:
@@ -181,6 +185,8 @@ class PlanningInstance:
         }
         if self.first_step_safe:
             out["first_step_safe"] = True
+        if self.no_fly:
+            out["no_fly"] = [z.to_dict() for z in self.no_fly]
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -189,7 +195,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -237,6 +243,7 @@ class PlanningInstance:
             weights=None if weights is None else np.array(weights),
             meta=meta,
             first_step_safe=first_step_safe,
+            no_fly=zones_from_list(data.get("no_fly", [])),
         )
 
     def save(self, path: str | Path) -> None:

@@ -80,6 +80,7 @@ class Simulation:
             "status_names": [st.value for st in PlanStatus],
             "params": s.model.to_dict(),
             "uav_S": [u.S for u in s.uavs],
+            "no_fly": [z.to_dict() for z in s.no_fly],
             "scenario_toml": scenario_to_toml(s),
             "version": covert_nmpc.__version__,
             "partial": True,
@@ -112,6 +113,7 @@ class Simulation:
                 "uav_ids": [int(h) for h in ids],
             },
             first_step_safe=s.planner.first_step_safe,
+            no_fly=s.no_fly,
         )
 
     def new_log(self) -> SimLog:

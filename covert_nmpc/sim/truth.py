@@ -26,6 +26,7 @@ import numpy as np
 from covert_nmpc.model import ConstraintMargins, ModelParams, PlanningInstance, constraint_margins
 from covert_nmpc.model.params import MAX_GRID_LEVELS
 from covert_nmpc.model.specs import ConstraintSpec, Judged, active_constraints
+from covert_nmpc.model.specs.no_fly import NoFlyZone, zones_from_list
 from covert_nmpc.sim.log import SimLog
 
 
@@ -35,22 +36,25 @@ def truth_margins(
     nodes: np.ndarray,
     transmitting: np.ndarray,
     S: np.ndarray,
+    no_fly: tuple[NoFlyZone, ...] = (),
 ) -> ConstraintMargins:
-    """The shared checker's margins, with zero margins, of true ``states (T, n, 5)`` of n
-    UAVs at T consecutive instants, nodes ``(T, M, 3)`` and schedule ``(T, M)`` there;
-    the columns are the instants 1..T-1 (the first instant is the start, not judged)."""
-    states = np.asarray(states, dtype=float)
-    tracks = states.transpose(1, 0, 2)  # (n, T, 5)
+    """The shared checker's margins of true ``states (T, n, 5)`` of n UAVs at T
+    consecutive instants, with nodes ``(T, M, 3)`` and schedule ``(T, M)`` there, as a
+    zero-margin instance of horizon L = T - 1 (``.instance``); the columns are the
+    instants 1..T-1 (the first instant is the start, not judged)."""
+    tracks = np.asarray(states, dtype=float).transpose(1, 0, 2)  # (n, T, 5)
     n, T = tracks.shape[:2]
+    nodes = np.asarray(nodes, dtype=float)
     instance = PlanningInstance(
         params=replace(params, L=T - 1),
         planner=0,
         uav_states=tracks[:, 0],
         uav_S=np.asarray(S, dtype=float),
         uav_margins=np.zeros(n),
-        node_trajectories=np.asarray(nodes, dtype=float).transpose(1, 0, 2),
+        node_trajectories=nodes.transpose(1, 0, 2),
         node_margins=np.zeros(nodes.shape[1]),
         schedule=(np.asarray(transmitting) > 0).astype(float).T,
+        no_fly=tuple(no_fly),
     )
     return constraint_margins(tracks, instance)
 
@@ -106,10 +110,11 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
     0..K-L), keyed by spec in registry order."""
     params = ModelParams(**log.meta["params"])
     S = np.asarray(log.meta["uav_S"], dtype=float)
+    zones = zones_from_list(log.meta.get("no_fly", []))  # logs written before zones existed have none
     K, n, L = log.slots_done, log.uav_states.shape[1], params.L
     windows = max(K + 1 - L, 0)
     # which constraints apply, and their shapes, from the whole team at the first slot
-    probe = truth_margins(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S)
+    probe = truth_margins(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, zones)
     verdicts: dict = {}
     for spec in active_constraints(probe.instance):
         if spec.judged is Judged.PLAN:
@@ -128,14 +133,14 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
         if ids.size == 0:
             continue
         sl = slice(a - 1, b + 1)
-        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids])
+        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones)
         _record(verdicts, margins, Judged.INSTANT, ids, np.arange(a, b + 1), tol)
     for w in range(windows):
         ids = np.flatnonzero(np.all(alive[w : w + L + 1], axis=0))
         if ids.size == 0:
             continue
         sl = slice(w, w + L + 1)
-        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids])
+        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones)
         _record(verdicts, margins, Judged.WINDOW, ids, np.array([w]), tol)
     out = {}
     for spec, v in verdicts.items():

@@ -17,6 +17,7 @@ from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
+from covert_nmpc.model.specs.no_fly import NO_FLY
 from covert_nmpc.model.specs.objective import ObjectiveTerm
 from covert_nmpc.model.specs.snr import SNR
 
@@ -29,6 +30,7 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
     FLIGHT_PATH,
     FIRST_STEP_COLLISION,
     FIRST_STEP_SNR,
+    NO_FLY,
 )
 
 #: Every objective term, in the order their weighted shares are added.
@@ -92,6 +94,7 @@ __all__ = [
     "FIRST_STEP_COLLISION",
     "FIRST_STEP_SNR",
     "FLIGHT_PATH",
+    "NO_FLY",
     "SNR",
     "CONSTRAINTS",
     "OBJECTIVE_TERMS",
