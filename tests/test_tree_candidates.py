@@ -84,13 +84,18 @@ def test_tree_growth_matches_rollout_bit_for_bit(seed):
         np.testing.assert_array_equal(leaves.codes, np.nonzero(ok)[0])
         np.testing.assert_array_equal(leaves.positions, ref[ok][:, 1:, :3])
         np.testing.assert_array_equal(leaves.d_future, track_distances(ref[ok], inst.node_trajectories)[..., 1:])
-        # shares accumulated along the tree equal the model's uav_objective bit for bit
+        # shares accumulated along the tree equal the model's uav_objective bit for bit: both
+        # go through specs.objective.extend, so this guards the tree's parent indexing and
+        # path walk (uav_objective is checked against an independent J in test_model_disguise)
         np.testing.assert_array_equal(leaves.raw_shares[0], uav_objective(ref[ok], inst.node_trajectories, params, 1.0))
         if h == 0:
             assert leaves.vertices_outside > 0 and leaves.codes.size < grid.size**params.L
 
 
 def test_shares_and_terms_match_the_shared_scorer():
+    """Guards the tree's bookkeeping (parents, path walk, sorting, weights): both sum
+    through specs.objective, so a leaf's share must equal the scorer's for its codes.
+    (J itself is checked against an independent reference in tests/test_model_disguise.py.)"""
     rng = np.random.default_rng(7)
     inst = random_instance(rng, 3, 2, paper_params(L=2))
     problem = build_problem(inst, prefilter=False)
