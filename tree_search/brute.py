@@ -28,7 +28,7 @@ from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, ro
 from covert_nmpc.model.disguise import track_distances
 from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope, pair_list
 from covert_nmpc.model.specs.objective import objective_shares
-from tree_search.candidates import leaf_mask, sum_columns
+from tree_search.candidates import leaf_mask, sum_columns, vertex_mask
 from tree_search.exact import SearchOutcome
 
 
@@ -63,14 +63,11 @@ def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Table
         owner = np.full(tracks.shape[0], h)
         ok = np.ones(tracks.shape[0], dtype=bool)
         for l in range(1, p.L + 1):  # the constraints on single states, at every instant
-            for spec in specs:
-                spec_ok = spec.vertex_ok(tracks[:, l], owner, l, instance, tol)
-                if spec_ok is not None:
-                    ok &= spec_ok
+            ok &= vertex_mask(specs, tracks[:, l], owner, l, instance, tol)
         d_future = track_distances(tracks, instance.node_trajectories)[..., 1:]
         leaves = Leaves(future[..., :3], d_future, h)
-        ok &= leaf_mask(leaves, instance, tol)
-        sums = sum_columns(leaves, instance, tol)
+        ok &= leaf_mask(specs, leaves, instance, tol)
+        sums = sum_columns(specs, leaves, instance, tol)
         share = np.full(ok.shape, -np.inf)
         share[ok] = objective_shares(instance, tracks[ok], h)
         feasible.append(ok)

@@ -23,6 +23,7 @@ Slots where a node is silent impose no SNR constraint (Remark II.1) and are left
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -103,6 +104,11 @@ class SearchProblem:
     def n_uavs(self) -> int:
         return len(self.uavs)
 
+    @cached_property
+    def constraints(self) -> tuple:
+        """The instance's active constraint specs (registry order)."""
+        return active_constraints(self.instance)
+
     def replace_uavs(self, uavs: tuple[UavCandidates, ...]) -> "SearchProblem":
         return SearchProblem(self.instance, self.grid, tuple(uavs), self.active, self.floor, self.tol)
 
@@ -163,7 +169,7 @@ def grow_trees(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASI
     return [forest.leaves(h) for h in range(instance.n_uavs)]
 
 
-def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL) -> _Forest:
+def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEASIBILITY_TOL, specs: tuple | None = None) -> _Forest:
     """Grow every UAV's tree depth by depth, dropping vertices that break a constraint on
     single states (:meth:`~covert_nmpc.model.specs.ConstraintSpec.vertex_ok` of every
     active spec: (17), theta_max, the planner's first-step safety).
@@ -190,15 +196,11 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     acc: list[np.ndarray | None] = [None] * len(terms)
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
-    specs = active_constraints(instance)
+    specs = active_constraints(instance) if specs is None else specs
     for l in range(1, p.L + 1):
         children = advance(states[:, None, :], rates).reshape(-1, 5)  # (P*K, 5), the shared step
         child_owner = np.repeat(owner, K)
-        ok = np.ones(children.shape[0], dtype=bool)
-        for spec in specs:
-            spec_ok = spec.vertex_ok(children, child_owner, l, instance, tol)
-            if spec_ok is not None:
-                ok &= spec_ok
+        ok = vertex_mask(specs, children, child_owner, l, instance, tol)
         outside += np.bincount(child_owner[~ok], minlength=n)
         keep = np.nonzero(ok)[0]
         parent = keep // K
@@ -286,22 +288,33 @@ def snr_prefilter(terms: list[np.ndarray], floor: np.ndarray) -> list[np.ndarray
     return masks
 
 
-def leaf_mask(leaves: Leaves, instance: PlanningInstance, tol: float) -> np.ndarray:
-    """``(C,)``: the per-UAV tracks of ``leaves`` that satisfy every constraint on whole
-    per-UAV tracks (:meth:`~covert_nmpc.model.specs.ConstraintSpec.leaf_ok`)."""
+def vertex_mask(specs, states: np.ndarray, owner: np.ndarray, l: int, instance: PlanningInstance, tol: float) -> np.ndarray:
+    """``(V,)``: the states ``(V, 5)`` at depth l of UAVs ``owner`` that satisfy every
+    constraint of ``specs`` on single states (:meth:`~covert_nmpc.model.specs.ConstraintSpec.vertex_ok`)."""
+    ok = None
+    for spec in specs:
+        spec_ok = spec.vertex_ok(states, owner, l, instance, tol)
+        if spec_ok is not None:
+            ok = spec_ok if ok is None else ok & spec_ok
+    return np.ones(states.shape[0], dtype=bool) if ok is None else ok
+
+
+def leaf_mask(specs, leaves: Leaves, instance: PlanningInstance, tol: float) -> np.ndarray:
+    """``(C,)``: the per-UAV tracks of ``leaves`` that satisfy every constraint of
+    ``specs`` on whole per-UAV tracks (:meth:`~covert_nmpc.model.specs.ConstraintSpec.leaf_ok`)."""
     ok = np.ones(np.shape(leaves.positions)[0], dtype=bool)
-    for spec in active_constraints(instance):
+    for spec in specs:
         spec_ok = spec.leaf_ok(leaves, instance, tol)
         if spec_ok is not None:
             ok &= spec_ok
     return ok
 
 
-def sum_columns(leaves: Leaves, instance: PlanningInstance, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """Per sum constraint (registry order): its columns ``(Q, 2)``, the terms ``(C, Q)``
-    of the tracks of ``leaves`` on them, and its floor."""
+def sum_columns(specs, leaves: Leaves, instance: PlanningInstance, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Per sum constraint of ``specs`` (registry order): its columns ``(Q, 2)``, the terms
+    ``(C, Q)`` of the tracks of ``leaves`` on them, and its floor."""
     out = []
-    for spec in of_scope(active_constraints(instance), Scope.UAV_SUM):
+    for spec in of_scope(specs, Scope.UAV_SUM):
         columns = spec.columns(instance)
         out.append((columns, active_columns(spec.terms(leaves, instance), columns), spec.floor(instance, tol)))
     return out
@@ -325,11 +338,12 @@ def build_problem(instance: PlanningInstance, tol: float = FEASIBILITY_TOL, pref
     grid = ControlGrid(instance.params)
     objective_terms = active_terms(instance)
     total = grid.size**instance.L
-    forest = grow_forest(instance, grid, tol)
+    specs = active_constraints(instance)
+    forest = grow_forest(instance, grid, tol, specs)
     # the constraints on whole per-UAV tracks and the sum terms, every UAV's leaves in one call each
     leaves = Leaves(forest.positions, forest.d_future, forest.owner)
-    feasible = leaf_mask(leaves, instance, tol)
-    sums = sum_columns(leaves, instance, tol)
+    feasible = leaf_mask(specs, leaves, instance, tol)
+    sums = sum_columns(specs, leaves, instance, tol)
     groups = [aggregate_groups(columns) if aggregate else [] for columns, _, _ in sums]
     stage = []
     for h in range(instance.n_uavs):

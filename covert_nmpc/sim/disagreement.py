@@ -13,7 +13,7 @@ and compares the true constraints at t_{k+1}:
 
 Only the instantaneous constraints the planners' plans can break through one another
 are judged this way: the SNR (7) and the separation (8) at t_{k+1}, by the shared
-checker on the true states with zero margins (:func:`covert_nmpc.sim.truth.truth_margins`;
+checker on the true states with zero margins (:func:`covert_nmpc.sim.truth.truth`;
 an instant with no UAV flying is not judged). Two first commands "differ" when a
 component differs by more than ``AGREE_TOL`` of its bound (V_max, U_max, Phi_max):
 continuous backends solve with slightly different estimates and never agree to the
@@ -28,7 +28,7 @@ from covert_nmpc.model import ModelParams, step
 from covert_nmpc.model.specs import COLLISION, SNR
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import JUDGE_TOL
-from covert_nmpc.sim.truth import truth_margins
+from covert_nmpc.sim.truth import truth
 
 #: The constraints judged, with the names of their counts.
 JUDGED = (("snr", SNR), ("separation", COLLISION))
@@ -44,7 +44,7 @@ def _judge(before: np.ndarray, states: np.ndarray, nodes: np.ndarray, alive: np.
     if live.size == 0:
         return tuple(False for _ in JUDGED)
     tracks = np.stack([before[live], states[live]])
-    margins = truth_margins(p, tracks, np.stack([nodes, nodes]), np.stack([transmitting, transmitting]), S[live])
+    margins = truth(p, tracks, np.stack([nodes, nodes]), np.stack([transmitting, transmitting]), S[live]).margins()
     return tuple(bool(np.any(margins[spec] < -JUDGE_TOL)) for _, spec in JUDGED)
 
 

@@ -30,18 +30,30 @@ from covert_nmpc.model.specs.no_fly import NoFlyZone, zones_from_list
 from covert_nmpc.sim.log import SimLog
 
 
-def truth_margins(
+@dataclass(frozen=True)
+class Truth:
+    """A stretch of the true trajectory as a zero-margin planning instance of horizon
+    L = T - 1 and the true tracks ``(n, T, 5)`` it is judged on."""
+
+    instance: PlanningInstance
+    tracks: np.ndarray
+
+    def margins(self) -> ConstraintMargins:
+        """The shared checker's margins; the columns are the instants 1..T-1 (the first
+        instant is the start, not judged)."""
+        return constraint_margins(self.tracks, self.instance)
+
+
+def truth(
     params: ModelParams,
     states: np.ndarray,
     nodes: np.ndarray,
     transmitting: np.ndarray,
     S: np.ndarray,
     no_fly: tuple[NoFlyZone, ...] = (),
-) -> ConstraintMargins:
-    """The shared checker's margins of true ``states (T, n, 5)`` of n UAVs at T
-    consecutive instants, with nodes ``(T, M, 3)`` and schedule ``(T, M)`` there, as a
-    zero-margin instance of horizon L = T - 1 (``.instance``); the columns are the
-    instants 1..T-1 (the first instant is the start, not judged)."""
+) -> Truth:
+    """True ``states (T, n, 5)`` of n UAVs at T consecutive instants, with nodes
+    ``(T, M, 3)`` and schedule ``(T, M)`` there, as a :class:`Truth`."""
     tracks = np.asarray(states, dtype=float).transpose(1, 0, 2)  # (n, T, 5)
     n, T = tracks.shape[:2]
     nodes = np.asarray(nodes, dtype=float)
@@ -56,7 +68,7 @@ def truth_margins(
         schedule=(np.asarray(transmitting) > 0).astype(float).T,
         no_fly=tuple(no_fly),
     )
-    return constraint_margins(tracks, instance)
+    return Truth(instance, tracks)
 
 
 @dataclass(frozen=True)
@@ -114,7 +126,7 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
     K, n, L = log.slots_done, log.uav_states.shape[1], params.L
     windows = max(K + 1 - L, 0)
     # which constraints apply, and their shapes, from the whole team at the first slot
-    probe = truth_margins(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, zones)
+    probe = truth(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, zones).margins()
     verdicts: dict = {}
     for spec in active_constraints(probe.instance):
         if spec.judged is Judged.PLAN:
@@ -133,14 +145,14 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
         if ids.size == 0:
             continue
         sl = slice(a - 1, b + 1)
-        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones)
+        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
         _record(verdicts, margins, Judged.INSTANT, ids, np.arange(a, b + 1), tol)
     for w in range(windows):
         ids = np.flatnonzero(np.all(alive[w : w + L + 1], axis=0))
         if ids.size == 0:
             continue
         sl = slice(w, w + L + 1)
-        margins = truth_margins(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones)
+        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
         _record(verdicts, margins, Judged.WINDOW, ids, np.array([w]), tol)
     out = {}
     for spec, v in verdicts.items():

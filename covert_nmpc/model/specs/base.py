@@ -256,7 +256,8 @@ class UavConstraint(ConstraintSpec):
         return np.repeat(np.arange(instance.n_uavs), self.rows_per_uav(instance))
 
     def vertex_ok(self, states, owner, l, instance, tol):
-        return np.all(self.state_margins(states, owner, instance) >= -tol, axis=-1)
+        m = self.state_margins(states, owner, instance)
+        return m[..., 0] >= -tol if m.shape[-1] == 1 else np.all(m >= -tol, axis=-1)
 
 
 class UavHorizonConstraint(ConstraintSpec):

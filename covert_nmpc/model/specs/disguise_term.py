@@ -52,7 +52,8 @@ class Disguise(ObjectiveTerm):
     def part(self, before, after, l, instance):
         p = instance.params
         (gamma_prev, d_prev), (gamma, d) = before.geometry, after.geometry
-        return slot_share(slot_disguise(gamma_prev, d_prev, gamma, d, p.kappa), float(p.horizon_weights[l - 1]))
+        fade = p.horizon_weights[l - 1] if isinstance(l, int) else np.asarray(p.horizon_weights)[l - 1]  # lambda^l, per slot
+        return slot_share(slot_disguise(gamma_prev, d_prev, gamma, d, p.kappa), fade)
 
     def nlp_blocks(self, shape, signs):
         blocks = (("weight", (shape.n_uavs, shape.L)), ("kappa", ()))
