@@ -302,12 +302,12 @@ def vertex_mask(specs, states: np.ndarray, owner: np.ndarray, l: int, instance: 
 def leaf_mask(specs, leaves: Leaves, instance: PlanningInstance, tol: float) -> np.ndarray:
     """``(C,)``: the per-UAV tracks of ``leaves`` that satisfy every constraint of
     ``specs`` on whole per-UAV tracks (:meth:`~covert_nmpc.model.specs.ConstraintSpec.leaf_ok`)."""
-    ok = np.ones(np.shape(leaves.positions)[0], dtype=bool)
+    ok = None
     for spec in specs:
         spec_ok = spec.leaf_ok(leaves, instance, tol)
         if spec_ok is not None:
-            ok &= spec_ok
-    return ok
+            ok = spec_ok if ok is None else ok & spec_ok
+    return np.ones(np.shape(leaves.positions)[0], dtype=bool) if ok is None else ok
 
 
 def sum_columns(specs, leaves: Leaves, instance: PlanningInstance, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
