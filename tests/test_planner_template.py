@@ -41,7 +41,7 @@ def diving_plan(instance) -> np.ndarray:
 
 def snr_violation(instance, controls) -> float:
     margins = score_plan(instance, controls).margins
-    return float(np.sum(np.maximum(-margins.snr_db, 0.0)))
+    return float(np.sum(np.maximum(-margins.snr, 0.0)))
 
 
 def test_a_backend_cannot_override_plan():

@@ -12,10 +12,11 @@ from covert_nmpc.model.constraints import (
     pair_list,
 )
 from covert_nmpc.model.control_grid import ControlGrid
-from covert_nmpc.model.disguise import bearings, disguise_terms, objective, uav_objective, wrap_angle
+from covert_nmpc.model.disguise import bearings, disguise_terms, wrap_angle
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.kinematics import rollout, step, step_casadi
 from covert_nmpc.model.params import ModelParams
+from covert_nmpc.model.specs.disguise_term import objective, uav_objective
 from covert_nmpc.model.plan import PlanScore, objective_shares, plan_tracks, score_plan
 
 __all__ = [

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.params import ModelParams
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -68,9 +67,9 @@ def disguise_terms(uav_track: np.ndarray, node_track: np.ndarray, kappa: float) 
 def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
     """One slot's unweighted part of (13): sum_j lambda^l g_j for ``g (..., M)``.
 
-    The sum runs over the nodes in order j = 0..M-1 and (in :func:`uav_objective`) the
-    slots in order l = 1..L, so that a search that accumulates these slot parts along a
-    tree (``tree_search``) computes every share bit for bit as this module does.
+    The sum runs over the nodes in order j = 0..M-1; the slots are added in order
+    l = 1..L by :func:`covert_nmpc.model.specs.objective.extend`, for the scorer and the
+    tree search alike (the disguise term, :mod:`covert_nmpc.model.specs.disguise_term`).
     """
     if g.shape[-1] == 0:
         return np.zeros(g.shape[:-1])
@@ -78,35 +77,3 @@ def slot_share(g: np.ndarray, fade: float) -> np.ndarray:
     for j in range(1, g.shape[-1]):
         total = total + fade * g[..., j]
     return total
-
-
-def unweighted_share(uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams) -> np.ndarray:
-    """``sum_l sum_j lambda^l g_hj(l)`` of (13) for ``uav_track (..., L+1, 3+)``: shape ``(...)``.
-
-    The sums run in the order of :func:`slot_share`, slots outermost.
-    """
-    g = disguise_terms(uav_track, node_track, params.kappa)
-    fade = params.horizon_weights
-    total = slot_share(g[..., 0], float(fade[0]))
-    for l in range(1, g.shape[-1]):
-        total = total + slot_share(g[..., l], float(fade[l]))
-    return total
-
-
-def uav_objective(
-    uav_track: np.ndarray, node_track: np.ndarray, params: ModelParams, weight: float
-) -> np.ndarray:
-    """One UAV's share of (13): ``weight * sum_l sum_j lambda^l g_hj(l)``.
-
-    ``uav_track (..., L+1, 3+)``, ``node_track (M, L+1, 3)``; returns shape ``(...)``.
-    The objective J is the sum of these shares over the UAVs.
-    """
-    return weight * unweighted_share(uav_track, node_track, params)
-
-
-def objective(
-    uav_tracks: np.ndarray, node_track: np.ndarray, params: ModelParams, weights: np.ndarray
-) -> float:
-    """J of (13) for ``uav_tracks (N, L+1, 3+)`` with per-UAV ``weights (N,)``."""
-    shares = [uav_objective(uav_tracks[h], node_track, params, float(weights[h])) for h in range(len(weights))]
-    return float(np.sum(shares))
