@@ -148,14 +148,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     if changes:
         scenario = scenario.with_run(**changes)
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
-    if not args.quiet:
-        p, r = scenario.planner, scenario.run
-        print(f"{r.name}: backend {p.backend}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}", flush=True)
+    p, r = scenario.planner, scenario.run
+    flies = f"{r.name}: backend {p.backend}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
             scenario, out, force=args.force, figures=_figure_writer(args.no_plots), dump_instances=args.dump_instances,
-            on_slot=lambda record: bar.update(1),
+            on_slot=lambda record: bar.update(1), on_start=None if args.quiet else lambda: print(flies, flush=True),
         )
     finally:
         bar.close()

@@ -98,8 +98,10 @@ def run_scenario(
     figures: FigureWriter | None = None,
     dump_instances: bool = False,
     on_slot: Callable[[SlotRecord], None] | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> RunOutcome:
-    """Check, fly and write one run. Raises InputError before flying for bad input.
+    """Check, fly and write one run. Raises InputError before flying for bad input;
+    ``on_start`` is called once the checks have passed, just before the first slot.
 
     ``figures`` draws ``plots/`` once the log is saved (None: no figures). A backend
     error or Ctrl-C during the flight, and Ctrl-C afterwards, end in an outcome with
@@ -108,6 +110,8 @@ def run_scenario(
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     check_scenario(scenario).raise_if_refused(scenario.run.name)
+    if on_start is not None:
+        on_start()
     staged = StagedDirectory(out_dir)
     error: BaseException | None = None
     stage: RunStage | None = None

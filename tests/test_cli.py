@@ -215,3 +215,12 @@ def test_dumped_instances_count_slots_and_uavs_from_0(tmp_path):
             instance = PlanningInstance.load(out / "instances" / f"slot{k:04d}_uav{i}.json")
             assert instance.meta["slot"] == k and instance.meta["uav_ids"][instance.planner] == i
             np.testing.assert_array_equal(instance.uav_states, log.est_uav_states[k, i])
+
+
+def test_a_refused_run_says_only_why(tmp_path, capsys):
+    """The 'backend ... flies' line comes after the checks: a refused scenario prints
+    only the refusal (it printed that it flew and then that it was refused)."""
+    assert main(["run", "paper-literal", "--slots", "2", "--no-plots", "--out", str(tmp_path / "r")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.startswith("covert-nmpc: error:")
+    assert not (tmp_path / "r").exists()
