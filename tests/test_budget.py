@@ -231,3 +231,15 @@ def test_the_c25_refusal_gives_each_reason_once(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.count("lowest robust altitude") == 1 and len(err) < 400
+
+
+def test_shadow_refuses_a_shadow_backend_beyond_its_limit_before_flying(tmp_path, capsys):
+    """Only the flown backend was checked: a shadow lane beyond its limit ran and
+    reported `failed` in every slot. Now the shadow is refused before the flight."""
+    path = tmp_path / "edit.toml"
+    path.write_text(issue_scenario_text())
+    out = tmp_path / "shadow"
+    assert main(["shadow", str(path), "--fly", "random", "--shadow", "nmpc,tree-exact", "--slots", "2", "--out", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("covert-nmpc: error: planner.tree-exact.memory_limit_gib") and ISSUE_SIZE in err[0]
+    assert not out.exists()

@@ -35,7 +35,8 @@ from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, command_distance
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.base import SearchOutcome
-from covert_nmpc.planners.registry import backend_names
+from covert_nmpc.planners.budget import ProblemSize
+from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.runs import FigureWriter, prepare_out_dir, run_scenario
 from covert_nmpc.sim.simulator import SlotRecord
 
@@ -153,6 +154,9 @@ def run_shadow(
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     scenario = scenario.with_backend(fly)
+    size = ProblemSize.of(scenario.model, scenario.n_uavs, scenario.n_nodes, scenario.planner.first_step_safe)
+    for name in shadows:  # a shadow beyond its memory limit is refused before the flight, like the flown one
+        get_backend(name, "--shadow").check_size(size, scenario.with_backend(name).planner.options)
     recorder = ShadowRecorder(scenario, shadows)
 
     def callback(record: SlotRecord) -> None:
