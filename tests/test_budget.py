@@ -12,7 +12,6 @@ import os
 import resource
 import subprocess
 import sys
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
-from covert_nmpc.model import ModelParams, PlanningInstance
+from covert_nmpc.model import PlanningInstance
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.budget import GIB, ProblemSize
 from covert_nmpc.planners.fallback import fallback_estimate

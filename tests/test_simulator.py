@@ -19,7 +19,7 @@ def test_short_run_per_preset(name, tmp_path):
     s = load_scenario(name).with_backend("random").with_run(slots=6)
     log = Simulation(s, dump_dir=tmp_path / "inst").run()
     assert log.complete and log.slots_done == 6
-    n, _m = s.n_uavs, s.n_nodes
+    n = s.n_uavs
     assert log.uav_states.shape == (7, n, 5) and log.plans.shape == (6, n, n, 3, 3)
     # each UAV flies its own first command; the truth advances by the shared step
     for k in range(6):
