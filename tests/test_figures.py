@@ -138,7 +138,7 @@ def test_min_snr_is_the_seed_mean_with_a_band_from_three_seeds(compare_dir):
     robust = figs.RunGroup.of(_logs(compare_dir, "tree-paper", "robust"))
     nominal = figs.RunGroup.of(_logs(compare_dir, "tree-paper", "nominal"))
     single = figs.RunGroup.of(_logs(compare_dir, "random", "robust"))
-    assert (len(robust.logs), len(nominal.logs), len(single.logs)) == (figs.BAND_MIN_SEEDS, 2, 1)
+    assert (len(robust.logs), len(nominal.logs), len(single.logs)) == (figs.MIN_SEEDS_FOR_INTERVAL, 2, 1)
     fig = figs.series_figure([robust, nominal, single], figs.plot_min_snr, "t")
     ax = fig.axes[0]
     lines = {line.get_label(): line for line in ax.get_lines()}

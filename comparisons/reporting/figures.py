@@ -4,7 +4,7 @@ The drawing functions take logs (or groups of logs of the same cell over seeds) 
 matplotlib Axes; nothing here runs a simulation. Styles, labels and file writing come
 from :mod:`comparisons.reporting.plot_style`. Time series over seeds are drawn as the mean with a
 95 % Student-t band of the mean (:func:`comparisons.reporting.stats.mean_ci`) when there are at
-least :data:`BAND_MIN_SEEDS` seeds; with fewer the legend says which seed, or how many.
+least :data:`MIN_SEEDS_FOR_INTERVAL` seeds; with fewer the legend says which seed, or how many.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import series
 
 #: A band is drawn from this many seeds on: the intervals' own rule (comparisons.reporting.stats).
-BAND_MIN_SEEDS = MIN_SEEDS_FOR_INTERVAL
+MIN_SEEDS_FOR_INTERVAL = MIN_SEEDS_FOR_INTERVAL
 #: Candidate spacings (s) of the time marks along tracks; the smallest giving at most
 #: :data:`MAX_TIME_MARKS` marks is used.
 TIME_MARK_STEPS = (1, 2, 5, 10, 15, 20, 30, 60, 120, 300, 600)
@@ -56,7 +56,7 @@ class RunGroup:
         n = len(self.logs)
         if n == 1:
             return f"seed {self.seeds[0]}"
-        if n < BAND_MIN_SEEDS:
+        if n < MIN_SEEDS_FOR_INTERVAL:
             return f"mean of n = {n} seeds, no band"
         return f"mean of n = {n} seeds, shaded: 95 % t-interval of the mean"
 
@@ -189,12 +189,12 @@ def mean_band(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
 
 def draw_group(ax, group: RunGroup, t: np.ndarray, Y: np.ndarray, with_seeds: bool = True) -> Line2D:
-    """The mean line of a group over seeds, with its band from :data:`BAND_MIN_SEEDS` seeds on."""
+    """The mean line of a group over seeds, with its band from :data:`MIN_SEEDS_FOR_INTERVAL` seeds on."""
     mean, low, high, n = mean_band(Y)
     kw = ps.line_kwargs(group.backend, group.constraints, len(t))
     line = ax.plot(t, mean, label=group.label(with_seeds), **kw)[0]
-    if len(group.logs) >= BAND_MIN_SEEDS:
-        ok = n >= BAND_MIN_SEEDS
+    if len(group.logs) >= MIN_SEEDS_FOR_INTERVAL:
+        ok = n >= MIN_SEEDS_FOR_INTERVAL
         ax.fill_between(t, low, high, where=ok, color=kw["color"], alpha=0.15, lw=0, zorder=kw["zorder"] - 1)
     return line
 
@@ -226,7 +226,7 @@ def seeds_title(groups: Sequence[RunGroup]) -> str:
     seeds = groups[0].seeds
     if len(seeds) == 1:
         return groups[0].seed_note()
-    return f"seeds {', '.join(map(str, seeds)) if len(seeds) < BAND_MIN_SEEDS else f'{min(seeds)}-{max(seeds)}'}: {groups[0].seed_note()}"
+    return f"seeds {', '.join(map(str, seeds)) if len(seeds) < MIN_SEEDS_FOR_INTERVAL else f'{min(seeds)}-{max(seeds)}'}: {groups[0].seed_note()}"
 
 
 def plot_min_snr(ax, groups: Sequence[RunGroup]) -> list:

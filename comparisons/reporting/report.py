@@ -8,7 +8,7 @@ from pathlib import Path
 
 from comparisons.reporting.claims import evaluate_claims
 from comparisons.reporting.document import Document
-from comparisons.reporting.figures import BAND_MIN_SEEDS, RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
+from comparisons.reporting.figures import RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
 from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.experiments.scaling import ScalingResult
 from comparisons.reporting.scaling_report import scaling_section
@@ -91,8 +91,8 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
     if groups:
         n = sorted({len(g.logs) for g in groups})
         band = (
-            f"Lines: mean over seeds; shaded: 95 % Student-t interval of the mean (drawn from {BAND_MIN_SEEDS} seeds on)"
-            if n[-1] >= BAND_MIN_SEEDS else f"Lines: mean over {' or '.join(map(str, n))} seed(s), no interval band (fewer than {BAND_MIN_SEEDS} seeds)"
+            f"Lines: mean over seeds; shaded: 95 % Student-t interval of the mean (drawn from {MIN_SEEDS_FOR_INTERVAL} seeds on)"
+            if n[-1] >= MIN_SEEDS_FOR_INTERVAL else f"Lines: mean over {' or '.join(map(str, n))} seed(s), no interval band (fewer than {MIN_SEEDS_FOR_INTERVAL} seeds)"
         )
         styles = "marker and colour: backend (markers of coinciding lines alternate); line style: robust solid, nominal dashed (hollow markers), random baseline dotted"
         for kind, draw, title, caption in (

@@ -24,11 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model import ModelParams, step
+from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, step
 from covert_nmpc.model.agreement import commands_agree
 from covert_nmpc.model.specs import COLLISION, SNR
 from covert_nmpc.sim.log import SimLog
-from covert_nmpc.sim.metrics import JUDGE_TOL
 from covert_nmpc.sim.truth import truth
 
 #: The constraints judged, with the names of their counts.
@@ -43,7 +42,7 @@ def _judge(before: np.ndarray, states: np.ndarray, nodes: np.ndarray, alive: np.
         return tuple(False for _ in JUDGED)
     tracks = np.stack([before[live], states[live]])
     margins = truth(p, tracks, np.stack([nodes, nodes]), np.stack([transmitting, transmitting]), S[live]).margins()
-    return tuple(bool(np.any(margins[spec] < -JUDGE_TOL)) for _, spec in JUDGED)
+    return tuple(bool(np.any(margins[spec] < -FEASIBILITY_TOL)) for _, spec in JUDGED)
 
 
 def analyse_disagreement(log: SimLog) -> dict:

@@ -21,8 +21,6 @@ from covert_nmpc.planners.base import PlanStatus
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.truth import SpecVerdict, judge_run
 
-#: Tolerance when judging the truth (m, dB): the shared model's one feasibility tolerance.
-JUDGE_TOL = FEASIBILITY_TOL
 
 #: ``covert-nmpc run`` warns when more than this share of the UAV-slots flew the
 #: fallback plan: the flight was then more the fallback rule's than the backend's.
@@ -79,7 +77,7 @@ def series(log: SimLog, verdicts: dict | None = None) -> RunSeries:
     g = disguise_terms(states.transpose(1, 0, 2), nodes.transpose(1, 0, 2), params.kappa)  # (N, M, T-1)
     flying = (alive[:-1] & alive[1:]).T  # (N, T-1): slots a UAV flew from start to end
     g = np.where(flying[:, None, :], g, np.nan)
-    verdicts = judge_run(log, JUDGE_TOL) if verdicts is None else verdicts
+    verdicts = judge_run(log, FEASIBILITY_TOL) if verdicts is None else verdicts
     return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), verdicts[AVG_DISTANCE].margins)
 
 
@@ -165,7 +163,7 @@ def _judged_counts(verdicts: dict, n: int) -> tuple[dict[str, int], list[dict[st
 def compute_metrics(log: SimLog) -> dict:
     """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
-    verdicts = judge_run(log, JUDGE_TOL)
+    verdicts = judge_run(log, FEASIBILITY_TOL)
     s = series(log, verdicts)
     K = log.slots_done
     n = log.uav_states.shape[1]

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Hashable
 import numpy as np
 
 from covert_nmpc.model.disguise import track_distances
+from covert_nmpc.model.specs.singleton import RegisteredSingleton
 
 if TYPE_CHECKING:  # the instance imports the zones of a spec, so no import at run time
     from covert_nmpc.model.instance import PlanningInstance
@@ -119,12 +120,11 @@ class NlpHorizon:
     distance_sums: Any
 
 
-class ConstraintSpec:
+class ConstraintSpec(RegisteredSingleton):
     """One constraint: its name, unit, fallback weight, scope and judgement, and the hooks
     of its scope. Subclass a scope class below, not this one."""
 
-    #: name in violations, logs and reports (``altitude``, ``snr``, ...)
-    name: str = ""
+    kind = "constraint"
     #: unit of its margins: ``m``, ``dB`` or ``rad``
     unit: str = "m"
     #: field of :class:`~covert_nmpc.model.ViolationWeights` that weighs one unit of its violation
@@ -144,14 +144,6 @@ class ConstraintSpec:
     def value(self) -> str:
         """The name (what the ``Constraint`` enum that specs replaced gave as ``value``)."""
         return self.name
-
-    def __repr__(self) -> str:
-        return f"<constraint {self.name}>"
-
-    def __reduce__(self):
-        """A spec is its module's singleton, also across processes: it pickles by
-        reference to the global ``NAME`` (its name in capitals) of its module."""
-        return self.name.upper()
 
     # -- the shared checker ---------------------------------------------------------------
     def active(self, instance: PlanningInstance) -> bool:

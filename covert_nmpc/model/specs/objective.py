@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from covert_nmpc.model.disguise import geometry
+from covert_nmpc.model.specs.singleton import RegisteredSingleton
 
 if TYPE_CHECKING:
     from covert_nmpc.model.instance import PlanningInstance
@@ -87,18 +88,10 @@ class Surrogate:
     softening: float
 
 
-class ObjectiveTerm:
+class ObjectiveTerm(RegisteredSingleton):
     """One term of the objective: a per-UAV share sum_l part(l), weighted per UAV."""
 
-    name: str = ""
-
-    def __repr__(self) -> str:
-        return f"<objective term {self.name}>"
-
-    def __reduce__(self):
-        """A term is its module's singleton, also across processes: it pickles by
-        reference to the global ``NAME`` (its name in capitals) of its module."""
-        return self.name.upper()
+    kind = "objective term"
 
     def active(self, instance: PlanningInstance) -> bool:
         return True
