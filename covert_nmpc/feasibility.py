@@ -85,11 +85,11 @@ def _budget(s: Scenario, facts: list[str], warnings: list[str]) -> tuple[str, st
     facts.append(f"memory: {estimate.describe()}; limit {format_bytes(limits.memory_bytes)}")
     reason = over_limit(estimate, limits)
     if reason is not None:
-        return limit_field(estimate), reason
+        return limit_field(estimate, limits), reason
     if estimate.bytes > limits.memory_bytes / 2:
         warnings.append(
             f"{spec.name} may need {format_bytes(estimate.bytes)} per plan ({estimate.dominant}), more than half its "
-            f"memory limit of {format_bytes(limits.memory_bytes)} ([planner.{spec.name}] memory_limit_gib)"
+            f"memory limit of {format_bytes(limits.memory_bytes)} ({limits.where(spec.name)})"
         )
     return None
 

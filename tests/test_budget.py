@@ -19,6 +19,7 @@ import pytest
 
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import parse_scenario, preset_text
+from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import PlanningInstance
@@ -134,7 +135,11 @@ def test_a_memory_error_inside_a_backend_becomes_failed_with_the_fallback(monkey
 @pytest.mark.parametrize("backend", ["tree-exact", "tree-paper", "tree-brute", "nmpc", "hybrid", "random"])
 def test_a_plan_beyond_the_limit_is_refused_before_it_allocates(backend):
     spec = get_backend(backend)
-    options = spec.options_type(memory_limit_gib=1e-6)
+    *tables, key = getattr(spec.options_type, "MEMORY_LIMIT_KEY", "memory_limit_gib").split(".")
+    table = {key: 1e-6}
+    for name in reversed(tables):
+        table = {name: table}
+    options = load_table(spec.options_type, table, f"planner.{backend}")
     planner = make_planner(backend, PlannerContext(), options)
     instance = worst_case_instance(2, 2, 2)
     result = planner.plan(instance)
@@ -216,8 +221,8 @@ def test_memory_limit_option_is_validated():
     with pytest.raises(InputError) as err:
         parse_scenario(text)
     assert err.value.field == "planner.tree-exact.memory_limit_gib" and "must be a number > 0 (GiB), got 0" in err.value.message
-    limited = parse_scenario(preset_text("paper-case1") + "\n[planner.nmpc]\nmemory_limit_gib = 1.5\n").with_backend("nmpc")
-    assert limited.planner.options.memory_limit_gib == 1.5
+    limited = parse_scenario(preset_text("paper-case1") + "\n[planner.nmpc.build]\nmemory_limit_gib = 1.5\n").with_backend("nmpc")
+    assert limited.planner.options.build.memory_limit_gib == 1.5
 
 
 def test_the_c25_refusal_gives_each_reason_once(tmp_path, capsys):

@@ -7,7 +7,7 @@ import pytest
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, PlanningInstance, score_plan
-from covert_nmpc.nmpc import AbsMode, NmpcOptions, NmpcPlanner
+from covert_nmpc.nmpc import AbsMode, NlpSolver, NmpcFormulation, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
 from tests.support.factories import random_instance
@@ -17,7 +17,7 @@ CHECK_TOL = FEASIBILITY_TOL  # the one tolerance of the shared checker
 
 @pytest.fixture(scope="module")
 def planner() -> NmpcPlanner:
-    return NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False))
+    return NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(warm_start=False)))
 
 
 def seeded_instances(rng: np.random.Generator, tries: int):
@@ -64,7 +64,7 @@ def test_seeded_plan_is_never_worse_than_a_feasible_seed(planner):
 
 def test_seed_is_returned_when_the_nlp_cannot_iterate():
     """max_iter = 0: no NLP result counts, the feasible seed is returned as it is."""
-    zero = NmpcPlanner(PlannerContext(), NmpcOptions(max_iter=0))
+    zero = NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(max_iter=0)))
     inst, seed = next(seeded_instances(np.random.default_rng(8), 10))
     result = zero.plan(inst, seed_controls=seed)
     assert result.status is PlanStatus.FEASIBLE and not result.fallback
@@ -80,7 +80,7 @@ def far_instance(params: ModelParams = ModelParams()) -> PlanningInstance:
 
 
 def test_zero_iteration_budget_without_feasible_start_fails_with_fallback():
-    result = NmpcPlanner(PlannerContext(), NmpcOptions(max_iter=0)).plan(far_instance())
+    result = NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(max_iter=0))).plan(far_instance())
     assert result.status is PlanStatus.FAILED and result.fallback
     assert "Maximum_Iterations_Exceeded" in result.message
     assert_honest(far_instance(), result)
@@ -125,7 +125,7 @@ def test_nan_seed_is_ignored_and_reported(planner):
 
 def test_wall_clock_budget_stops_the_solver():
     inst = random_instance(np.random.default_rng(12), 3, 2)
-    result = NmpcPlanner(PlannerContext(), NmpcOptions(time_budget_s=1e-9, warm_start=False)).plan(inst)
+    result = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=1e-9, warm_start=False))).plan(inst)
     assert "Maximum_WallTime_Exceeded" in result.message
     assert_honest(inst, result)
 
@@ -146,7 +146,7 @@ def test_nlp_is_built_once_per_shape_and_warm_started():
 
 @pytest.mark.parametrize("mode", [AbsMode.SMOOTH, AbsMode.SIGN_FIX])
 def test_both_abs_modes_improve_on_their_feasible_start(mode):
-    pl = NmpcPlanner(PlannerContext(), NmpcOptions(abs_mode=mode, warm_start=False))
+    pl = NmpcPlanner(PlannerContext(), NmpcOptions(formulation=NmpcFormulation(abs_mode=mode), orchestration=NmpcOrchestration(warm_start=False)))
     improved = 0
     for inst, seed in seeded_instances(np.random.default_rng(14), 6):
         result = pl.plan(inst, seed_controls=seed)
@@ -159,7 +159,7 @@ def test_multi_start_keeps_the_best_start(planner):
     rng = np.random.default_rng(15)
     inst = random_instance(rng, 2, 2)
     single = planner.plan(inst)
-    multi = NmpcPlanner(PlannerContext(), NmpcOptions(n_starts=4, warm_start=False)).plan(inst)
+    multi = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(n_starts=4, warm_start=False))).plan(inst)
     assert multi.stats["nlp_solves"] == 4
     if single.status.ok:
         assert multi.objective >= single.objective - 1e-12, "the single start is one of the multi-starts"
@@ -171,25 +171,27 @@ def test_registry_builds_the_backend():
 
 
 @pytest.mark.parametrize(
-    "field,value",
-    [("eps", 0.0), ("max_iter", -1), ("n_starts", 0), ("solver", "snopt"), ("abs_mode", "l1"), ("time_budget_s", -1.0), ("backoff", 2.0), ("warm_start", 1)],
+    "group,field,value",
+    [
+        (NmpcFormulation, "eps", 0.0), (NmpcSolverOptions, "max_iter", -1), (NmpcOrchestration, "n_starts", 0), (NmpcSolverOptions, "name", "snopt"),
+        (NmpcFormulation, "abs_mode", "l1"), (NmpcOrchestration, "time_budget_s", -1.0), (NmpcFormulation, "backoff", 2.0), (NmpcOrchestration, "warm_start", 1),
+    ],
 )
-def test_options_are_validated(field, value):
+def test_options_are_validated(group, field, value):
     with pytest.raises(InputError) as err:
-        NmpcOptions(**{field: value})
+        group(**{field: value})
     assert err.value.field == field and repr(value) in err.value.message
 
 
 def test_options_accept_enum_names_from_toml():
-    assert NmpcOptions(solver="fatrop", abs_mode="sign-fix").abs_mode is AbsMode.SIGN_FIX
+    options = NmpcOptions(formulation=NmpcFormulation(abs_mode="sign-fix"), solver=NmpcSolverOptions(name="fatrop"))
+    assert options.formulation.abs_mode is AbsMode.SIGN_FIX and options.solver.name is NlpSolver.FATROP
 
 
 def test_fatrop_gives_the_answers_of_ipopt():
     """The stage-wise NLP solved by fatrop: same plans as IPOPT from the same seeds."""
-    from covert_nmpc.nmpc import NlpSolver
-
-    ipopt = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None))
-    fatrop = NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None, solver=NlpSolver.FATROP))
+    ipopt = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None)))
+    fatrop = NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(name=NlpSolver.FATROP), orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None)))
     compared = 0
     for inst, seed in seeded_instances(np.random.default_rng(16), 8):
         a, b = ipopt.plan(inst, seed), fatrop.plan(inst, seed)

@@ -12,7 +12,7 @@ import pytest
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, ModelParams, score_plan
 from covert_nmpc.model.first_step import first_step_margins, safe_first_commands
 from covert_nmpc.model.plan import plan_tracks
-from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcPlanner, ProblemShape
+from covert_nmpc.nmpc import NlpSolver, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions, ProblemShape
 from covert_nmpc.model import Constraint
 from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
 from covert_nmpc.nmpc.nlp import build_problem
@@ -27,7 +27,7 @@ SOLVERS = [NlpSolver.IPOPT, NlpSolver.FATROP]
 
 
 def planner(solver: NlpSolver = NlpSolver.IPOPT) -> NmpcPlanner:
-    return NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None, solver=solver))
+    return NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(name=solver), orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None)))
 
 
 def own_first_margins(instance, controls) -> tuple[np.ndarray, np.ndarray]:
@@ -198,7 +198,7 @@ def test_flag_off_gives_the_previous_plans(key):
     when the NLP is changed on purpose)."""
     seed, n_uavs, n_nodes = key
     inst = random_instance(np.random.default_rng(seed), n_uavs, n_nodes)
-    recorded = NmpcOptions(warm_start=False, time_budget_s=None, tol=1e-6)  # the tolerance they were recorded with
+    recorded = NmpcOptions(solver=NmpcSolverOptions(tol=1e-6), orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None))  # the tolerance they were recorded with
     result = NmpcPlanner(PlannerContext(), recorded).plan(inst)
     objective, controls = PREVIOUS_PLANS[key]
     assert result.status is PlanStatus.FEASIBLE

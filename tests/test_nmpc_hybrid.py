@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import score_plan
+from covert_nmpc.nmpc import AbsMode, NlpSolver
 from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions, HybridPlanner
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from tests.support.factories import random_instance
@@ -42,7 +44,7 @@ def test_tree_then_nmpc_reports_both_parts():
 def test_sign_fix_part_is_seeded_by_the_grid_optimum_and_kept_when_better():
     inst = random_instance(np.random.default_rng(41), 2, 2)
     plain = HybridPlanner(PlannerContext()).plan(inst)
-    both = HybridPlanner(PlannerContext(), HybridOptions(nmpc_sign_fix=True)).plan(inst)
+    both = HybridPlanner(PlannerContext(), HybridOptions(sign_fix=True)).plan(inst)
     assert_honest(inst, both)
     assert "nmpc sign-fix seeded: feasible" in both.message and "nmpc sign-fix seeded" not in plain.message
     parts = [both.stats[f"{key}.objective"] for key in ("tree", "nmpc_seeded", "nmpc_sign-fix_seeded")]
@@ -61,8 +63,19 @@ def test_hybrid_infeasible_instance_gives_the_fallback():
 def test_registry_and_options():
     assert isinstance(make_planner("hybrid", PlannerContext()), HybridPlanner)
     assert HybridOptions(mode="both").mode is HybridMode.BOTH
-    assert HybridOptions(nmpc_solver="fatrop").nmpc_options().solver.value == "fatrop"
-    for field, value in (("mode", "sideways"), ("nmpc_n_starts", 0), ("tree_max_nodes", 0), ("nmpc_time_budget_s", -1.0), ("nmpc_sign_fix", "yes"), ("nmpc_solver", "snopt"), ("nmpc_jit", 1)):
+    fatrop = load_table(HybridOptions, {"nmpc": {"solver": {"name": "fatrop"}}}, "planner.hybrid")
+    assert fatrop.nmpc_part().solver.name is NlpSolver.FATROP and fatrop.nmpc_part(AbsMode.SIGN_FIX).solver.name is NlpSolver.FATROP
+    bad = (
+        ("mode", "sideways"), ("nmpc.orchestration.n_starts", 0), ("tree.max_nodes", 0), ("nmpc.orchestration.time_budget_s", -1.0),
+        ("sign_fix", "yes"), ("nmpc.solver.name", "snopt"), ("nmpc.build.jit", 1),
+    )
+    for key, value in bad:
+        table: dict = {}
+        *tables, last = key.split(".")
+        sub = table
+        for name in tables:
+            sub = sub.setdefault(name, {})
+        sub[last] = value
         with pytest.raises(InputError) as err:
-            HybridOptions(**{field: value})
-        assert err.value.field == field and repr(value) in err.value.message
+            load_table(HybridOptions, table, "planner.hybrid")
+        assert err.value.field == f"planner.hybrid.{key}" and repr(value) in err.value.message

@@ -8,7 +8,7 @@ import pytest
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import step
-from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner, ProblemShape
+from covert_nmpc.nmpc import NmpcBuild, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions, ProblemShape
 from covert_nmpc.model import Constraint
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.solver import Duals
@@ -63,11 +63,11 @@ def two_slots(options: NmpcOptions, seed: int = 3):
 
 
 def test_warm_multipliers_start_the_shifted_plan_and_save_iterations():
-    warm_planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    warm_planner, first, inst = two_slots(NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True), orchestration=NmpcOrchestration(time_budget_s=None)))
     assert first.status is PlanStatus.FEASIBLE and first.stats["nlp_warm_solves"] == 0
     assert warm_planner.last_duals is not None and warm_planner.last_duals[0] == ProblemShape(2, 2, inst.L)
     warm = warm_planner.plan(inst)
-    cold_planner, _, _ = two_slots(NmpcOptions(warm_multipliers=False, time_budget_s=None))
+    cold_planner, _, _ = two_slots(NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=False), orchestration=NmpcOrchestration(time_budget_s=None)))
     cold = cold_planner.plan(inst)
     assert "start shift" in warm.message and "start shift" in cold.message
     assert warm.stats["nlp_warm_solves"] == 1 and cold.stats["nlp_warm_solves"] == 0
@@ -77,15 +77,15 @@ def test_warm_multipliers_start_the_shifted_plan_and_save_iterations():
 
 
 def test_multipliers_are_dropped_with_a_foreign_plan():
-    planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    planner, first, inst = two_slots(NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True), orchestration=NmpcOrchestration(time_budget_s=None)))
     planner.remember(first.controls * np.array([0.99, 1.0, 1.0]))  # not the plan the multipliers belong to
     assert planner.last_duals is None
     assert planner.plan(inst).stats["nlp_warm_solves"] == 0
 
 
 def test_given_multipliers_are_used_with_the_given_plan():
-    source, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
-    other = NmpcPlanner(PlannerContext(), NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    source, first, inst = two_slots(NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True), orchestration=NmpcOrchestration(time_budget_s=None)))
+    other = NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True), orchestration=NmpcOrchestration(time_budget_s=None)))
     other.remember(first.controls, source.last_duals)
     assert other.plan(inst).stats["nlp_warm_solves"] == 1
     source.reset()
@@ -93,18 +93,22 @@ def test_given_multipliers_are_used_with_the_given_plan():
 
 
 def test_seed_is_solved_cold():
-    planner, first, inst = two_slots(NmpcOptions(warm_multipliers=True, time_budget_s=None))
+    planner, first, inst = two_slots(NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True), orchestration=NmpcOrchestration(time_budget_s=None)))
     result = planner.plan(inst, seed_controls=first.controls)
     assert "start seed" in result.message and result.stats["nlp_warm_solves"] == 0
 
 
 @pytest.mark.parametrize(
-    "field,value",
-    [("mu_init", 0.0), ("warm_mu_init", -1e-5), ("warm_bound_push", 0.5), ("warm_bound_push", 0.0), ("constr_viol_tol", 0.0), ("warm_multipliers", "yes"), ("jit", 1), ("jit_cache_dir", None)],
+    "group,field,value",
+    [
+        (NmpcSolverOptions, "mu_init", 0.0), (NmpcSolverOptions, "warm_mu_init", -1e-5), (NmpcSolverOptions, "warm_bound_push", 0.5),
+        (NmpcSolverOptions, "warm_bound_push", 0.0), (NmpcSolverOptions, "constr_viol_tol", 0.0), (NmpcSolverOptions, "warm_multipliers", "yes"),
+        (NmpcBuild, "jit", 1), (NmpcBuild, "jit_cache_dir", None),
+    ],
 )
-def test_warm_and_jit_options_are_validated(field, value):
+def test_warm_and_jit_options_are_validated(group, field, value):
     with pytest.raises(InputError) as err:
-        NmpcOptions(**{field: value})
+        group(**{field: value})
     assert err.value.field == field and repr(value) in err.value.message
 
 
@@ -118,7 +122,7 @@ def test_retry_from_the_fallback_rule_after_a_failed_start():
     poor = np.repeat(grid.commands[[6, 6]][:, None, :], inst.L, axis=1)
     results = {}
     for retry in (False, True):
-        planner = NmpcPlanner(PlannerContext(), NmpcOptions(retry=retry, time_budget_s=None))
+        planner = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(retry=retry, time_budget_s=None)))
         planner.remember(poor)
         results[retry] = planner.plan(inst)
         assert "start shift: Infeasible_Problem_Detected" in results[retry].message
@@ -131,7 +135,7 @@ def test_retry_from_the_fallback_rule_after_a_failed_start():
 
 def test_no_retry_once_half_the_budget_is_spent():
     inst = random_instance(np.random.default_rng(12), 3, 2)
-    planner = NmpcPlanner(PlannerContext(), NmpcOptions(time_budget_s=1e-9))
+    planner = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=1e-9)))
     planner.plan(inst)  # the cold start is the fallback rule's plan itself: nothing to retry from
     result = planner.plan(inst)  # from the shifted plan, stopped by the budget
     assert "start shift: Maximum_WallTime_Exceeded" in result.message

@@ -19,7 +19,7 @@ from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs.no_fly import CEILING_BAND
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.nmpc.nlp import build_problem
-from covert_nmpc.nmpc.options import NmpcOptions, ProblemShape
+from covert_nmpc.nmpc.options import NmpcOptions, NmpcOrchestration, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
 from covert_nmpc.planners import PlannerContext, make_planner
@@ -271,7 +271,7 @@ def test_nmpc_plan_keeps_out_on_an_instance_with_a_zone_ahead():
     h = 0
     ahead = inst.uav_states[h, :2] + 50.0 * np.array([np.cos(inst.uav_states[h, 4]), np.sin(inst.uav_states[h, 4])])
     inst = inst.replace(no_fly=(NoFlyZone(tuple(ahead), 30.0),))
-    result = make_planner("nmpc", PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None)).plan(inst)
+    result = make_planner("nmpc", PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None))).plan(inst)
     margins = constraint_margins(plan_tracks(inst, result.controls), inst)[NO_FLY]
     if result.status.ok:
         assert margins.min() >= -1e-6

@@ -14,7 +14,7 @@ from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_te
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, score_plan
 from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, commands_agree
-from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
+from covert_nmpc.nmpc import NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
 from covert_nmpc.planners import PlannerContext
 from covert_nmpc.sim.disagreement import analyse_disagreement
 from covert_nmpc.sim.metrics import compute_metrics
@@ -44,7 +44,7 @@ def test_the_nmpc_returns_no_plan_outside_the_shared_tolerance():
     seed = straight(instance)
     margins = score_plan(instance, seed).margins
     assert float(np.min(margins.altitude)) == pytest.approx(-SMALL_BREAK, abs=1e-9)
-    result = NmpcPlanner(PlannerContext(), NmpcOptions(max_iter=0, retry=False, warm_start=False, time_budget_s=None)).plan(instance, seed)
+    result = NmpcPlanner(PlannerContext(), NmpcOptions(solver=NmpcSolverOptions(max_iter=0), orchestration=NmpcOrchestration(retry=False, warm_start=False, time_budget_s=None))).plan(instance, seed)
     assert not np.array_equal(result.controls, seed), result.message
     assert score_plan(instance, result.controls, FEASIBILITY_TOL).feasible == result.status.ok
 
@@ -56,7 +56,7 @@ def test_an_old_check_tol_is_refused_naming_what_replaced_it(tmp_path):
     with pytest.raises(InputError) as err:
         parse_scenario(preset_text("paper-case1").replace('backend = "tree-paper"', 'backend = "nmpc"') + "\n[planner.nmpc]\ncheck_tol = 1e-6\n")
     assert err.value.field == "planner.nmpc.check_tol"
-    assert "removed" in err.value.message and "FEASIBILITY_TOL" in err.value.message and "planner.nmpc.backoff" in err.value.message
+    assert "removed" in err.value.message and "FEASIBILITY_TOL" in err.value.message and "planner.nmpc.formulation.backoff" in err.value.message
     path = tmp_path / "opts.toml"
     path.write_text(OLD_FILE)
     with pytest.raises(InputError) as err:

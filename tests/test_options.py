@@ -68,7 +68,7 @@ def test_options_lists_every_option_with_type_default_unit_and_meaning(capsys):
     out = capsys.readouterr().out
     assert out.startswith("[planner.nmpc]") and "[planner.hybrid]" not in out
     assert _row(out, "time_budget_s") == ["time_budget_s", "float", "1.0", "s", "wall-clock budget of one plan() call (all solves of one slot)"]
-    assert _row(out, "solver")[:3] == ["solver", "ipopt | fatrop", '"ipopt"']
+    assert _row(out, "name")[:3] == ["name", "ipopt | fatrop", '"ipopt"']
     assert main(["options", "tree-exact"]) == 0
     out = capsys.readouterr().out
     assert _row(out, "time_limit_s")[:4] == ["time_limit_s", "float", "unset", "s"]
@@ -127,7 +127,7 @@ def test_scenarios_full_writes_every_table_and_flies_like_the_preset(tmp_path, c
 
 def test_scenarios_full_of_a_file_keeps_its_tables_and_arrays(tmp_path, capsys):
     text = preset_text("paper-case2").replace('mode = "bounded"', 'mode = "kalman"\nmargin_source = "covariance"\nangle_bounds = [[0.0, 0.1], [0.2, 0.0]]')
-    text += "\n[estimation.kalman]\nprocess_noise = 2.5\n\n[planner.nmpc]\nsolver = \"fatrop\"\n"
+    text += "\n[estimation.kalman]\nprocess_noise = 2.5\n\n[planner.nmpc.solver]\nname = \"fatrop\"\n"
     text += "\n[[faults]]\nkind = \"dropout\"\nuav = 1\nstart = 3\n"
     source = tmp_path / "mine.toml"
     source.write_text(text)
@@ -137,7 +137,7 @@ def test_scenarios_full_of_a_file_keeps_its_tables_and_arrays(tmp_path, capsys):
     assert back.estimation == s.estimation and back.estimation.kalman.process_noise == 2.5
     assert back.faults == s.faults and back.nodes == s.nodes
     assert back.with_backend("nmpc").planner.options == s.with_backend("nmpc").planner.options
-    assert 'solver = "fatrop"' in full
+    assert '[planner.nmpc.solver]\nname = "fatrop"' in full
     assert main(["scenarios", "--full"]) == 2
 
 
@@ -179,19 +179,19 @@ def test_solve_config_accepts_a_planner_only_file(tmp_path, capsys, instance_fil
 
 def test_load_planner_options_from_each_kind_of_source(tmp_path):
     only = tmp_path / "only.toml"
-    only.write_text('[planner]\nbackend = "nmpc"\n\n[planner.nmpc]\nmax_iter = 7\n\n[planner.tree-exact]\nmax_nodes = 9\n')
-    assert load_planner_options(only, "nmpc").max_iter == 7
+    only.write_text('[planner]\nbackend = "nmpc"\n\n[planner.nmpc.solver]\nmax_iter = 7\n\n[planner.tree-exact]\nmax_nodes = 9\n')
+    assert load_planner_options(only, "nmpc").solver.max_iter == 7
     assert load_planner_options(only, "tree-exact").max_nodes == 9
     with pytest.raises(InputError) as err:
         load_planner_options(only, "tree-paper")
     assert err.value.field == "planner.tree-paper" and "[planner.nmpc], [planner.tree-exact]" in err.value.message
     typo = tmp_path / "typo.toml"
-    typo.write_text("[planner.nmcp]\nmax_iter = 7\n")
+    typo.write_text("[planner.nmcp.solver]\nmax_iter = 7\n")
     with pytest.raises(InputError, match=r"^planner\.nmcp: 'nmcp' is not a known backend"):
         load_planner_options(typo, "nmpc")
     bad = tmp_path / "bad.toml"
-    bad.write_text("[planner.nmpc]\nmax_itr = 7\n")
-    with pytest.raises(InputError, match=r"^planner\.nmpc\.max_itr: unknown key"):
+    bad.write_text("[planner.nmpc.solver]\nmax_itr = 7\n")
+    with pytest.raises(InputError, match=r"^planner\.nmpc\.solver\.max_itr: unknown key"):
         load_planner_options(bad, "nmpc")
     # a whole scenario and a preset, as before
     scen = tmp_path / "scen.toml"

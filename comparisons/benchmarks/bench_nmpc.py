@@ -38,7 +38,7 @@ import numpy as np
 
 from comparisons.experiments.paper_like import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance, step
-from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
+from covert_nmpc.nmpc import NmpcBuild, NmpcFormulation, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
 from covert_nmpc.planners import PlannerContext, PlanResult
 from tree_search.backends import solve_exact
 from tree_search.options import TreeExactOptions
@@ -179,7 +179,7 @@ def fixed_set(shape: tuple[int, int, int], slots: int, seeds: int) -> list[tuple
     with ``warm_multipliers``, the same multipliers."""
     triples = []
     for seed in range(seeds):
-        reference = NmpcPlanner(PlannerContext(), NmpcOptions(time_budget_s=None))  # no budget: reproducible under load
+        reference = NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=None)))  # no budget: reproducible under load
         instance, rng, previous = start_instance(*shape, seed), np.random.default_rng(seed), None
         for _ in range(slots):
             result = reference.plan(instance)
@@ -190,10 +190,20 @@ def fixed_set(shape: tuple[int, int, int], slots: int, seeds: int) -> list[tuple
     return triples
 
 
+def _solver(options: NmpcOptions, **changes: object) -> NmpcOptions:
+    """``options`` with the [solver] settings ``changes``."""
+    return replace(options, solver=replace(options.solver, **changes))
+
+
+def _formulation(options: NmpcOptions, **changes: object) -> NmpcOptions:
+    """``options`` with the [formulation] settings ``changes``."""
+    return replace(options, formulation=replace(options.formulation, **changes))
+
+
 def run_variant(options: NmpcOptions, triples, seeded: bool = True) -> tuple[list[Slot], float]:
     """Plan every slot from its previous plan (and multipliers) if ``seeded``, else cold
     (the fallback rule's plan); returns the records and the build time."""
-    planner = NmpcPlanner(PlannerContext(), replace(options, warm_start=seeded))
+    planner = NmpcPlanner(PlannerContext(), replace(options, orchestration=replace(options.orchestration, warm_start=seeded)))
     build = 0.0
     out = []
     for k, (inst, previous, duals) in enumerate(triples):
@@ -243,7 +253,7 @@ def best_known(instance: PlanningInstance, tree: PlanResult, others: list[PlanRe
     the results ``others`` of the backends compared."""
     found = [r.objective for r in [tree, *others] if r.status.ok]
     for mode in ("smooth", "sign-fix"):
-        heavy = NmpcPlanner(PlannerContext(), NmpcOptions(abs_mode=mode, n_starts=10, time_budget_s=None, warm_start=False))
+        heavy = NmpcPlanner(PlannerContext(), NmpcOptions(formulation=NmpcFormulation(abs_mode=mode), orchestration=NmpcOrchestration(n_starts=10, time_budget_s=None, warm_start=False)))
         for seed in (None, tree.controls if tree.status.ok else None):
             r = heavy.plan(instance, seed)
             if r.status.ok:
@@ -255,14 +265,17 @@ def best_known(instance: PlanningInstance, tree: PlanResult, others: list[PlanRe
 def hybrid_variants() -> dict[str, object]:
     from covert_nmpc.nmpc.hybrid import HybridMode, HybridOptions
 
-    free = HybridOptions(nmpc_time_budget_s=None)
+    def starts(k: int) -> NmpcOptions:
+        return NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=None, n_starts=k))
+
+    free = HybridOptions(nmpc=starts(1))
     return {
         "hybrid (default: tree-then-nmpc)": free,
         "hybrid nmpc-then-tree": replace(free, mode=HybridMode.NMPC_THEN_TREE),
-        "hybrid + sign-fix": replace(free, nmpc_sign_fix=True),
-        "hybrid, nmpc_n_starts=6": replace(free, nmpc_n_starts=6),
-        "hybrid, nmpc_n_starts=6 + sign-fix": replace(free, nmpc_n_starts=6, nmpc_sign_fix=True),
-        "hybrid, nmpc_n_starts=10 + sign-fix": replace(free, nmpc_n_starts=10, nmpc_sign_fix=True),
+        "hybrid + sign-fix": replace(free, sign_fix=True),
+        "hybrid, nmpc n_starts=6": replace(free, nmpc=starts(6)),
+        "hybrid, nmpc n_starts=6 + sign-fix": replace(free, nmpc=starts(6), sign_fix=True),
+        "hybrid, nmpc n_starts=10 + sign-fix": replace(free, nmpc=starts(10), sign_fix=True),
     }
 
 
@@ -280,7 +293,7 @@ def hybrid_table(pairs: list[tuple[int, int]], n_instances: int, first_seed: int
     never_below, nodes_plain, nodes_inc, t_plain, t_inc = True, 0.0, 0.0, [], []
     for n, m in pairs:
         # one planner per backend and N x M, reset between instances (the first instance builds the NLPs)
-        planners = {"nmpc (cold, one start)": NmpcPlanner(PlannerContext(), NmpcOptions(warm_start=False, time_budget_s=None))}
+        planners = {"nmpc (cold, one start)": NmpcPlanner(PlannerContext(), NmpcOptions(orchestration=NmpcOrchestration(warm_start=False, time_budget_s=None)))}
         planners.update({label: HybridPlanner(PlannerContext(), options) for label, options in variants.items()})
         for seed in range(n_instances):
             inst = start_instance(n, m, 3, first_seed + seed)
@@ -331,30 +344,30 @@ def main(argv: list[str] | None = None) -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# NMPC benchmark (load average at start {load:.2f}, {os.cpu_count()} CPUs; times wall-clock unless CPU)\n")
     print(f"## 1. Closed loop, {slots} slots x {seeds} runs per shape, warm-started (first slot excluded)\n")
-    fast = {"warm multipliers": NmpcOptions(warm_multipliers=True), "ipopt + jit": NmpcOptions(jit=True),
-            "fatrop + jit": NmpcOptions(solver=NlpSolver.FATROP, jit=True)}
+    fast = {"warm multipliers": NmpcOptions(solver=NmpcSolverOptions(warm_multipliers=True)), "ipopt + jit": NmpcOptions(build=NmpcBuild(jit=True)),
+            "fatrop + jit": NmpcOptions(solver=NmpcSolverOptions(name=NlpSolver.FATROP), build=NmpcBuild(jit=True))}
     cases = [(shape, "default", NmpcOptions()) for shape in shapes]
     cases += [(shape, label, opts) for shape in ((3, 2, 3), (3, 2, 10)) for label, opts in fast.items()]
-    cases += [((8, 4, 10), "no time budget", NmpcOptions(time_budget_s=None))]
+    cases += [((8, 4, 10), "no time budget", NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=None)))]
     print(closed_loop_table(cases, slots, seeds) + "\n")
-    free = NmpcOptions(time_budget_s=None)  # sections 2-5 compare algorithms, not the load of the machine
+    free = NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=None))  # sections 2-5 compare algorithms, not the load of the machine
     set_shapes = [(3, 2, 3), (3, 2, 10)] + ([] if quick else [(8, 4, 10)])
     sets = {f"{n}x{m} L={L}": fixed_set((n, m, L), 8 if quick else 20, 1 if quick else 2) for n, m, L in set_shapes}
     print("## 2. Warm start and tolerance (same slot instances, same starts and multipliers)\n")
-    print(variants_table({"default (shifted plan, mu_init 0.1, tol 1e-4)": free, "tol 1e-6 (previous default)": replace(free, tol=1e-6),
-                          "warm multipliers (warm_mu_init 1e-5)": replace(free, warm_multipliers=True),
-                          "warm multipliers, warm_mu_init 1e-3": replace(free, warm_multipliers=True, warm_mu_init=1e-3),
-                          "warm multipliers, warm_bound_push 1e-2": replace(free, warm_multipliers=True, warm_bound_push=1e-2)}, sets) + "\n")
+    print(variants_table({"default (shifted plan, mu_init 0.1, tol 1e-4)": free, "tol 1e-6 (previous default)": _solver(free, tol=1e-6),
+                          "warm multipliers (warm_mu_init 1e-5)": _solver(free, warm_multipliers=True),
+                          "warm multipliers, warm_mu_init 1e-3": _solver(free, warm_multipliers=True, warm_mu_init=1e-3),
+                          "warm multipliers, warm_bound_push 1e-2": _solver(free, warm_multipliers=True, warm_bound_push=1e-2)}, sets) + "\n")
     print("## 3. Smoothed |x| against the sign-fixing iteration (same slot instances, same starts)\n")
-    print(variants_table({"smooth (default)": free, "sign-fix, 3 rounds": replace(free, abs_mode=AbsMode.SIGN_FIX),
-                          "sign-fix, 6 rounds": replace(free, abs_mode=AbsMode.SIGN_FIX, sign_rounds=6),
-                          "smooth, eps_angle 0.003": replace(free, eps_angle=0.003), "smooth, eps_angle 0.03": replace(free, eps_angle=0.03),
-                          "smooth, eps 0.1 m": replace(free, eps=0.1)}, sets) + "\n")
+    print(variants_table({"smooth (default)": free, "sign-fix, 3 rounds": _formulation(free, abs_mode=AbsMode.SIGN_FIX),
+                          "sign-fix, 6 rounds": _formulation(free, abs_mode=AbsMode.SIGN_FIX, sign_rounds=6),
+                          "smooth, eps_angle 0.003": _formulation(free, eps_angle=0.003), "smooth, eps_angle 0.03": _formulation(free, eps_angle=0.03),
+                          "smooth, eps 0.1 m": _formulation(free, eps=0.1)}, sets) + "\n")
     print("## 4. Solvers and compiled functions (same NLP; fatrop in stage-wise form; jit compiles once per NLP, cached)\n")
-    print(variants_table({"ipopt": free, "ipopt + jit": replace(free, jit=True), "fatrop": replace(free, solver=NlpSolver.FATROP),
-                          "fatrop + jit": replace(free, solver=NlpSolver.FATROP, jit=True)}, sets) + "\n")
+    print(variants_table({"ipopt": free, "ipopt + jit": replace(free, build=NmpcBuild(jit=True)), "fatrop": _solver(free, name=NlpSolver.FATROP),
+                          "fatrop + jit": _solver(replace(free, build=NmpcBuild(jit=True)), name=NlpSolver.FATROP)}, sets) + "\n")
     print("## 5. Multi-start: cold starts (fallback rule's plan, then constant grid plans)\n")
-    print(variants_table({f"n_starts={k}": replace(free, n_starts=k) for k in (1, 3, 9)}, sets, seeded=False) + "\n")
+    print(variants_table({f"n_starts={k}": replace(free, orchestration=replace(free.orchestration, n_starts=k)) for k in (1, 3, 9)}, sets, seeded=False) + "\n")
     print("## 6. Hybrid and NMPC against a best-known optimum (L = 3; gaps in % of the best-known J)\n")
     pairs, count = ([(2, 2), (3, 2), (3, 5)], 4) if quick else ([(2, 2), (3, 2), (2, 5), (3, 5), (5, 2)], 10)
     print("### Instances 1000+ (the set of the earlier measurements)\n")

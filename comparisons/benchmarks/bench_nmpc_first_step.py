@@ -25,12 +25,12 @@ from comparisons.experiments.paper_like import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance
 from covert_nmpc.model.first_step import first_step_margins
 from covert_nmpc.model.plan import plan_tracks
-from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
+from covert_nmpc.nmpc import NmpcOptions, NmpcOrchestration, NmpcPlanner
 from covert_nmpc.planners import PlannerContext, PlanResult
 from covert_nmpc.planners.fallback import fallback_plan
 
 #: no time budget, no warm start: every run solves the same NLP from the same seed
-OPTIONS = NmpcOptions(time_budget_s=None, warm_start=False)
+OPTIONS = NmpcOptions(orchestration=NmpcOrchestration(time_budget_s=None, warm_start=False))
 
 
 def own_first_margins(instance: PlanningInstance, controls: np.ndarray) -> tuple[float, float]:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from covert_nmpc.config.docfield import DEFAULT_TEXT, HELP, INTERNAL, UNIT
-from covert_nmpc.config.tables import plain
+from covert_nmpc.config.tables import hidden_keys, plain
 
 #: Shown for a default of None: the key is left out (TOML has no null).
 UNSET = "unset"
@@ -76,22 +76,34 @@ def value_text(value: Any) -> str:
     return json.dumps(value) if isinstance(value, (bool, str, list)) else repr(value)
 
 
-def table_rows(cls: type, table: str, inherited_help: str = "") -> list[OptionRow]:
+def table_rows(cls: type, table: str, inherited_help: str = "", defaults: Any = None, hidden: frozenset[str] = frozenset()) -> list[OptionRow]:
     """The rows of dataclass ``cls`` as table ``table``; a nested dataclass field is a
-    sub-table whose rows follow (its fields without a meaning take the field's)."""
+    sub-table whose rows follow (its fields without a meaning take the field's, its
+    defaults are the parent's default of the field). ``defaults``: an instance of
+    ``cls`` whose values are the defaults shown (None: the class's); ``hidden``: keys
+    (dotted from ``cls``) that a parent sets itself (:func:`~covert_nmpc.config.tables.hidden_keys`)."""
     hints = typing.get_type_hints(cls)
     rows: list[OptionRow] = []
     nested: list[OptionRow] = []
     for f in dataclasses.fields(cls):
-        if f.metadata.get(INTERNAL):
+        if f.metadata.get(INTERNAL) or f.name in hidden:
             continue
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
-            nested += table_rows(tp, f"{table}.{f.name}", f.metadata.get(HELP, ""))
+            part = getattr(defaults, f.name) if defaults is not None else _field_default(f)
+            nested += table_rows(tp, f"{table}.{f.name}", f.metadata.get(HELP, ""), part, hidden_keys(cls, f.name, hidden))
             continue
         meaning = f.metadata.get(HELP, inherited_help)
-        rows.append(OptionRow(table, f.name, type_name(tp), default_text(f), f.metadata.get(UNIT, ""), meaning))
+        shown = value_text(getattr(defaults, f.name)) if defaults is not None and DEFAULT_TEXT not in f.metadata else default_text(f)
+        rows.append(OptionRow(table, f.name, type_name(tp), shown, f.metadata.get(UNIT, ""), meaning))
     return rows + nested
+
+
+def _field_default(f: dataclasses.Field) -> Any:
+    """The default instance of a sub-table field (None when it has none)."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else None
 
 
 def backend_rows(name: str) -> list[OptionRow]:
@@ -128,10 +140,23 @@ def _summary(table: str) -> str:
 
 
 def _groups(rows: list[OptionRow]) -> dict[str, list[OptionRow]]:
+    """The rows by table; a table whose keys are all in sub-tables (``[planner.nmpc]``)
+    comes first with no rows, so that its heading and summary are shown."""
     groups: dict[str, list[OptionRow]] = {}
     for row in rows:
+        for parent in _parents(row.table):
+            groups.setdefault(parent, [])
         groups.setdefault(row.table, []).append(row)
     return groups
+
+
+def _parents(table: str) -> list[str]:
+    """The backend table above a sub-table of it (``planner.nmpc`` of
+    ``planner.nmpc.solver``), if it is one."""
+    from covert_nmpc.planners.registry import backend_names
+
+    parts = table.split(".")
+    return [f"planner.{parts[1]}"] if len(parts) > 2 and parts[0] == "planner" and parts[1] in backend_names() else []
 
 
 def format_text(rows: list[OptionRow]) -> str:
@@ -146,6 +171,9 @@ def format_text(rows: list[OptionRow]) -> str:
     out = []
     for table, group in _groups(rows).items():
         summary = _summary(table)
+        if not group:
+            out += [f"[{table}]" + (f"  {summary}" if summary else "") + f" (its keys: the sub-tables [{table}.*] below)", ""]
+            continue
         out.append(f"[{table}]" + (f"  {summary}" if summary else ""))
         out.append(line(head))
         out += [line((r.key, r.type, r.default, r.unit or "-", r.meaning)) for r in group]
@@ -168,6 +196,9 @@ def format_markdown(rows: list[OptionRow]) -> str:
         out.append(f"### `[{table}]`\n")
         if summary:
             out.append(f"Backend `{table.partition('.')[2]}`: {summary}.\n")
+        if not group:
+            out.append(f"Its keys are in the sub-tables `[{table}.*]` below.\n")
+            continue
         out.append("| key | type | default | unit | meaning |")
         out.append("|---|---|---|---|---|")
         out += [f"| `{r.key}` | {cell(r.type)} | {_code(r.default)} | {r.unit} | {cell(r.meaning)} |" for r in group]

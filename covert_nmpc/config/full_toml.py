@@ -2,7 +2,7 @@
 
 ``covert-nmpc scenarios NAME --full`` prints it. Beyond the tables of the scenario it
 writes ``[estimation.kalman]``, ``[planner.fallback]`` and one ``[planner.<backend>]``
-table per registered backend (the scenario's own values where it gives a table, the
+table per registered backend (with its sub-tables, ``[planner.nmpc.solver]`` ...) (the scenario's own values where it gives a table, the
 defaults elsewhere). A key whose value is unset (None) cannot be written (TOML has no
 null); each table lists such keys in a comment. :func:`~covert_nmpc.config.scenario.parse_scenario`
 of the text flies exactly like the scenario it came from.
@@ -17,7 +17,7 @@ import tomli_w
 
 from covert_nmpc.config.docfield import INTERNAL
 from covert_nmpc.config.scenario import Scenario, backend_options
-from covert_nmpc.config.tables import plain
+from covert_nmpc.config.tables import hidden_keys, plain
 from covert_nmpc.planners.registry import backend_names
 
 _BARE = set("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
@@ -36,21 +36,25 @@ def _value(value: Any) -> str:
     return tomli_w.dumps({"v": value})[len("v = "):].rstrip("\n")
 
 
-def _table(header: str, obj: Any, skip: tuple[str, ...] = ()) -> str:
+def _table(header: str, obj: Any, skip: tuple[str, ...] = (), hidden: frozenset[str] = frozenset()) -> str:
     """``[header]`` with the keys of dataclass ``obj`` but ``skip`` (nested tables are
-    written separately), and a comment naming the keys that are unset (None)."""
-    lines, unset = [header], []
+    written separately), and a comment naming the keys that are unset (None). A field
+    that is itself an options dataclass follows as the sub-table ``[header.field]``;
+    ``hidden``: keys (dotted from ``obj``) a parent sets itself (not written)."""
+    lines, unset, nested = [header], [], []
     for f in dataclasses.fields(obj):
-        if f.metadata.get(INTERNAL) or f.name in skip:
+        if f.metadata.get(INTERNAL) or f.name in skip or f.name in hidden:
             continue
         value = getattr(obj, f.name)
         if value is None:
             unset.append(f.name)
+        elif dataclasses.is_dataclass(value):
+            nested.append(_table(f"{header[:-1]}.{_key(f.name)}]", value, hidden=hidden_keys(type(obj), f.name, hidden)))
         else:
             lines.append(f"{_key(f.name)} = {_value(plain(value))}")
     if unset:
         lines.append(f"# unset (no value; add the key to set it): {', '.join(unset)}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(["\n".join(lines) + "\n", *nested])
 
 
 def scenario_to_full_toml(s: Scenario, title: str = "") -> str:

@@ -143,12 +143,12 @@ class NmpcPlanner(Planner):
     def _wall_limit(self) -> float | None:
         """IPOPT's max_wall_time per solve: the slot budget shared by the n_starts starts."""
         o = self.options
-        if o.time_budget_s is None:
+        if o.orchestration.time_budget_s is None:
             return None
-        return o.time_budget_s / (o.n_starts * self._rounds())
+        return o.orchestration.time_budget_s / (o.orchestration.n_starts * self._rounds())
 
     def _rounds(self) -> int:
-        return self.options.sign_rounds if self.options.abs_mode is AbsMode.SIGN_FIX else 1
+        return self.options.formulation.sign_rounds if self.options.formulation.abs_mode is AbsMode.SIGN_FIX else 1
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         o = self.options
@@ -160,20 +160,20 @@ class NmpcPlanner(Planner):
             build_time += built.ensure(warm=True)  # one-off, like the build
         clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
-        lbx, ubx = V.bounds(instance, o.backoff)
+        lbx, ubx = V.bounds(instance, o.formulation.backoff)
         stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, infeasible=True)
-        lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.backoff)
-        values = instance_values(instance, with_signs=o.abs_mode is AbsMode.SIGN_FIX)
+        lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.formulation.backoff)
+        values = instance_values(instance, with_signs=o.formulation.abs_mode is AbsMode.SIGN_FIX)
         bounds = (lbx, ubx, lbg, ubg)
         outcomes: list[tuple[Start, SolveOutcome]] = []
         self._run(built, instance, values, starts, bounds, stats, notes, clock, outcomes)
-        if o.retry and not any(out.converged for _, out in outcomes) and all(s.label != FALLBACK_START for s in starts):
-            half = None if o.time_budget_s is None else o.time_budget_s / 2
+        if o.orchestration.retry and not any(out.converged for _, out in outcomes) and all(s.label != FALLBACK_START for s in starts):
+            half = None if o.orchestration.time_budget_s is None else o.orchestration.time_budget_s / 2
             if half is not None and time.perf_counter() - clock > half:
-                notes.append(f"no retry: more than half the time budget {o.time_budget_s:g} s spent")
+                notes.append(f"no retry: more than half the time budget {o.orchestration.time_budget_s:g} s spent")
             else:
                 extra = fallback_start(instance)
                 starts.append(extra)
@@ -199,7 +199,7 @@ class NmpcPlanner(Planner):
     ) -> None:
         """Solve from each start in turn while the time budget lasts (at least one solve);
         ``wall_limit_s``: IPOPT's limit per solve (None: the planner's)."""
-        budget = self.options.time_budget_s
+        budget = self.options.orchestration.time_budget_s
         for start in starts:
             if outcomes and budget is not None and time.perf_counter() - clock > budget:
                 notes.append(f"time budget {budget:g} s spent before start {start.label}")
@@ -219,13 +219,13 @@ class NmpcPlanner(Planner):
                 starts.append(Start("seed", into_box(instance, seed_controls)))
             else:
                 notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
-        if not starts and self.options.warm_start and valid_plan(instance, self._previous):
+        if not starts and self.options.orchestration.warm_start and valid_plan(instance, self._previous):
             starts.append(Start("shift", into_box(instance, shifted(self._previous)), self._shifted_duals(built, shape)))
         if not starts:
             starts.append(fallback_start(instance))
         grid = ControlGrid(instance.params)
-        for extra in constant_grid_plans(grid, instance.n_uavs, instance.L, self.options.n_starts):
-            if len(starts) >= self.options.n_starts:
+        for extra in constant_grid_plans(grid, instance.n_uavs, instance.L, self.options.orchestration.n_starts):
+            if len(starts) >= self.options.orchestration.n_starts:
                 break
             starts.append(extra)
         return starts
@@ -233,7 +233,7 @@ class NmpcPlanner(Planner):
     def _shifted_duals(self, built: BuiltSolver, shape: ProblemShape) -> Duals | None:
         """The previous NLP result's multipliers shifted one slot, if usable for this shape."""
         prev = self._previous_duals
-        if not (self.options.warm_multipliers and built.supports_warm and prev is not None and prev[0] == shape):
+        if not (self.options.solver.warm_multipliers and built.supports_warm and prev is not None and prev[0] == shape):
             return None  # (plan() and remember() keep prev only while it belongs to self._previous)
         return shifted_duals(built.problem.variables, built.problem.groups, prev[2])
 
@@ -257,7 +257,7 @@ class NmpcPlanner(Planner):
         guess = start.controls
         duals = start.duals
         for _ in range(rounds):
-            if o.abs_mode is AbsMode.SIGN_FIX:
+            if o.formulation.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
             outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals, wall_limit_s=wall_limit_s)
             duals = None
@@ -270,7 +270,7 @@ class NmpcPlanner(Planner):
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
-            if o.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
+            if o.formulation.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
                 break  # signs settled: the next round would solve the same problem
             guess = new_guess
         return outcomes
@@ -287,7 +287,7 @@ class NmpcPlanner(Planner):
         o = self.options
         candidates: list[Candidate] = []
         for start, outcome in outcomes:
-            usable = outcome.w is not None and np.all(np.isfinite(outcome.w)) and (outcome.converged or o.accept_unconverged)
+            usable = outcome.w is not None and np.all(np.isfinite(outcome.w)) and (outcome.converged or o.orchestration.accept_unconverged)
             if usable:
                 candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True, outcome.duals))
         candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
@@ -321,7 +321,7 @@ class NmpcPlanner(Planner):
 
 def estimate(size: ProblemSize, options: NmpcOptions = NmpcOptions()) -> WorkEstimate:
     """The backend's memory and work estimate (:func:`covert_nmpc.nmpc.estimate.nmpc_estimate`)."""
-    return nmpc_estimate(size, options.max_iter, options.n_starts)
+    return nmpc_estimate(size, options.solver.max_iter, options.orchestration.n_starts)
 
 
 def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:

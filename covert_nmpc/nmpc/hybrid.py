@@ -9,11 +9,11 @@
 - ``both``: NMPC, then tree-exact with its incumbent, then the NMPC seeded with the
   grid optimum.
 
-With ``nmpc_sign_fix`` the grid optimum also seeds an NMPC with the sign-fixing
+With ``sign_fix`` the grid optimum also seeds an NMPC with the sign-fixing
 treatment of |dd| (:class:`~covert_nmpc.nmpc.options.AbsMode`; the seed is its only
 start): the two treatments stop at different local maxima on some instances, so the
 better of both is kept.
-``nmpc_n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC.
+``nmpc.orchestration.n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC.
 
 The plan returned is the best by the exact J among the feasible results (each part
 comes back through the planner template, so its ``objective`` is the shared model's
@@ -25,7 +25,8 @@ when no part found a feasible plan.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -34,9 +35,9 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.estimate import nmpc_estimate
-from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
+from covert_nmpc.nmpc.options import AbsMode, NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
-from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate
+from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate, check_memory_limit
 from covert_nmpc.planners.capabilities import BackendCapabilities
 from covert_nmpc.planners.spec import BackendSpec
 from tree_search.backends import solve_exact
@@ -50,20 +51,38 @@ class HybridMode(enum.Enum):
     BOTH = "both"
 
 
+#: The tree part's defaults in the hybrid: a larger node budget than tree-exact's own.
+HYBRID_TREE_DEFAULT = TreeExactOptions(max_nodes=2_000_000)
+
+
 @dataclass(frozen=True)
 class HybridOptions:
-    """Options of ``hybrid`` (TOML table ``[planner.hybrid]``); the NMPC part uses the
-    ``nmpc`` defaults except for the fields named ``nmpc_*``."""
+    """Options of ``hybrid`` (TOML table ``[planner.hybrid]``): its own keys, the tree part
+    ``tree`` (``[planner.hybrid.tree]``, the keys of tree-exact) and the NMPC part ``nmpc``
+    (``[planner.hybrid.nmpc.formulation]``, ``.solver``, ``.orchestration``, ``.build``,
+    the keys of nmpc). Both parts run under the hybrid's one ``memory_limit_gib``: it
+    replaces theirs, which are no keys of the sub-tables (``SHARED_OPTIONS``)."""
+
+    #: Keys of the flat table of older files and where they are now.
+    MOVED_OPTIONS: ClassVar[dict[str, str]] = {
+        "tree_max_nodes": "tree.max_nodes",
+        "tree_time_limit_s": "tree.time_limit_s",
+        "nmpc_time_budget_s": "nmpc.orchestration.time_budget_s",
+        "nmpc_n_starts": "nmpc.orchestration.n_starts",
+        "nmpc_sign_fix": "sign_fix",
+        "nmpc_solver": "nmpc.solver.name",
+        "nmpc_jit": "nmpc.build.jit",
+    }
+    #: Keys of the parts that the hybrid's own key sets (its one limit for both parts).
+    SHARED_OPTIONS: ClassVar[dict[str, str]] = {"tree.memory_limit_gib": "memory_limit_gib", "nmpc.build.memory_limit_gib": "memory_limit_gib"}
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
-    tree_max_nodes: int | None = option(2_000_000, "tree-exact node budget", "nodes")
-    tree_time_limit_s: float | None = option(None, "tree-exact wall-clock budget (unset: none)", "s")
-    nmpc_time_budget_s: float | None = option(1.0, "NMPC time_budget_s per call", "s")
-    nmpc_n_starts: int = option(1, "NMPC initial guesses per call (the seed, then constant grid plans)")
-    nmpc_sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
-    nmpc_solver: NlpSolver = option(NlpSolver.IPOPT, "NLP solver of the NMPC parts: ipopt or fatrop")
-    nmpc_jit: bool = option(False, "compiled NLP functions in the NMPC parts (nmpc option jit, default cache directory)")
-    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the larger of its two parts' estimates)", "GiB")
+    sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
+    memory_limit_gib: float = option(
+        DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the larger of its two parts' estimates); the limit of both parts", "GiB"
+    )
+    tree: TreeExactOptions = option(factory=lambda: HYBRID_TREE_DEFAULT, help="the tree-exact part")
+    nmpc: NmpcOptions = option(factory=NmpcOptions, help="the NMPC part")
 
     def __post_init__(self) -> None:
         if isinstance(self.mode, str):
@@ -73,31 +92,25 @@ class HybridOptions:
                 raise InputError("mode", f"unknown value {self.mode!r} (known: {', '.join(m.value for m in HybridMode)})") from None
         elif not isinstance(self.mode, HybridMode):
             raise InputError("mode", f"must be one of {[m.value for m in HybridMode]}, got {self.mode!r}")
-        if not isinstance(self.nmpc_sign_fix, bool):
-            raise InputError("nmpc_sign_fix", f"must be true or false, got {self.nmpc_sign_fix!r}")
-        self.tree_options()  # validates the tree_* fields
-        object.__setattr__(self, "nmpc_solver", self.nmpc_options().solver)  # validates the nmpc_* fields; a TOML string becomes the enum
+        if not isinstance(self.sign_fix, bool):
+            raise InputError("sign_fix", f"must be true or false, got {self.sign_fix!r}")
+        check_memory_limit(self.memory_limit_gib)
+        if not isinstance(self.tree, TreeExactOptions):
+            raise InputError("tree", f"must be a TreeExactOptions ([planner.hybrid.tree] table), got {self.tree!r}")
+        if not isinstance(self.nmpc, NmpcOptions):
+            raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
+        # the one limit of both parts (a limit the parts were given is replaced)
+        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib))
+        object.__setattr__(self, "nmpc", replace(self.nmpc, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib)))
 
-    def tree_options(self) -> TreeExactOptions:
-        try:
-            return TreeExactOptions(max_nodes=self.tree_max_nodes, time_limit_s=self.tree_time_limit_s, memory_limit_gib=self.memory_limit_gib)
-        except InputError as err:
-            if err.field == "memory_limit_gib":
-                raise
-            raise InputError(f"tree_{err.field}", err.message) from None
-
-    def nmpc_options(self, abs_mode: AbsMode = AbsMode.SMOOTH) -> NmpcOptions:
-        """Options of the smooth NMPC part, or of the sign-fix part (the seed only: one start)."""
-        starts = self.nmpc_n_starts if abs_mode is AbsMode.SMOOTH else 1
-        try:
-            return NmpcOptions(
-                time_budget_s=self.nmpc_time_budget_s, n_starts=starts, solver=self.nmpc_solver, jit=self.nmpc_jit, abs_mode=abs_mode,
-                memory_limit_gib=self.memory_limit_gib,
-            )
-        except InputError as err:
-            if err.field == "memory_limit_gib":
-                raise
-            raise InputError(f"nmpc_{err.field}", err.message) from None
+    def nmpc_part(self, abs_mode: AbsMode | None = None) -> NmpcOptions:
+        """The options of the NMPC part; with ``abs_mode`` those of the part seeded with
+        that treatment of |dd| (the seed its only start)."""
+        if abs_mode is None:
+            return self.nmpc
+        return replace(
+            self.nmpc, formulation=replace(self.nmpc.formulation, abs_mode=abs_mode), orchestration=replace(self.nmpc.orchestration, n_starts=1)
+        )
 
 
 class HybridPlanner(Planner):
@@ -106,8 +119,8 @@ class HybridPlanner(Planner):
     def __init__(self, context: PlannerContext, options: HybridOptions = HybridOptions()) -> None:
         super().__init__(context, options)
         self.options: HybridOptions = options
-        self.nmpc = NmpcPlanner(context, options.nmpc_options())
-        self.nmpc_sign_fix = NmpcPlanner(context, options.nmpc_options(AbsMode.SIGN_FIX)) if options.nmpc_sign_fix else None
+        self.nmpc = NmpcPlanner(context, options.nmpc_part())
+        self.nmpc_sign_fix = NmpcPlanner(context, options.nmpc_part(AbsMode.SIGN_FIX)) if options.sign_fix else None
 
     def reset(self) -> None:
         self.nmpc.reset()
@@ -132,7 +145,7 @@ class HybridPlanner(Planner):
 
     def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
         controls = incumbent.controls if incumbent is not None and incumbent.status.ok else None
-        return solve_exact(instance, controls, self.options.tree_options(), self.context.fallback_weights)
+        return solve_exact(instance, controls, self.options.tree, self.context.fallback_weights)
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         mode = self.options.mode
@@ -165,9 +178,9 @@ class HybridPlanner(Planner):
 
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
     """The larger of its parts' estimates (they run one after the other)."""
-    tree = exact_estimate(size, options.tree_options())
-    nlp = nmpc_estimate(size, NmpcOptions().max_iter, options.nmpc_n_starts)
-    parts = 2 if options.nmpc_sign_fix else 1
+    tree = exact_estimate(size, options.tree)
+    nlp = nmpc_estimate(size, options.nmpc.solver.max_iter, options.nmpc.orchestration.n_starts)
+    parts = 2 if options.sign_fix else 1
     big = max(tree, nlp, key=lambda e: e.bytes)
     return WorkEstimate("hybrid", size, big.bytes, tree.operations + parts * nlp.operations, f"its {big.backend} part: {big.dominant}")
 

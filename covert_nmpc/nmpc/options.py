@@ -1,5 +1,22 @@
 """Options of the NMPC backend and the shape that keys its NLP cache.
 
+:class:`NmpcOptions` (TOML table ``[planner.nmpc]``) has no keys of its own: it is four
+groups, each a sub-table, split by what a setting changes:
+
+- :class:`NmpcFormulation` ``[planner.nmpc.formulation]``: the NLP itself, that is
+  which problem is solved (the smoothing of the objective (13), the sign-fix rounds
+  that redefine it, the ``backoff`` that tightens every constraint). A change here
+  changes the optimum the solver is asked for.
+- :class:`NmpcSolverOptions` ``[planner.nmpc.solver]``: how one NLP solve runs (the
+  solver, its iteration limit and tolerances, the Hessian, IPOPT's barrier and warm
+  start settings). A change here changes how close one solve gets to that optimum.
+- :class:`NmpcOrchestration` ``[planner.nmpc.orchestration]``: what one ``plan()`` call
+  does around the solves (the time budget, the number of starts, the warm start from
+  the previous slot, the retry, whether an unconverged iterate may be returned).
+- :class:`NmpcBuild` ``[planner.nmpc.build]``: how the NLP is built and what it may
+  cost (compiled C, the cache directory of the compiled NLPs, the memory limit checked
+  before the NLP is built). A change here changes no number of a plan.
+
 One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots, and what the
 constraint specs add: with first-step safety the planner's index and the grid size)
 and per options of a planner, then reused every slot with new parameter values (states, node predictions,
@@ -35,8 +52,92 @@ class AbsMode(enum.Enum):
 
 
 @dataclass(frozen=True)
+class NmpcFormulation:
+    """Which NLP is solved (``[planner.nmpc.formulation]``)."""
+
+    abs_mode: AbsMode = option(AbsMode.SMOOTH, "treatment of |x| in the objective (13): smooth (one solve) or sign-fix (signs fixed at the guess, a few rounds)")
+    eps: float = option(1e-3, "smoothing of |dd| in smooth mode: |x| ~ sqrt(x^2 + eps^2)", "m")
+    eps_angle: float = option(0.01, "rounding of the bearing surrogate |dgamma| at 0 and at its ridge pi (smooth mode)", "rad")
+    softening: float = option(1.0, "softening length of the bearing where a UAV is above a node", "m")
+    sign_rounds: int = option(3, "most rounds of sign-fix (stops early when the signs settle)", "rounds")
+    backoff: float = option(
+        1e-6, "tightening of every scaled constraint (and of the altitude and theta bounds) in the NLP, so its plans pass the shared check at FEASIBILITY_TOL",
+        "scaled units, m, rad",
+    )
+
+    def __post_init__(self) -> None:
+        _enum(self, "abs_mode", AbsMode)
+        _positive(self, "eps")
+        _positive(self, "eps_angle")
+        if not _is_number(self.softening) or self.softening < 0:
+            raise InputError("softening", f"must be a number >= 0 (m), got {self.softening!r}")
+        _integer(self, "sign_rounds", 1)
+        if not _is_number(self.backoff) or not 0 <= self.backoff < 1:
+            raise InputError("backoff", f"must be in [0, 1), got {self.backoff!r}")
+
+
+@dataclass(frozen=True)
+class NmpcSolverOptions:
+    """How one NLP solve runs (``[planner.nmpc.solver]``)."""
+
+    name: NlpSolver = option(NlpSolver.IPOPT, "NLP solver: ipopt (MUMPS linear solver) or fatrop (structure-exploiting)")
+    max_iter: int = option(200, "solver iteration limit per NLP solve (0: no iteration, only the guesses count)", "iterations")
+    tol: float = option(1e-4, "solver convergence tolerance (IPOPT and fatrop tol)")
+    constr_viol_tol: float = option(1e-6, "IPOPT constr_viol_tol: largest violation of a scaled constraint row at convergence", "scaled units")
+    exact_hessian: bool = option(True, "exact Hessian (false: limited-memory BFGS, measured 4x slower at N = 3)")
+    mu_init: float = option(0.1, "IPOPT mu_init of a start without multipliers (IPOPT's default)")
+    warm_multipliers: bool = option(False, "IPOPT: start the shifted previous plan from the previous solve's multipliers, shifted")
+    warm_mu_init: float = option(1e-5, "IPOPT mu_init of such a primal-dual warm start")
+    warm_bound_push: float = option(1e-3, "IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push of a warm start, in (0, 0.5)")
+
+    def __post_init__(self) -> None:
+        _enum(self, "name", NlpSolver)
+        _integer(self, "max_iter", 0)
+        _positive(self, "tol")
+        _positive(self, "constr_viol_tol")
+        _positive(self, "mu_init")
+        _positive(self, "warm_mu_init")
+        if not _is_number(self.warm_bound_push) or not 0 < self.warm_bound_push < 0.5:
+            raise InputError("warm_bound_push", f"must be in (0, 0.5), got {self.warm_bound_push!r}")
+        _flags(self, "exact_hessian", "warm_multipliers")
+
+
+@dataclass(frozen=True)
+class NmpcOrchestration:
+    """What one ``plan()`` call does around the solves (``[planner.nmpc.orchestration]``)."""
+
+    time_budget_s: float | None = option(1.0, "wall-clock budget of one plan() call (all solves of one slot)", "s")
+    n_starts: int = option(1, "initial guesses solved per slot (1: the warm start or the seed only)")
+    warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
+    retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
+    accept_unconverged: bool = option(False, "a non-converged iterate may be returned if it passes the shared check")
+
+    def __post_init__(self) -> None:
+        if self.time_budget_s is not None:
+            _positive(self, "time_budget_s")
+        _integer(self, "n_starts", 1)
+        _flags(self, "warm_start", "retry", "accept_unconverged")
+
+
+@dataclass(frozen=True)
+class NmpcBuild:
+    """How the NLP is built and what it may cost (``[planner.nmpc.build]``)."""
+
+    jit: bool = option(False, "evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir")
+    jit_cache_dir: str = option("", "directory of the compiled NLPs; empty: $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/covert_nmpc/nlp)", "path")
+    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger NLPs are refused before they are built (the estimate of covert_nmpc.nmpc.estimate)", "GiB")
+
+    def __post_init__(self) -> None:
+        _flags(self, "jit")
+        if not isinstance(self.jit_cache_dir, str):
+            raise InputError("jit_cache_dir", f"must be a string (a directory path, or empty for the default), got {self.jit_cache_dir!r}")
+        check_memory_limit(self.memory_limit_gib)
+
+
+@dataclass(frozen=True)
 class NmpcOptions:
-    """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``).
+    """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``): four groups,
+    each a sub-table (this module's docstring says which setting is in which).
 
     Each field's meaning and unit are in its metadata (``covert-nmpc options nmpc``).
     """
@@ -44,71 +145,23 @@ class NmpcOptions:
     #: Keys of older scenario files that are refused with what replaced them.
     REMOVED_OPTIONS: ClassVar[dict[str, str]] = {
         "check_tol": "every plan is checked by the shared model at its one tolerance FEASIBILITY_TOL = 1e-9 "
-        "(docs/model.md section 7); delete the key, and raise planner.nmpc.backoff if the NLP needs more room",
+        "(docs/model.md section 7); delete the key, and raise planner.nmpc.formulation.backoff if the NLP needs more room",
     }
+    #: Keys of the flat table of older files whose name changed in the move to a sub-table
+    #: (the others kept their name: :func:`~covert_nmpc.config.tables.load_table` finds them).
+    MOVED_OPTIONS: ClassVar[dict[str, str]] = {"solver": "solver.name"}
+    #: Where the memory limit is (:class:`~covert_nmpc.planners.budget.ResourceLimits`).
+    MEMORY_LIMIT_KEY: ClassVar[str] = "build.memory_limit_gib"
 
-    solver: NlpSolver = option(NlpSolver.IPOPT, "NLP solver: ipopt (MUMPS linear solver) or fatrop (structure-exploiting)")
-    abs_mode: AbsMode = option(AbsMode.SMOOTH, "treatment of |x| in the objective (13): smooth (one solve) or sign-fix (signs fixed at the guess, a few rounds)")
-    eps: float = option(1e-3, "smoothing of |dd| in smooth mode: |x| ~ sqrt(x^2 + eps^2)", "m")
-    eps_angle: float = option(0.01, "rounding of the bearing surrogate |dgamma| at 0 and at its ridge pi (smooth mode)", "rad")
-    softening: float = option(1.0, "softening length of the bearing where a UAV is above a node", "m")
-    sign_rounds: int = option(3, "most rounds of sign-fix (stops early when the signs settle)", "rounds")
-    max_iter: int = option(200, "solver iteration limit per NLP solve (0: no iteration, only the guesses count)", "iterations")
-    tol: float = option(1e-4, "solver convergence tolerance (IPOPT and fatrop tol)")
-    constr_viol_tol: float = option(1e-6, "IPOPT constr_viol_tol: largest violation of a scaled constraint row at convergence", "scaled units")
-    time_budget_s: float | None = option(1.0, "wall-clock budget of one plan() call (all solves of one slot)", "s")
-    n_starts: int = option(1, "initial guesses solved per slot (1: the warm start or the seed only)")
-    warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
-    retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
-    backoff: float = option(
-        1e-6, "tightening of every scaled constraint (and of the altitude and theta bounds) in the NLP, so its plans pass the shared check at FEASIBILITY_TOL",
-        "scaled units, m, rad",
-    )
-    accept_unconverged: bool = option(False, "a non-converged iterate may be returned if it passes the shared check")
-    exact_hessian: bool = option(True, "exact Hessian (false: limited-memory BFGS, measured 4x slower at N = 3)")
-    mu_init: float = option(0.1, "IPOPT mu_init of a start without multipliers (IPOPT's default)")
-    warm_multipliers: bool = option(False, "IPOPT: start the shifted previous plan from the previous solve's multipliers, shifted")
-    warm_mu_init: float = option(1e-5, "IPOPT mu_init of such a primal-dual warm start")
-    warm_bound_push: float = option(1e-3, "IPOPT warm_start_bound_push, _bound_frac, _slack_bound_push, _slack_bound_frac, _mult_bound_push of a warm start, in (0, 0.5)")
-    jit: bool = option(False, "evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir")
-    jit_cache_dir: str = option("", "directory of the compiled NLPs; empty: $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/covert_nmpc/nlp)", "path")
-    memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger NLPs are refused before they are built (the estimate of covert_nmpc.nmpc.estimate)", "GiB")
+    formulation: NmpcFormulation = option(factory=NmpcFormulation, help="which NLP is solved")
+    solver: NmpcSolverOptions = option(factory=NmpcSolverOptions, help="how one NLP solve runs")
+    orchestration: NmpcOrchestration = option(factory=NmpcOrchestration, help="what one plan() call does around the solves")
+    build: NmpcBuild = option(factory=NmpcBuild, help="how the NLP is built and what it may cost")
 
     def __post_init__(self) -> None:
-        for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):
-            value = getattr(self, name)
-            if isinstance(value, str):
-                try:
-                    value = enum_type(value)
-                except ValueError:
-                    known = ", ".join(e.value for e in enum_type)
-                    raise InputError(name, f"unknown value {value!r} (known: {known})") from None
-                object.__setattr__(self, name, value)
-            elif not isinstance(value, enum_type):
-                raise InputError(name, f"must be one of {[e.value for e in enum_type]}, got {value!r}")
-        _positive(self, "eps")
-        _positive(self, "eps_angle")
-        if not _is_number(self.softening) or self.softening < 0:
-            raise InputError("softening", f"must be a number >= 0 (m), got {self.softening!r}")
-        _positive(self, "tol")
-        _positive(self, "constr_viol_tol")
-        _positive(self, "mu_init")
-        _positive(self, "warm_mu_init")
-        if not _is_number(self.warm_bound_push) or not 0 < self.warm_bound_push < 0.5:
-            raise InputError("warm_bound_push", f"must be in (0, 0.5), got {self.warm_bound_push!r}")
-        if not isinstance(self.jit_cache_dir, str):
-            raise InputError("jit_cache_dir", f"must be a string (a directory path, or empty for the default), got {self.jit_cache_dir!r}")
-        check_memory_limit(self.memory_limit_gib)
-        _integer(self, "sign_rounds", 1)
-        _integer(self, "max_iter", 0)
-        _integer(self, "n_starts", 1)
-        if not _is_number(self.backoff) or not 0 <= self.backoff < 1:
-            raise InputError("backoff", f"must be in [0, 1), got {self.backoff!r}")
-        if self.time_budget_s is not None:
-            _positive(self, "time_budget_s")
-        for name in ("warm_start", "retry", "accept_unconverged", "exact_hessian", "warm_multipliers", "jit"):
-            if not isinstance(getattr(self, name), bool):
-                raise InputError(name, f"must be true or false, got {getattr(self, name)!r}")
+        for name, cls in (("formulation", NmpcFormulation), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
+            if not isinstance(getattr(self, name), cls):
+                raise InputError(name, f"must be a {cls.__name__} ([planner.nmpc.{name}] table), got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -156,13 +209,33 @@ def _is_number(value: object) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
-def _positive(options: NmpcOptions, name: str) -> None:
+def _positive(options: object, name: str) -> None:
     value = getattr(options, name)
     if not _is_number(value) or value <= 0:
         raise InputError(name, f"must be a finite number > 0, got {value!r}")
 
 
-def _integer(options: NmpcOptions, name: str, least: int) -> None:
+def _integer(options: object, name: str, least: int) -> None:
     value = getattr(options, name)
     if isinstance(value, bool) or not isinstance(value, int) or value < least:
         raise InputError(name, f"must be an integer >= {least}, got {value!r}")
+
+
+def _flags(options: object, *names: str) -> None:
+    for name in names:
+        if not isinstance(getattr(options, name), bool):
+            raise InputError(name, f"must be true or false, got {getattr(options, name)!r}")
+
+
+def _enum(options: object, name: str, enum_type: type[enum.Enum]) -> None:
+    """Field ``name`` as a member of ``enum_type`` (a string is converted)."""
+    value = getattr(options, name)
+    if isinstance(value, str):
+        try:
+            value = enum_type(value)
+        except ValueError:
+            known = ", ".join(e.value for e in enum_type)
+            raise InputError(name, f"unknown value {value!r} (known: {known})") from None
+        object.__setattr__(options, name, value)
+    elif not isinstance(value, enum_type):
+        raise InputError(name, f"must be one of {[e.value for e in enum_type]}, got {value!r}")

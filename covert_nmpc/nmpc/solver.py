@@ -71,25 +71,25 @@ def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: floa
     ``mu_init = warm_mu_init`` and every warm-start push and fraction
     ``= warm_bound_push``); fatrop has no warm variant.
     """
-    if options.solver is NlpSolver.IPOPT:
+    if options.solver.name is NlpSolver.IPOPT:
         ipopt = {
             "print_level": 0,
             "sb": "yes",
             "linear_solver": "mumps",
-            "max_iter": options.max_iter,
-            "tol": options.tol,
-            "constr_viol_tol": options.constr_viol_tol,
-            "hessian_approximation": "exact" if options.exact_hessian else "limited-memory",
-            "mu_init": options.mu_init,
+            "max_iter": options.solver.max_iter,
+            "tol": options.solver.tol,
+            "constr_viol_tol": options.solver.constr_viol_tol,
+            "hessian_approximation": "exact" if options.solver.exact_hessian else "limited-memory",
+            "mu_init": options.solver.mu_init,
         }
         if wall_limit_s is not None:
             ipopt["max_wall_time"] = wall_limit_s
         if warm:
-            push = options.warm_bound_push
+            push = options.solver.warm_bound_push
             ipopt.update(
                 {
                     "warm_start_init_point": "yes",
-                    "mu_init": options.warm_mu_init,
+                    "mu_init": options.solver.warm_mu_init,
                     "warm_start_bound_push": push,
                     "warm_start_bound_frac": push,
                     "warm_start_slack_bound_push": push,
@@ -100,8 +100,8 @@ def solver_options(options: NmpcOptions, problem: NlpProblem, wall_limit_s: floa
         return "ipopt", {"ipopt": ipopt, **QUIET}
     fatrop = {
         "print_level": 0,
-        "max_iter": options.max_iter,
-        "tol": options.tol,
+        "max_iter": options.solver.max_iter,
+        "tol": options.solver.tol,
     }
     return "fatrop", {
         "structure_detection": "auto",
@@ -134,16 +134,16 @@ class BuiltSolver:
     def __init__(self, shape: ProblemShape, options: NmpcOptions, wall_limit_s: float | None) -> None:
         started = time.perf_counter()
         self.options = options
-        self.wall_limit_s = wall_limit_s if options.solver is NlpSolver.IPOPT else None  # fatrop has no such limit
-        self.problem = build_problem(shape, options, stagewise=options.solver is NlpSolver.FATROP)
+        self.wall_limit_s = wall_limit_s if options.solver.name is NlpSolver.IPOPT else None  # fatrop has no such limit
+        self.problem = build_problem(shape, options, stagewise=options.solver.name is NlpSolver.FATROP)
         self._name, opts = solver_options(options, self.problem, self.wall_limit_s)
         function = ca.nlpsol("nmpc", self._name, self.problem.as_dict(), opts)
         #: the compiled library of the NLP's functions (``jit``), or None
         self.library: str | None = None
         #: why ``jit`` was asked for and not used (empty when it was used or not asked for)
         self.jit_note = ""
-        if options.jit:
-            self.library, self.jit_note = compiled_library(function, options.jit_cache_dir)
+        if options.build.jit:
+            self.library, self.jit_note = compiled_library(function, options.build.jit_cache_dir)
             if self.library is not None:
                 try:
                     function = self._nlpsol("nmpc", opts)
@@ -160,12 +160,12 @@ class BuiltSolver:
     @property
     def supports_warm(self) -> bool:
         """Whether a primal-dual warm start is possible (IPOPT only)."""
-        return self.options.solver is NlpSolver.IPOPT
+        return self.options.solver.name is NlpSolver.IPOPT
 
     def _nlpsol(self, label: str, opts: dict) -> ca.Function:
         if self.library is None:
             return ca.nlpsol(label, self._name, self.problem.as_dict(), opts)
-        if self.options.solver is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
+        if self.options.solver.name is NlpSolver.FATROP:  # no symbols to detect the stages in: give them
             opts = {**opts, "structure_detection": "manual", **fatrop_structure(self.problem)}
         return ca.nlpsol(label, self._name, self.library, opts)
 

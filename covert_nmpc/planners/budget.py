@@ -11,7 +11,8 @@ flying (``covert-nmpc run`` and ``check`` through :mod:`covert_nmpc.feasibility`
 ``solve`` before it plans) and, inside a plan, as status ``failed`` with the shared
 fallback plan (a backend never raises mid-flight).
 
-The limit is the option ``memory_limit_gib`` of each backend (``[planner.<backend>]``),
+The limit is the option ``memory_limit_gib`` of each backend (``[planner.<backend>]``; the
+NMPC's is ``[planner.nmpc.build] memory_limit_gib``),
 :data:`DEFAULT_MEMORY_LIMIT_GIB` by default. docs/tree_search.md and docs/nmpc.md
 compare the estimates with measured peaks.
 """
@@ -94,15 +95,27 @@ class WorkEstimate:
 
 @dataclass(frozen=True)
 class ResourceLimits:
-    """What one plan call may use: ``memory_bytes`` of memory."""
+    """What one plan call may use: ``memory_bytes`` of memory; ``key``: the option that
+    sets it, dotted from the backend's table (``build.memory_limit_gib`` for the NMPC)."""
 
     memory_bytes: int = int(DEFAULT_MEMORY_LIMIT_GIB * GIB)
+    key: str = "memory_limit_gib"
 
     @classmethod
     def from_options(cls, options: object) -> "ResourceLimits":
-        """The limits of a backend's options (its ``memory_limit_gib``, else the default)."""
-        gib = getattr(options, "memory_limit_gib", DEFAULT_MEMORY_LIMIT_GIB)
-        return cls(int(gib * GIB))
+        """The limits of a backend's options: the option its ``MEMORY_LIMIT_KEY`` names
+        (default ``memory_limit_gib``), else the default limit."""
+        key = getattr(options, "MEMORY_LIMIT_KEY", "memory_limit_gib")
+        value: object = options
+        for name in key.split("."):
+            value = getattr(value, name, None)
+        gib = DEFAULT_MEMORY_LIMIT_GIB if value is None else value
+        return cls(int(gib * GIB), key)
+
+    def where(self, backend: str) -> str:
+        """The option as a user finds it: ``[planner.nmpc.build] memory_limit_gib``."""
+        table, _, name = f"planner.{backend}.{self.key}".rpartition(".")
+        return f"[{table}] {name}"
 
 
 def check_memory_limit(value: object, field: str = "memory_limit_gib") -> None:
@@ -126,14 +139,14 @@ def over_limit(estimate: WorkEstimate, limits: ResourceLimits) -> str | None:
         return (
             f"{estimate.backend} refused for {estimate.size.describe()}: one plan needs about {format_bytes(estimate.bytes)} "
             f"({estimate.dominant}), over its memory limit of {format_bytes(limits.memory_bytes)} "
-            f"([planner.{estimate.backend}] memory_limit_gib); lower L or N, or choose another backend"
+            f"({limits.where(estimate.backend)}); lower L or N, or choose another backend"
         )
     return None
 
 
-def limit_field(estimate: WorkEstimate) -> str:
+def limit_field(estimate: WorkEstimate, limits: ResourceLimits) -> str:
     """The option whose limit ``estimate`` exceeds, as an InputError field."""
-    option = estimate.refusal_option if estimate.refusal else "memory_limit_gib"
+    option = estimate.refusal_option if estimate.refusal else limits.key
     return f"planner.{estimate.backend}.{option}"
 
 
@@ -141,4 +154,4 @@ def require_within(estimate: WorkEstimate, limits: ResourceLimits) -> None:
     """Raise :class:`InputError` (one line) when ``estimate`` is beyond ``limits``."""
     reason = over_limit(estimate, limits)
     if reason is not None:
-        raise InputError(limit_field(estimate), reason)
+        raise InputError(limit_field(estimate, limits), reason)
