@@ -1,10 +1,12 @@
 """Backend options from a file: a whole scenario, a preset, or a planner-only file.
 
 A planner-only file holds nothing but ``[planner]`` and its ``[planner.<backend>]``
-tables, for example::
+tables (with their sub-tables), for example::
 
-    [planner.nmpc]
-    solver = "fatrop"
+    [planner.nmpc.solver]
+    name = "fatrop"
+
+    [planner.nmpc.build]
     jit = true
 
 It is checked like the ``[planner]`` table of a scenario (every backend table is
