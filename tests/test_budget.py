@@ -19,7 +19,6 @@ import pytest
 
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import parse_scenario, preset_text
-from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import PlanningInstance
@@ -28,6 +27,7 @@ from covert_nmpc.planners.budget import GIB, ProblemSize
 from covert_nmpc.planners.fallback import fallback_estimate
 from covert_nmpc.planners.measure import estimate_of, traced_peak, worst_case_instance
 from covert_nmpc.planners.registry import get_backend
+from tests.support.factories import options_with_memory_limit
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Address-space limit of the CLI subprocesses (the interpreter, numpy and CasADi fit in it).
@@ -134,12 +134,7 @@ def test_a_memory_error_inside_a_backend_becomes_failed_with_the_fallback(monkey
 
 @pytest.mark.parametrize("backend", ["tree-exact", "tree-paper", "tree-brute", "nmpc", "hybrid", "random"])
 def test_a_plan_beyond_the_limit_is_refused_before_it_allocates(backend):
-    spec = get_backend(backend)
-    *tables, key = getattr(spec.options_type, "MEMORY_LIMIT_KEY", "memory_limit_gib").split(".")
-    table = {key: 1e-6}
-    for name in reversed(tables):
-        table = {name: table}
-    options = load_table(spec.options_type, table, f"planner.{backend}")
+    options = options_with_memory_limit(backend, 1e-6)
     planner = make_planner(backend, PlannerContext(), options)
     instance = worst_case_instance(2, 2, 2)
     result = planner.plan(instance)

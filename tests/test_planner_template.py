@@ -15,7 +15,7 @@ from covert_nmpc.model import ModelParams, ViolationWeights, score_plan
 from covert_nmpc.planners import Planner, PlannerContext, PlanStatus, SearchOutcome, backend_names, get_backend, make_planner
 from covert_nmpc.planners.budget import ProblemSize
 from covert_nmpc.planners.fallback import fallback_plan
-from tests.support.factories import hand_instance, stationary_nodes
+from tests.support.factories import hand_instance, options_with_memory_limit, stationary_nodes
 
 BACKENDS = backend_names()
 #: Weights that prefer breaking (12), the mean distance, to breaking (7), the SNR.
@@ -111,7 +111,7 @@ def test_the_fallback_weights_reach_every_backend_on_an_infeasible_instance(back
 def test_the_fallback_weights_reach_every_backend_when_it_is_refused(backend):
     """The template's refusal (beyond the memory limit) falls back with the run's weights too."""
     instance = tradeoff_instance()
-    options = get_backend(backend).options_type(memory_limit_gib=1e-9)
+    options = options_with_memory_limit(backend, 1e-9)
     default = make_planner(backend, PlannerContext(), options).plan(instance)
     weighted = make_planner(backend, PlannerContext(fallback_weights=SNR_FIRST), options).plan(instance)
     assert default.status is weighted.status is PlanStatus.FAILED and "refused" in weighted.message

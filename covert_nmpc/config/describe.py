@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from covert_nmpc.config.docfield import DEFAULT_TEXT, HELP, INTERNAL, UNIT
-from covert_nmpc.config.tables import hidden_keys, plain
+from covert_nmpc.config.tables import field_default, hidden_keys, plain
 
 #: Shown for a default of None: the key is left out (TOML has no null).
 UNSET = "unset"
@@ -90,20 +90,13 @@ def table_rows(cls: type, table: str, inherited_help: str = "", defaults: Any = 
             continue
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
-            part = getattr(defaults, f.name) if defaults is not None else _field_default(f)
+            part = getattr(defaults, f.name) if defaults is not None else field_default(f)
             nested += table_rows(tp, f"{table}.{f.name}", f.metadata.get(HELP, ""), part, hidden_keys(cls, f.name, hidden))
             continue
         meaning = f.metadata.get(HELP, inherited_help)
         shown = value_text(getattr(defaults, f.name)) if defaults is not None and DEFAULT_TEXT not in f.metadata else default_text(f)
         rows.append(OptionRow(table, f.name, type_name(tp), shown, f.metadata.get(UNIT, ""), meaning))
     return rows + nested
-
-
-def _field_default(f: dataclasses.Field) -> Any:
-    """The default instance of a sub-table field (None when it has none)."""
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    return f.default_factory() if f.default_factory is not dataclasses.MISSING else None
 
 
 def backend_rows(name: str) -> list[OptionRow]:

@@ -2,8 +2,8 @@
 
 ``covert-nmpc scenarios NAME --full`` prints it. Beyond the tables of the scenario it
 writes ``[estimation.kalman]``, ``[planner.fallback]`` and one ``[planner.<backend>]``
-table per registered backend (with its sub-tables, ``[planner.nmpc.solver]`` ...) (the scenario's own values where it gives a table, the
-defaults elsewhere). A key whose value is unset (None) cannot be written (TOML has no
+table per registered backend, with its sub-tables such as ``[planner.nmpc.solver]``
+(the scenario's own values where it gives a table, the defaults elsewhere). A key whose value is unset (None) cannot be written (TOML has no
 null); each table lists such keys in a comment. :func:`~covert_nmpc.config.scenario.parse_scenario`
 of the text flies exactly like the scenario it came from.
 """

@@ -153,13 +153,14 @@ def _dataclass_of(tp: Any) -> type | None:
 
 def _default(f: dataclasses.Field, base: Any) -> Any:
     """The default of field ``f`` (of ``base`` if given): the base of its sub-table."""
-    if base is not None:
-        return getattr(base, f.name)
+    return getattr(base, f.name) if base is not None else field_default(f)
+
+
+def field_default(f: dataclasses.Field) -> Any:
+    """The default value of field ``f`` (its factory's value; None when it has none)."""
     if f.default is not dataclasses.MISSING:
         return f.default
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return None
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else None
 
 
 def table_of(obj: Any) -> dict[str, Any]:

@@ -41,3 +41,17 @@ def hand_instance(
     uav_margins = np.zeros(n) if uav_margins is None else uav_margins
     node_margins = np.zeros(m) if node_margins is None else node_margins
     return PlanningInstance(params, planner, states, S, uav_margins, traj, node_margins, **extra)
+
+
+def options_with_memory_limit(backend: str, gib: float):
+    """The default options of ``backend`` but its memory limit, set where its options
+    class keeps it (``MEMORY_LIMIT_KEY``: the NMPC's ``build.memory_limit_gib``)."""
+    from covert_nmpc.config.tables import load_table
+    from covert_nmpc.planners.registry import get_backend
+
+    cls = get_backend(backend).options_type
+    *tables, key = getattr(cls, "MEMORY_LIMIT_KEY", "memory_limit_gib").split(".")
+    table: dict = {key: gib}
+    for name in reversed(tables):
+        table = {name: table}
+    return load_table(cls, table, f"planner.{backend}")
