@@ -160,7 +160,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         bar.close()
     if not args.quiet:
         _print_run_summary(outcome)
-    _warn_fallback(outcome.metrics, scenario.planner.backend)
+    _warn_fallback(outcome.metrics.plans, scenario.planner.backend)
     if outcome.error is not None:
         print(f"covert-nmpc: {_stopped(outcome, plots=not args.no_plots)}", file=sys.stderr)
         return EXIT_FAILED
@@ -190,35 +190,58 @@ def _print_run_summary(outcome) -> None:
     m = outcome.metrics
     print(f"run directory: {outcome.out_dir}")
     print(
-        f"{_count(m['slots'], 'slot')}{'' if m['complete'] else ' (partial)'}: min F = {_fmt(m['min_snr_db'])} dB "
-        f"(C = {m['C_db']:g} dB, {_count(m['slots_below_C'], 'slot')} below), min separation {_fmt(m['min_separation_m'])} m "
-        f"(S0 = {m['S0_m']:g} m, {_count(m['slots_below_S0'], 'slot')} below), altitude violations {m['altitude_violations']}, "
-        f"disguise {_fmt(m['disguise_mean_per_uav_per_node_per_slot'])} per UAV per node per slot, "
-        f"median plan {1e3 * m['solve_time']['median_s']:.2f} ms"
+        f"{_count(m.slots, 'slot')}{'' if m.complete else ' (partial)'}: min F = {_fmt(m.min_snr_db)} dB "
+        f"(C = {m.C_db:g} dB), min separation {_fmt(m.min_separation_m)} m (S0 = {m.S0_m:g} m), "
+        f"disguise {_fmt(m.disguise_mean_per_uav_per_node_per_slot)} per UAV per node per slot, "
+        f"median plan {1e3 * m.solve_time.median_s:.2f} ms"
     )
-    counts = m["status_counts"]
-    share = m["fallback_share"]
+    print(_truth_line(m))
+    plans = m.plans
+    share = m.fallback_share
+    given_up = "" if plans.given_up is None else "; layer given up: " + ", ".join(f"{name} {n}" for name, n in plans.given_up.items())
     print(
-        f"plans of {_count(m['uav_slots'], 'UAV-slot')}: "
-        + ", ".join(f"{counts[st.value]} {st.value}" for st in PlanStatus)
-        + f"; fallback flown in {m['fallback_slots']}"
+        f"plans of {_count(m.uav_slots, 'UAV-slot')}: "
+        + ", ".join(f"{plans.status[st]} {st.value}" for st in PlanStatus)
+        + f"; fallback flown in {plans.fallback}"
         + (f" ({100 * share:.1f} %)" if share is not None else "")
+        + given_up
     )
-    for status, first in m["first_messages"].items():
-        text = first["message"]
+    for status, first in (m.first_messages or {}).items():
+        text = first.message
         if len(text) > SUMMARY_MESSAGE_CHARS:
             text = text[: SUMMARY_MESSAGE_CHARS - 3] + "..."
-        print(f"  first {status} (slot {first['slot']}, {first['uav_name']}): {text}")
+        print(f"  first {status.value} (slot {first.slot}, {first.uav_name}): {text}")
 
 
-def _warn_fallback(metrics: dict, backend: str) -> None:
-    """One line on stderr when most UAV-slots flew the fallback (even with --quiet)."""
+def _truth_line(m) -> str:
+    """Every constraint judged on the truth (its count, from the registered specs) and
+    the inverted flight, in one line."""
+    from covert_nmpc.model.specs import Judged
+    from covert_nmpc.sim.metrics_record import count_label
+
+    parts = []
+    for spec, count in m.truth.items():
+        text = f"{count_label(spec)} {'n/a' if count.violations is None else count.violations}"
+        if spec.judged is Judged.WINDOW and m.window_slots is not None:
+            text += f" (W = {_count(m.window_slots, 'slot')})"
+        parts.append(text)
+    line = "on the truth: " + ", ".join(parts)
+    inv = m.inverted
+    if inv is not None:
+        share = "" if inv.share is None else f" ({100 * inv.share:.1f} % of flight time)"
+        line += f"; inverted flight (abs(theta) > pi/2) {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}"
+    return line
+
+
+def _warn_fallback(plans, backend: str) -> None:
+    """One line on stderr when most UAV-slots (``plans``, a run's PlanCounts) flew the
+    fallback (even with --quiet)."""
     from covert_nmpc.sim.metrics import FALLBACK_WARN_SHARE
 
-    share = metrics["fallback_share"]
+    share = plans.fallback_share
     if share is not None and share > FALLBACK_WARN_SHARE:
         print(
-            f"covert-nmpc: warning: {metrics['fallback_slots']} of {_count(metrics['uav_slots'], 'UAV-slot')} "
+            f"covert-nmpc: warning: {plans.fallback} of {_count(plans.uav_slots, 'UAV-slot')} "
             f"({100 * share:.0f} %, more than {100 * FALLBACK_WARN_SHARE:.0f} %) flew the fallback plan, not {backend}'s; "
             "the first message of each status is in metrics.json (first_messages)",
             file=sys.stderr,

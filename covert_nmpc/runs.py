@@ -32,6 +32,7 @@ from covert_nmpc.interrupts import holding_interrupts
 from covert_nmpc.io_utils import StagedDirectory, atomic_write_text
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics
+from covert_nmpc.sim.metrics_record import RunMetrics
 from covert_nmpc.sim.simulator import Simulation, SlotRecord
 
 
@@ -47,7 +48,7 @@ class RunStage(enum.Enum):
 class RunOutcome:
     out_dir: Path
     log: SimLog
-    metrics: dict
+    metrics: RunMetrics
     error: BaseException | None = None
     stage: RunStage | None = None  #: where ``error`` happened
     plots: bool = False  #: the figures were drawn
@@ -125,7 +126,7 @@ def run_scenario(
             with holding_interrupts() as held:  # the log, metrics and scenario are written whole
                 log.save(staged.path / "log.npz")
                 metrics = compute_metrics(log)
-                atomic_write_text(staged.path / "metrics.json", json.dumps(metrics, indent=1))
+                atomic_write_text(staged.path / "metrics.json", json.dumps(metrics.to_dict(), indent=1))
                 atomic_write_text(staged.path / "scenario.toml", scenario_to_toml(scenario))
                 staged.keep()
             if held.received and error is None:

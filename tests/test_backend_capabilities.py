@@ -13,6 +13,7 @@ from covert_nmpc.cli import _scaling_spec
 from covert_nmpc.config.scenario import ConstraintMode
 from covert_nmpc.planners import BackendCapabilities, BackendSpec, get_backend, registry
 from covert_nmpc.planners.random_planner import RandomOptions, RandomPlanner
+from tests.support.metrics import run_metrics
 
 FAKE_BASELINE = BackendSpec(
     "fake-baseline", RandomOptions, lambda c, o: RandomPlanner(c, o), "test: a second baseline",
@@ -68,11 +69,7 @@ def test_figures_and_claims_treat_any_baseline_as_the_baseline(fakes):
     assert constraint_linestyle("fake-baseline", "robust") == constraint_linestyle("random", "robust") == ":"
     assert series_label("fake-baseline", "robust") == "fake-baseline (ignores constraints)"
     assert constraint_linestyle("plain-plugin", "robust") == "-"
-    metrics = [
-        {"scenario": "a", "backend": "fake-baseline", "constraints": "robust", "seed": k, "slots_below_C": 4,
-         "disguise_mean_per_uav_per_node_per_slot": 1.0}
-        for k in range(2)
-    ]
+    metrics = [run_metrics("a", "fake-baseline", "robust", seed=k, below=4) for k in range(2)]
     row = next(r for r in evaluate_claims(metrics) if r.label == "random baseline fails (7)")
     assert row.verdict == "held" and "a: 4" in row.measured
 

@@ -19,18 +19,17 @@ from comparisons.reporting.stats import (
     Bounds,
     mean_ci,
 )
+from covert_nmpc.sim.metrics_record import RunMetrics
+from tests.support.metrics import run_metrics
 
 T_975 = {2: 4.302652729911275, 3: 3.182446305284263}  # Student-t quantiles by degrees of freedom
 
 
-def _run(scenario: str, backend: str, constraints: str, below: int = 0, disguise: float = 1.0, seed: int = 0) -> dict:
-    return {
-        "scenario": scenario, "backend": backend, "constraints": constraints, "seed": seed,
-        "slots_below_C": below, "disguise_mean_per_uav_per_node_per_slot": disguise,
-    }
+def _run(scenario: str, backend: str, constraints: str, below: int = 0, disguise: float = 1.0, seed: int = 0) -> RunMetrics:
+    return run_metrics(scenario, backend, constraints, seed=seed, below=below, disguise=disguise)
 
 
-def _verdicts(metrics: list[dict]) -> dict[str, str]:
+def _verdicts(metrics: list[RunMetrics]) -> dict[str, str]:
     return {row.label: row.verdict for row in evaluate_claims(metrics)}
 
 
@@ -67,7 +66,7 @@ def test_random_claim_counts_the_baseline_in_either_mode():
     assert _verdicts([_run("a", "tree-paper", "nominal", 5)])[RANDOM] == NOT_MEASURED
 
 
-def _disguise(scenario: str, nominal: float, random: float, robust: float) -> list[dict]:
+def _disguise(scenario: str, nominal: float, random: float, robust: float) -> list[RunMetrics]:
     return [
         _run(scenario, "tree-paper", "nominal", disguise=nominal),
         _run(scenario, "random", "robust", disguise=random),
@@ -92,7 +91,7 @@ def test_robust_disguise_slightly_below_nominal():
 
 
 def test_case_3_above_case_2_near_11_and_9():
-    def cases(c3: float, c2: float) -> list[dict]:
+    def cases(c3: float, c2: float) -> list[RunMetrics]:
         return [_run("paper-case3", "tree-paper", "robust", disguise=c3), _run("paper-case2", "tree-paper", "robust", disguise=c2)]
 
     assert _verdicts(cases(11.0, 9.0))[CASES] == HELD
@@ -136,12 +135,8 @@ def test_intervals_are_clipped_to_the_physical_range():
     assert SUMMARY_HEADER[4:-1] == [m.label for m in SUMMARY_METRICS]
 
 
-def _cell(infeasible: int, below: int, seed: int) -> dict:
-    return {
-        "scenario": "a", "backend": "nmpc", "constraints": "robust", "seed": seed, "slots_below_C": below,
-        "min_snr_db": 6.0 + seed, "slots_below_S0": 0, "altitude_violations": 0, "infeasible_slots": infeasible,
-        "uav_slots": 100, "disguise_mean_per_uav_per_node_per_slot": 1.0, "solve_time": {"median_s": 0.01},
-    }
+def _cell(infeasible: int, below: int, seed: int) -> RunMetrics:
+    return run_metrics("a", "nmpc", "robust", seed=seed, below=below, min_snr_db=6.0 + seed, infeasible=infeasible, slots=100)
 
 
 def test_summary_table_with_two_and_three_seeds():

@@ -151,11 +151,15 @@ def test_run_warns_when_most_uav_slots_flew_the_fallback(tmp_path, capsys):
 
 def test_fallback_warning_threshold_is_a_strict_share(capsys):
     from covert_nmpc.cli import _warn_fallback
+    from covert_nmpc.planners import PlanStatus
     from covert_nmpc.sim.metrics import FALLBACK_WARN_SHARE
+    from covert_nmpc.sim.metrics_record import FrozenMap, PlanCounts
 
-    _warn_fallback({"fallback_share": FALLBACK_WARN_SHARE, "fallback_slots": 5, "uav_slots": 10}, "nmpc")
+    ten = FrozenMap.of({PlanStatus.FEASIBLE: 4, PlanStatus.INFEASIBLE: 6})
+    assert PlanCounts(ten, 5, 10).fallback_share == FALLBACK_WARN_SHARE
+    _warn_fallback(PlanCounts(ten, 5, 10), "nmpc")
     assert capsys.readouterr().err == ""
-    _warn_fallback({"fallback_share": 0.6, "fallback_slots": 6, "uav_slots": 10}, "nmpc")
+    _warn_fallback(PlanCounts(ten, 6, 10), "nmpc")
     assert "6 of 10 UAV-slots (60 %" in capsys.readouterr().err
 
 

@@ -6,11 +6,13 @@ from __future__ import annotations
 import pytest
 
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+from covert_nmpc.model.specs import COLLISION, SNR
 from covert_nmpc.sim.metrics import compute_metrics
+from covert_nmpc.sim.metrics_record import RunMetrics
 from covert_nmpc.sim.simulator import Simulation
 
 
-def _metrics(name: str, backend: str, mode: ConstraintMode, slots: int | None = None) -> dict:
+def _metrics(name: str, backend: str, mode: ConstraintMode, slots: int | None = None) -> RunMetrics:
     s = load_scenario(name).with_backend(backend, mode)
     if slots:
         s = s.with_run(slots=slots)
@@ -21,13 +23,13 @@ def _metrics(name: str, backend: str, mode: ConstraintMode, slots: int | None = 
 @pytest.mark.parametrize("name", ["paper-case1", "paper-case2", "paper-case3"])
 def test_robust_tree_search_keeps_snr_on_the_truth(name):
     m = _metrics(name, "tree-exact", ConstraintMode.ROBUST)
-    assert m["slots"] == 90 and m["complete"]
-    assert m["slots_below_C"] == 0, m["min_snr_db"]
-    assert m["slots_below_S0"] == 0, m["min_separation_m"]
+    assert m.slots == 90 and m.complete
+    assert m.violations(SNR) == 0, m.min_snr_db
+    assert m.violations(COLLISION) == 0, m.min_separation_m
 
 
 def test_robust_tree_search_short_run_and_the_baseline_fails():
     robust = _metrics("paper-case2", "tree-exact", ConstraintMode.ROBUST, slots=30)
-    assert robust["slots_below_C"] == 0
+    assert robust.violations(SNR) == 0
     baseline = _metrics("paper-case2", "random", ConstraintMode.ROBUST)
-    assert baseline["slots_below_C"] > 0
+    assert baseline.violations(SNR) > 0

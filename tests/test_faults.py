@@ -8,6 +8,7 @@ import pytest
 from covert_nmpc.config.scenario import parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.planners import PlanStatus
+from covert_nmpc.model.specs import ALTITUDE
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 
@@ -33,7 +34,7 @@ def test_lost_node_measurements_keep_predicting_with_growing_margins():
     np.testing.assert_allclose(log.est_node_trajectories[4, 0, 1, :-1], log.est_node_trajectories[3, 0, 1, 1:], atol=1e-9)
     # the other UAVs still see node 1
     np.testing.assert_allclose(log.node_margins[4:7, 1, 1], s.node_bounds()[1, 1])
-    assert compute_metrics(log)["complete"]
+    assert compute_metrics(log).complete
 
 
 def _coasting(text: str) -> str:
@@ -64,9 +65,9 @@ def test_dropout_is_noticed_from_measurements_and_the_rest_replan():
         assert np.all(np.isfinite(log.plans[5 : 5 + lost - 1, i, 2, 0, 0]))
         assert np.all(np.isnan(log.plans[5 + lost - 1 :, i, 2]))
     m = compute_metrics(log)
-    assert m["uavs_lost"] == 1 and m["complete"]
+    assert m.uavs_lost == 1 and m.complete
     # the UAV that left is not judged: its frozen position does not count for SNR or separation
-    assert m["per_uav"][2]["altitude_violations"] == 0
+    assert m.per_uav[2].truth[ALTITUDE].violations == 0
 
 
 def test_overrun_flies_the_fallback_and_the_run_continues():

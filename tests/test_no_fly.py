@@ -16,6 +16,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, ViolationWeights, constraint_margins, score_plan
 from covert_nmpc.model.plan import plan_tracks
+from covert_nmpc.model.specs import NO_FLY
 from covert_nmpc.model.specs.no_fly import CEILING_BAND
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.nmpc.nlp import build_problem
@@ -175,7 +176,7 @@ def test_the_zone_is_on_the_path():
 def test_every_backend_keeps_out_of_the_zone(backend):
     log, records = _flight(ZONE_ON_PATH, backend)
     assert _inside(log, (100.0, -250.0), 40.0) == 0  # by hand, on the truth
-    assert compute_metrics(log)["no_fly_violations"] == 0  # the shared checker on the truth
+    assert compute_metrics(log).violations(NO_FLY) == 0  # the shared checker on the truth
     for rec in records:  # every plan the UAVs flew: honest about the zone
         for inst, result in zip(rec.instances, rec.results):
             assert inst.no_fly == (NoFlyZone((100.0, -250.0), 40.0),)
@@ -191,7 +192,7 @@ def test_the_random_baseline_is_judged_by_the_zone():
     s = parse_scenario(preset_text("paper-case1") + zone).with_backend("random").with_run(slots=10)
     records = []
     log = Simulation(s).run(on_slot=records.append)
-    assert compute_metrics(log)["no_fly_violations"] == _inside(log, (80.0, -200.0), 60.0) > 0
+    assert compute_metrics(log).violations(NO_FLY) == _inside(log, (80.0, -200.0), 60.0) > 0
     entering = 0
     for rec in records:
         for inst, result in zip(rec.instances, rec.results):
@@ -207,7 +208,7 @@ def test_over_a_low_zone_flying_is_allowed(backend):
     """A ceiling below the flight: the UAVs may pass over it, never through it."""
     log, _ = _flight(ZONE_ON_PATH + "ceiling = 120.0\n", backend)
     assert _inside(log, (100.0, -250.0), 40.0, 120.0) == 0
-    assert compute_metrics(log)["no_fly_violations"] == 0
+    assert compute_metrics(log).violations(NO_FLY) == 0
     if backend == "tree-exact":
         assert _inside(log, (100.0, -250.0), 40.0) > 0  # it does fly over
 

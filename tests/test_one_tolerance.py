@@ -17,6 +17,7 @@ from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, commands_agree
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.planners import PlannerContext
 from covert_nmpc.sim.disagreement import analyse_disagreement
+from covert_nmpc.model.specs import ALTITUDE
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 from tests.support.factories import hand_instance, stationary_nodes
@@ -69,9 +70,9 @@ def test_the_truth_is_judged_at_the_shared_tolerance():
     log = Simulation(parse_scenario(preset_text("paper-case1")).with_backend("random").with_run(slots=3)).run()
     p = ModelParams(**log.meta["params"])
     log.uav_states[1:, :, 2] = 150.0
-    assert compute_metrics(log)["altitude_violations"] == 0
+    assert compute_metrics(log).violations(ALTITUDE) == 0
     log.uav_states[2, 0, 2] = p.Z_min - SMALL_BREAK
-    assert compute_metrics(log)["altitude_violations"] == 1
+    assert compute_metrics(log).violations(ALTITUDE) == 1
 
 
 # -- one agreement tolerance ------------------------------------------------------------

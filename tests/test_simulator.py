@@ -8,6 +8,7 @@ import pytest
 from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import ModelParams, PlanningInstance, snr, step
+from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, SNR
 from covert_nmpc.planners import PlanStatus
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics, series
@@ -76,19 +77,19 @@ def test_metrics_recomputed_by_hand():
         worst = 10 * np.log10(min(F))
         min_db = min(min_db, worst)
         below += worst < p.C_db
-    assert m["slots_below_C"] == below
-    assert m["min_snr_db"] == pytest.approx(min_db)
+    assert m.violations(SNR) == below
+    assert m.min_snr_db == pytest.approx(min_db)
     sep = np.linalg.norm(log.uav_states[1:, 0, :3] - log.uav_states[1:, 1, :3], axis=1)
-    assert m["min_separation_m"] == pytest.approx(sep.min())
+    assert m.min_separation_m == pytest.approx(sep.min())
     z = log.uav_states[1:, :, 2]
-    assert m["altitude_violations"] == int(np.sum((z < 60) | (z > 240)))
+    assert m.violations(ALTITUDE) == int(np.sum((z < 60) | (z > 240)))
     st = log.status
-    assert m["infeasible_slots"] == int(np.sum(st == PlanStatus.INFEASIBLE.code))
+    assert m.plans.infeasible == int(np.sum(st == PlanStatus.INFEASIBLE.code))
     ser = series(log)
     assert ser.disguise.shape == (12, 2, 3)
-    assert m["disguise_cumulative_total"] == pytest.approx(ser.disguise.sum())
+    assert m.disguise_cumulative_total == pytest.approx(ser.disguise.sum())
     # mean per UAV per node per slot
-    assert m["disguise_mean_per_uav_per_node_per_slot"] == pytest.approx(ser.disguise.sum() / (12 * 2 * 3))
+    assert m.disguise_mean_per_uav_per_node_per_slot == pytest.approx(ser.disguise.sum() / (12 * 2 * 3))
 
 
 def test_flight_path_bound_is_judged_on_the_truth():
@@ -102,11 +103,11 @@ def test_flight_path_bound_is_judged_on_the_truth():
     m = compute_metrics(log)
     beyond = np.abs(log.uav_states[1:16, :, 3]) > 0.15 + 1e-6  # (K, N)
     assert beyond.sum() > 0
-    assert m["flight_path_violations"] == int(beyond.sum())
-    assert [u["flight_path_violations"] for u in m["per_uav"]] == [int(v) for v in beyond.sum(axis=0)]
+    assert m.violations(FLIGHT_PATH) == int(beyond.sum())
+    assert [u.truth[FLIGHT_PATH].violations for u in m.per_uav] == [int(v) for v in beyond.sum(axis=0)]
     # without the bound there is nothing to judge
     free = compute_metrics(Simulation(load_scenario("paper-case1").with_backend("random").with_run(slots=3)).run())
-    assert free["flight_path_violations"] == 0
+    assert free.violations(FLIGHT_PATH) == 0
 
 
 def test_feasibility_check():
@@ -162,5 +163,5 @@ def test_plan_messages_are_logged_and_logs_without_them_still_load(tmp_path):
     old = SimLog.load(tmp_path / "old.npz")
     assert old.message.shape == (4, 2) and set(old.message.ravel()) == {""}
     m_old, m_new = compute_metrics(old), compute_metrics(back)
-    assert m_old["first_messages"] == {} and m_new["first_messages"]["feasible"]["slot"] == 0
-    assert m_old["status_counts"] == m_new["status_counts"]
+    assert dict(m_old.first_messages) == {} and m_new.first_messages[PlanStatus.FEASIBLE].slot == 0
+    assert m_old.plans.status == m_new.plans.status

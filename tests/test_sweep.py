@@ -26,6 +26,8 @@ from comparisons.experiments.sweep import (
     run_sweep,
 )
 from covert_nmpc.cli import main
+from covert_nmpc.model.specs import SNR
+from covert_nmpc.planners import PlanStatus
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
 from covert_nmpc.provenance import (
     PACKAGES,
@@ -250,18 +252,20 @@ def test_tidy_tables_have_a_row_per_cell_and_per_uav(tmp_path):
     assert len(cells) == len(SPEC.cells()) == 2
     for row in cells:
         m = results[row["cell"]]
-        assert (row["scenario"], row["backend"], row["constraints"], int(row["seed"])) == ("paper-case2", "random", "robust", m["seed"])
-        assert int(row["slots_below_C"]) == m["slots_below_C"] and row["complete"] == "True"
-        assert float(row["solve_time_median_s"]) == m["solve_time"]["median_s"]
-        assert float(row["disguise_cumulative_total"]) == m["disguise_cumulative_total"]
+        assert (row["scenario"], row["backend"], row["constraints"], int(row["seed"])) == ("paper-case2", "random", "robust", m.seed)
+        assert int(row["slots_below_C"]) == m.violations(SNR) and row["complete"] == "True"
+        assert float(row["solve_time_median_s"]) == m.solve_time.median_s
+        assert float(row["disguise_cumulative_total"]) == m.disguise_cumulative_total
+        assert float(row["inverted_flight_s"]) == m.inverted.seconds and float(row["inverted_flight_share"]) == m.inverted.share
     per_uav = rows("metrics_per_uav")
     assert len(per_uav) == 2 * 2 and {r["uav_name"] for r in per_uav} == {"UAV1", "UAV2"}
-    first = results[per_uav[0]["cell"]]["per_uav"][0]
-    assert int(per_uav[0]["status_counts_infeasible"]) == first["status_counts"]["infeasible"]
-    assert float(per_uav[0]["disguise_cumulative"]) == pytest.approx(sum(first["disguise_cumulative_per_node"]))
+    first = results[per_uav[0]["cell"]].per_uav[0]
+    assert int(per_uav[0]["status_counts_infeasible"]) == first.plans.status[PlanStatus.INFEASIBLE]
+    assert float(per_uav[0]["disguise_cumulative"]) == pytest.approx(sum(first.disguise_cumulative_per_node))
+    assert float(per_uav[0]["inverted_flight_s"]) == first.inverted.seconds
     per_node = rows("metrics_per_uav_node")
     assert len(per_node) == 2 * 2 * 2
-    assert float(per_node[1]["disguise_cumulative"]) == first["disguise_cumulative_per_node"][1]
+    assert float(per_node[1]["disguise_cumulative"]) == first.disguise_cumulative_per_node[1]
     text = path.read_text()
     assert "tables/metrics.csv" in text
     assert ((tables / "metrics.parquet").exists() and "Parquet skipped" not in text) == parquet_available()
@@ -287,7 +291,7 @@ def test_compare_prints_the_claims_verdicts(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == f"report: {out / 'report.md'}"
     rows = evaluate_claims([m for _, m in reported_cells(out)])
-    assert lines[2:] == [f"  {row.line()}" for row in rows] and len(rows) == 6
+    assert lines[2:] == [f"  {row.line()}" for row in rows] and len(rows) == 7
     below = json.loads((out / "runs" / "paper-case2__random__robust__seed0__k3" / "metrics.json").read_text())["slots_below_C"]
     verdict = "held" if below >= 1 else "not held"
     assert f"  random baseline fails (7): {verdict} (slots below C: paper-case2 {below:.1f})" in lines

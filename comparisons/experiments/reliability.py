@@ -22,6 +22,7 @@ import numpy as np
 
 from comparisons.experiments.fuzz import KINDS, fuzz_instance, fuzz_scenario
 from covert_nmpc.config.scenario import ConstraintMode, load_scenario, parse_scenario, preset_text, scenario_to_toml
+from covert_nmpc.model.specs import COLLISION, SNR
 from covert_nmpc.planners.registry import capabilities_of, default_comparison
 from covert_nmpc.runs import run_scenario
 from covert_nmpc.sim.disagreement import analyse_disagreement
@@ -85,11 +86,11 @@ def fault_rows(cfg: Settings, workdir: Path) -> list[list[str]]:
                 intact = back.complete and back.slots_done == cfg.slots and back.content_hash() == outcome.log.content_hash()
                 lost += 0 if intact else 1
                 m = compute_metrics(back)
-                below += m["slots_below_C"]
-                below_s0 += m["slots_below_S0"]
-                fallbacks += m["fallback_slots"]
-                if m["min_separation_m"] is not None:
-                    min_sep = min(min_sep, m["min_separation_m"])
+                below += m.violations(SNR)
+                below_s0 += m.violations(COLLISION)
+                fallbacks += m.plans.fallback
+                if m.min_separation_m is not None:
+                    min_sep = min(min_sep, m.min_separation_m)
                 cases += 1
             rows.append([label, f"{backend} (robust)", str(cases), str(below), f"{min_sep:.1f}", str(below_s0), str(fallbacks), str(lost)])
     return rows
@@ -134,10 +135,10 @@ def first_step_rows(cfg: Settings) -> list[list[str]]:
                 log = Simulation(s).run()
                 m = compute_metrics(log)
                 d = analyse_disagreement(log)
-                disguise.append(m["disguise_mean_per_uav_per_node_per_slot"])
-                infeasible += m["infeasible_slots"]
-                uav_slots += m["uav_slots"]
-                breaks += m["slots_below_C"] + m["slots_below_S0"]
+                disguise.append(m.disguise_mean_per_uav_per_node_per_slot)
+                infeasible += m.plans.infeasible
+                uav_slots += m.uav_slots
+                breaks += m.violations(SNR) + m.violations(COLLISION)
                 differing += d["disagreement_rate"]
             rows.append(
                 [

@@ -38,6 +38,7 @@ from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.budget import ProblemSize
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.runs import FigureWriter, prepare_out_dir, run_scenario
+from covert_nmpc.sim.metrics_record import RunMetrics
 from covert_nmpc.sim.simulator import SlotRecord
 
 #: Writes the tables of a shadow directory from its data, and with ``figures`` its
@@ -118,7 +119,7 @@ class ShadowRecorder:
 class ShadowOutcome:
     out_dir: Path
     data: ShadowData
-    metrics: dict
+    metrics: RunMetrics
     error: str | None
     interrupted: bool = False  #: the flight was stopped by Ctrl-C
 

@@ -23,6 +23,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.registry import capabilities_of
 from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
+from covert_nmpc.sim.metrics_record import RunMetrics
 
 
 @dataclass(frozen=True)
@@ -109,18 +110,29 @@ def _read_json(path: Path) -> object:
         return None
 
 
-def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> dict | None:
+def _read_metrics(path: Path) -> RunMetrics | None:
+    """The metrics in ``path``; None if it is missing, broken or not a run's metrics."""
+    data = _read_json(path)
+    if not isinstance(data, dict):
+        return None
+    try:
+        return RunMetrics.from_dict(data, str(path))
+    except InputError:
+        return None
+
+
+def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> RunMetrics | None:
     """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
     of another identity (its :data:`PROVENANCE_FILE` does not name ``identity``: other
     code, or an edited scenario file)."""
     directory = cell_dir(root, cell)
-    metrics = _read_json(directory / "metrics.json")
-    if not isinstance(metrics, dict) or _read_json(directory / PROVENANCE_FILE) != identity:
+    if _read_json(directory / PROVENANCE_FILE) != identity:
         return None
-    return metrics if metrics.get("complete") else None
+    metrics = _read_metrics(directory / "metrics.json")
+    return metrics if metrics is not None and metrics.complete else None
 
 
-def run_cell(cell: Cell, scenario: Scenario, root: str) -> dict:
+def run_cell(cell: Cell, scenario: Scenario, root: str) -> RunMetrics:
     """Run one cell flying ``scenario`` (:func:`flown_scenario`; in a worker process)
     and return its metrics. A directory of another identity is replaced."""
     from covert_nmpc.runs import run_scenario
@@ -143,8 +155,8 @@ def run_sweep(
     *,
     workers: int = 1,
     dask_scheduler: str | None = None,
-    on_done: Callable[[Cell, dict], None] | None = None,
-) -> dict[str, dict]:
+    on_done: Callable[[Cell, RunMetrics], None] | None = None,
+) -> dict[str, RunMetrics]:
     """Run every cell not already done with its current identity; returns metrics by
     cell id. The cells and their identities are first written to :data:`SWEEP_FILE`,
     which decides what the report shows (:func:`reported_cells`)."""
@@ -155,7 +167,7 @@ def run_sweep(
     flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
     identities = {cell.id: cell_identity(flown[cell.id]) for cell in cells}
     atomic_write_text(root / SWEEP_FILE, json.dumps({"format": SWEEP_FORMAT, "cells": identities}, indent=1))
-    results: dict[str, dict] = {}
+    results: dict[str, RunMetrics] = {}
     todo = []
     for cell in cells:
         done = cell_done(root, cell, identities[cell.id])
@@ -183,7 +195,7 @@ def run_sweep(
     return {c.id: results[c.id] for c in cells}
 
 
-def reported_cells(root: Path) -> list[tuple[Path, dict]]:
+def reported_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
     """(run directory, metrics) of the cells a report shows, in cell-id order: those of
     the last sweep (:data:`SWEEP_FILE`) whose provenance names the identity the sweep
     gave them, so run directories of other settings or stale ones are left out. A
@@ -194,13 +206,13 @@ def reported_cells(root: Path) -> list[tuple[Path, dict]]:
     if isinstance(sweep, dict) and sweep.get("format") == SWEEP_FORMAT:
         for cell_id, identity in sorted(sweep["cells"].items()):
             directory = root / "runs" / cell_id
-            metrics = _read_json(directory / "metrics.json")
-            if isinstance(metrics, dict) and _read_json(directory / PROVENANCE_FILE) == identity:
+            metrics = _read_metrics(directory / "metrics.json")
+            if metrics is not None and _read_json(directory / PROVENANCE_FILE) == identity:
                 out.append((directory, metrics))
         return out
     for path in sorted((root / "runs").glob("*/metrics.json")):
-        metrics = _read_json(path)
-        if isinstance(metrics, dict):
+        metrics = _read_metrics(path)
+        if metrics is not None:
             out.append((path.parent, metrics))
     return out
 

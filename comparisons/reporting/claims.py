@@ -11,6 +11,7 @@ from typing import Callable
 
 from comparisons.reporting.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
 from covert_nmpc.planners.registry import capabilities_of, paper_method
+from covert_nmpc.sim.metrics_record import RunMetrics, count_label, in_flight
 
 HELD, NOT_HELD, NOT_MEASURED = "held", "not held", "not measured"
 DIFFERS_SOME = "differs (held in some scenarios only)"
@@ -30,20 +31,20 @@ class ClaimRow:
         return f"{self.label or self.claim}: {self.verdict} ({self.short or self.measured})"
 
 
-def _select(metrics: list[dict], **where) -> list[dict]:
-    return [m for m in metrics if all(m.get(k) == v for k, v in where.items())]
+def _select(metrics: list[RunMetrics], **where) -> list[RunMetrics]:
+    return [m for m in metrics if all(getattr(m, k) == v for k, v in where.items())]
 
 
-def evaluate_claims(metrics: list[dict], method: str | None = None) -> list[ClaimRow]:
+def evaluate_claims(metrics: list[RunMetrics], method: str | None = None) -> list[ClaimRow]:
     """The claims table from the metrics of all cells of a sweep. ``method``: the
     backend the claims are about (default: the one marked ``paper_method``, tree-paper);
     "the random baseline" is every backend that does not enforce the constraints."""
     method = method or paper_method()
     rows: list[ClaimRow] = []
-    scenarios = sorted({m["scenario"] for m in metrics})
-    baseline = [m for m in metrics if not capabilities_of(m["backend"]).enforces_constraints]
+    scenarios = sorted({m.scenario for m in metrics})
+    baseline = [m for m in metrics if not capabilities_of(m.backend).enforces_constraints]
 
-    def per_scenario(metric: Metric, of: list[dict] = metrics, **where) -> dict[str, Interval]:
+    def per_scenario(metric: Metric, of: list[RunMetrics] = metrics, **where) -> dict[str, Interval]:
         return {s: metric.interval(_select(of, scenario=s, **where)) for s in scenarios}
 
     def count_text(ci: dict[str, Interval]) -> str:
@@ -66,6 +67,10 @@ def evaluate_claims(metrics: list[dict], method: str | None = None) -> list[Clai
             "slots below C: " + means(robust_below),
         )
     )
+
+    # 1b. robust: none of the original constraints is violated (Section III-B), every
+    # constraint judged on the truth, in every run
+    rows.append(_none_violated_claim(method, scenarios, _select(metrics, backend=method, constraints="robust")))
 
     # 2. nominal: violated several times
     nominal_below = per_scenario(SLOTS_BELOW_C, backend=method, constraints="nominal")
@@ -117,6 +122,37 @@ def evaluate_claims(metrics: list[dict], method: str | None = None) -> list[Clai
     else:
         rows.append(ClaimRow("Mean disguise per UAV per node: case 3 about 11 vs case 2 about 9", "n/a", NOT_MEASURED, label, "n/a"))
     return rows
+
+
+def _none_violated_claim(method: str, scenarios: list[str], runs: list[RunMetrics]) -> ClaimRow:
+    """'None of the original constraints is violated': per scenario, the runs in which
+    some constraint judged on the truth (every registered one, from the specs) is
+    violated, with the constraints and their counts; held where there is none."""
+    parts, short, checks = [], [], []
+    for s in scenarios:
+        of = [m for m in runs if m.scenario == s]
+        if not of:
+            continue
+        broken = [m for m in of if any(c.violations for c in m.truth.values())]
+        totals = {spec: sum(m.violations(spec) or 0 for m in of) for spec in in_flight()}
+        unjudged = {spec: sum(m.truth[spec].violations is None for m in of) for spec in in_flight()}
+        detail = ", ".join(f"{count_label(spec)} {n}" for spec, n in totals.items() if n)
+        missing = ", ".join(f"{spec.name} in {n}" for spec, n in unjudged.items() if n)
+        parts.append(
+            f"{s}: {len(broken)} of {len(of)} runs with a violation" + (f" ({detail})" if detail else "")
+            + (f"; not judged: {missing} (written by an older version)" if missing else "")
+        )
+        short.append(f"{s} {len(broken)}/{len(of)}")
+        checks.append(not broken)
+    judged = ", ".join(count_label(spec) for spec in in_flight())
+    return ClaimRow(
+        f"With error bounds ({method}, robust) none of the original constraints is violated (Section III-B), "
+        f"judged on the truth over every constraint: {judged}",
+        "; ".join(parts) or "n/a",
+        _bool_verdict(checks),
+        "robust: no constraint violated on the truth",
+        "runs with a violation: " + (", ".join(short) or "n/a"),
+    )
 
 
 def _ratio_claim(

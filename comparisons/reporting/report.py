@@ -12,26 +12,32 @@ from comparisons.reporting.figures import RunGroup, plot_cumulative_disguise, pl
 from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.experiments.scaling import ScalingResult
 from comparisons.reporting.scaling_report import scaling_section
-from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS
+from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS, truth_metrics
 from comparisons.experiments.sweep import reported_cells
 from comparisons.reporting.tidy import metrics_tables, write_tables
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.registry import backend_order, backends_where, paper_method
 from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics_record import RunMetrics
 
 
-def load_cells(root: Path) -> list[tuple[Path, dict]]:
+def load_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
     """(run directory, metrics) of the cells of the last sweep in ``root`` (:func:`comparisons.experiments.sweep.reported_cells`)."""
     return reported_cells(root)
 
 
-def summary_rows(metrics: list[dict]) -> list[list[str]]:
-    groups: dict[tuple, list[dict]] = {}
+def _groups(metrics: list[RunMetrics]) -> list[tuple[tuple[str, str, str], list[RunMetrics]]]:
+    """The runs by (scenario, backend, constraints), in report order."""
+    groups: dict[tuple[str, str, str], list[RunMetrics]] = {}
     for m in metrics:
-        groups.setdefault((m["scenario"], m["backend"], m["constraints"]), []).append(m)
+        groups.setdefault((m.scenario, m.backend, m.constraints), []).append(m)
+    return sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2]))
+
+
+def summary_rows(metrics: list[RunMetrics]) -> list[list[str]]:
     rows = []
-    for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2])):
-        median_ms = 1e3 * float(sorted(m["solve_time"]["median_s"] for m in ms)[len(ms) // 2])
+    for (scen, backend, mode), ms in _groups(metrics):
+        median_ms = 1e3 * float(sorted(m.solve_time.median_s for m in ms)[len(ms) // 2])
         rows.append([scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
     return rows
 
@@ -39,12 +45,22 @@ def summary_rows(metrics: list[dict]) -> list[list[str]]:
 SUMMARY_HEADER = ["scenario", "backend", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
 
 
-def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
+def truth_header() -> list[str]:
+    return ["scenario", "backend", "constraints", "seeds"] + [m.label for m in truth_metrics()]
+
+
+def truth_rows(metrics: list[RunMetrics]) -> list[list[str]]:
+    """Per (scenario, backend, constraints): the mean per run of every constraint's
+    count on the truth, the infeasible and fallback UAV-slots and the inverted flight."""
+    return [[scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in truth_metrics()] for (scen, backend, mode), ms in _groups(metrics)]
+
+
+def _pick(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
     runs = _runs(cells, scenario, backend, constraints)
     return runs[0] if runs else None
 
 
-def _baseline_run(cells: list[tuple[Path, dict]], scenario: str) -> Path | None:
+def _baseline_run(cells: list[tuple[Path, RunMetrics]], scenario: str) -> Path | None:
     """The first seed's run of the first baseline (a backend that does not enforce the
     constraints: random) flown in ``scenario``."""
     for backend in backends_where(lambda c: not c.enforces_constraints):
@@ -54,12 +70,12 @@ def _baseline_run(cells: list[tuple[Path, dict]], scenario: str) -> Path | None:
     return None
 
 
-def _runs(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
+def _runs(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
     """The run directories of one cell, by seed."""
     seeds = sorted(
-        (m["seed"], path)
+        (m.seed, path)
         for path, m in cells
-        if m["scenario"] == scenario and m["backend"] == backend and (constraints is None or m["constraints"] == constraints)
+        if m.scenario == scenario and m.backend == backend and (constraints is None or m.constraints == constraints)
     )
     return [path for _, path in seeds]
 
@@ -86,7 +102,7 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         seeds = ", ".join(label for label, _ in rows)
         made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
-    compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (backend_order(bc[0]), bc[1]))
+    compare = sorted({(m.backend, m.constraints) for _, m in cells if m.scenario == scenario}, key=lambda bc: (backend_order(bc[0]), bc[1]))
     groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
     if groups:
         n = sorted({len(g.logs) for g in groups})
@@ -133,13 +149,20 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
     doc.table(["claim (docs/model.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
     doc.heading("All runs")
     doc.table(SUMMARY_HEADER, summary_rows(metrics))
+    doc.heading("Every constraint on the truth")
+    doc.para(
+        "Per run, the mean over seeds: the violations of every constraint judged on the true positions (docs/log_format.md: "
+        "instants, (instant, UAV) pairs or windows), the UAV-slots whose plan was infeasible or failed and those that flew "
+        "the fallback, and the share of the flight time with abs(theta) > pi/2 (past the vertical: inverted or looping)."
+    )
+    doc.table(truth_header(), truth_rows(metrics))
     tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]), root / "tables")
     doc.para(
         "Tidy tables (docs/comparisons.md lists the columns): "
         + ", ".join(f"tables/{p.name}" for p in tables if p.suffix == ".csv")
         + (" and the same as Parquet." if parquet else "; Parquet skipped (pyarrow is not installed).")
     )
-    for scenario in sorted({m["scenario"] for m in metrics}):
+    for scenario in sorted({m.scenario for m in metrics}):
         doc.heading(f"Figures: {scenario}")
         for name, caption in scenario_figures(cells, scenario, fig_dir, method):
             doc.image(f"figures/{name}", caption)

@@ -16,6 +16,9 @@ from typing import Callable, Iterable
 import numpy as np
 from scipy import stats
 
+from covert_nmpc.model.specs import ALTITUDE, COLLISION, SNR, ConstraintSpec
+from covert_nmpc.sim.metrics_record import RunMetrics, count_label, in_flight
+
 #: Fewer values than this give the mean without an interval.
 MIN_SEEDS_FOR_INTERVAL = 3
 
@@ -74,34 +77,57 @@ def mean_ci(values, bounds: Bounds = UNBOUNDED, level: float = 0.95) -> Interval
 @dataclass(frozen=True)
 class Metric:
     """A per-run quantity of the reports: its label, physical range, digits shown and
-    how it is read from a run's ``metrics.json``."""
+    how it is read from a run's metrics record."""
 
     label: str
     bounds: Bounds
     digits: int
-    read: Callable[[dict], float | None]
+    read: Callable[[RunMetrics], float | None]
 
-    def interval(self, runs: Iterable[dict]) -> Interval:
+    def interval(self, runs: Iterable[RunMetrics]) -> Interval:
         return mean_ci([self.read(m) for m in runs], self.bounds)
 
-    def fmt(self, runs: Iterable[dict]) -> str:
+    def fmt(self, runs: Iterable[RunMetrics]) -> str:
         return self.interval(runs).fmt(self.digits)
 
 
-def _key(name: str) -> Callable[[dict], float | None]:
-    return lambda m: m.get(name)
+def _percent(part: float | None, whole: float | None) -> float | None:
+    return 100.0 * part / whole if part is not None and whole else None
 
 
-def _infeasible_percent(m: dict) -> float | None:
-    return 100.0 * m["infeasible_slots"] / m["uav_slots"] if m.get("uav_slots") else None
+def _infeasible_percent(m: RunMetrics) -> float | None:
+    return _percent(m.plans.infeasible, m.uav_slots)
 
 
-SLOTS_BELOW_C = Metric("slots below C", NONNEGATIVE, 1, _key("slots_below_C"))
-MIN_SNR_DB = Metric("min F (dB)", UNBOUNDED, 2, _key("min_snr_db"))
-SLOTS_BELOW_S0 = Metric("slots below S0", NONNEGATIVE, 1, _key("slots_below_S0"))
-ALTITUDE_VIOLATIONS = Metric("altitude viol.", NONNEGATIVE, 1, _key("altitude_violations"))
+def _fallback_percent(m: RunMetrics) -> float | None:
+    return _percent(m.plans.fallback, m.uav_slots)
+
+
+def _inverted_percent(m: RunMetrics) -> float | None:
+    inv = m.inverted
+    return None if inv is None else _percent(inv.seconds, inv.flight_s)
+
+
+def violations_metric(spec: ConstraintSpec) -> Metric:
+    """The run's count of ``spec`` on the truth (None where the writer did not judge it)."""
+    return Metric(count_label(spec), NONNEGATIVE, 1, lambda m: m.violations(spec))
+
+
+SLOTS_BELOW_C = violations_metric(SNR)
+MIN_SNR_DB = Metric("min F (dB)", UNBOUNDED, 2, lambda m: m.min_snr_db)
+SLOTS_BELOW_S0 = violations_metric(COLLISION)
+ALTITUDE_VIOLATIONS = Metric("altitude viol.", NONNEGATIVE, 1, lambda m: m.violations(ALTITUDE))
 INFEASIBLE_PERCENT = Metric("infeasible UAV-slots (%)", PERCENT, 1, _infeasible_percent)
-DISGUISE = Metric("disguise / UAV / node / slot", NONNEGATIVE, 2, _key("disguise_mean_per_uav_per_node_per_slot"))
+FALLBACK_PERCENT = Metric("fallback UAV-slots (%)", PERCENT, 1, _fallback_percent)
+INVERTED_PERCENT = Metric("abs(theta) > pi/2 (% of flight time)", PERCENT, 1, _inverted_percent)
+DISGUISE = Metric("disguise / UAV / node / slot", NONNEGATIVE, 2, lambda m: m.disguise_mean_per_uav_per_node_per_slot)
 
 #: The metrics of the report's table of all runs, in column order.
 SUMMARY_METRICS = (SLOTS_BELOW_C, MIN_SNR_DB, SLOTS_BELOW_S0, ALTITUDE_VIOLATIONS, INFEASIBLE_PERCENT, DISGUISE)
+
+
+def truth_metrics() -> tuple[Metric, ...]:
+    """The metrics of the report's table of the truth, in column order: the count of
+    every registered constraint judged in flight, then the infeasible and fallback
+    UAV-slots and the inverted flight."""
+    return tuple(violations_metric(spec) for spec in in_flight()) + (INFEASIBLE_PERCENT, FALLBACK_PERCENT, INVERTED_PERCENT)

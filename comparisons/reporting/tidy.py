@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from covert_nmpc.io_utils import atomic_write_bytes, atomic_write_text
+from covert_nmpc.sim.metrics_record import RunMetrics
 
 
 @dataclass(frozen=True)
@@ -113,27 +114,28 @@ def _columns(rows: list[dict[str, Any]], first: tuple[str, ...]) -> tuple[str, .
     return tuple(seen)
 
 
-def metrics_tables(cells: list[tuple[str, dict]]) -> list[Table]:
+def metrics_tables(cells: list[tuple[str, RunMetrics]]) -> list[Table]:
     """The tidy tables of ``(cell id, metrics)`` pairs.
 
-    ``metrics``: one row per cell, every scalar metric (nested dicts flattened with
-    ``_``, for example ``solve_time_median_s``). ``metrics_per_uav``: one row per
-    (cell, UAV). ``metrics_per_uav_node``: one row per (cell, UAV, node) with the
-    per-node disguise.
+    ``metrics``: one row per cell, every scalar of its ``metrics.json``
+    (:meth:`RunMetrics.to_dict`; nested objects flattened with ``_``, for example
+    ``solve_time_median_s``). ``metrics_per_uav``: one row per (cell, UAV).
+    ``metrics_per_uav_node``: one row per (cell, UAV, node) with the per-node disguise.
     """
     per_cell, per_uav, per_node = [], [], []
     for cell_id, m in cells:
-        ident = {"cell": cell_id, **{k: m.get(k) for k in CELL_KEYS[1:]}}
+        d = m.to_dict()
+        ident = {"cell": cell_id, **{k: d[k] for k in CELL_KEYS[1:]}}
         row: dict[str, Any] = dict(ident)
-        for key, value in m.items():
+        for key, value in d.items():
             if key != "per_uav" and key not in ident:
                 _flatten(key, value, row)
         per_cell.append(row)
-        for h, u in enumerate(m.get("per_uav", [])):
-            urow: dict[str, Any] = {**ident, "uav": h, "uav_name": u.get("name")}
-            means = u.get("disguise_mean_per_slot_per_node", [])
-            totals = u.get("disguise_cumulative_per_node", [])
-            for key, value in u.items():
+        for h, (u, ud) in enumerate(zip(m.per_uav, d["per_uav"])):
+            urow: dict[str, Any] = {**ident, "uav": h, "uav_name": u.name}
+            means = u.disguise_mean_per_slot_per_node
+            totals = u.disguise_cumulative_per_node
+            for key, value in ud.items():
                 if key in ("name", "disguise_mean_per_slot_per_node", "disguise_cumulative_per_node"):
                     continue
                 _flatten(key, value, urow)

@@ -16,9 +16,22 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
-from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Scope, registered_constraints
+from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Scope
 from covert_nmpc.planners.base import PlanStatus
 from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.metrics_record import (
+    ConstraintCount,
+    EstimationErrors,
+    FirstMessage,
+    FrozenMap,
+    InvertedFlight,
+    PlanCounts,
+    RunMetrics,
+    SpecCounts,
+    TimeStats,
+    UavMetrics,
+    in_flight,
+)
 from covert_nmpc.sim.truth import SpecVerdict, judge_run
 
 
@@ -81,15 +94,11 @@ def series(log: SimLog, verdicts: dict | None = None) -> RunSeries:
     return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), verdicts[AVG_DISTANCE].margins)
 
 
-def _time_stats(values: np.ndarray) -> dict[str, float]:
+def _time_stats(values: np.ndarray) -> TimeStats:
     values = values[np.isfinite(values)]
     if values.size == 0:
-        return {"median_s": float("nan"), "p95_s": float("nan"), "max_s": float("nan")}
-    return {
-        "median_s": float(np.median(values)),
-        "p95_s": float(np.percentile(values, 95)),
-        "max_s": float(np.max(values)),
-    }
+        return TimeStats(float("nan"), float("nan"), float("nan"))
+    return TimeStats(float(np.median(values)), float(np.percentile(values, 95)), float(np.max(values)))
 
 
 def _nanmean(x: np.ndarray) -> float | None:
@@ -102,7 +111,7 @@ def _nanmin(x: np.ndarray) -> float | None:
     return float(np.nanmin(x)) if np.any(np.isfinite(x)) else None
 
 
-def _estimation_errors(log: SimLog, i: int) -> dict[str, float | None]:
+def _estimation_errors(log: SimLog, i: int) -> EstimationErrors:
     """UAV i's empirical estimation errors against the truth (m): other UAVs' positions
     and the nodes' current positions (l = 0), median and max over the run."""
     K = log.slots_done
@@ -111,57 +120,81 @@ def _estimation_errors(log: SimLog, i: int) -> dict[str, float | None]:
     node_err = np.linalg.norm(log.est_node_trajectories[:K, i, :, 0, :2] - log.node_positions[:K, :, :2], axis=-1)
     uav_err = uav_err[np.isfinite(uav_err)]
     node_err = node_err[np.isfinite(node_err)]
-    return {
-        "uav_median": float(np.median(uav_err)) if uav_err.size else None,
-        "uav_max": float(np.max(uav_err)) if uav_err.size else None,
-        "node_median": float(np.median(node_err)) if node_err.size else None,
-        "node_max": float(np.max(node_err)) if node_err.size else None,
-    }
+    return EstimationErrors(
+        float(np.median(uav_err)) if uav_err.size else None,
+        float(np.max(uav_err)) if uav_err.size else None,
+        float(np.median(node_err)) if node_err.size else None,
+        float(np.max(node_err)) if node_err.size else None,
+    )
 
 
-def _first_messages(log: SimLog) -> dict[str, dict]:
+def _first_messages(log: SimLog) -> FrozenMap[PlanStatus, FirstMessage]:
     """Per plan status: the first UAV-slot (in slot, then team order) of that status
     whose plan has a message, with the message."""
     K = log.slots_done
     names = log.meta["uav_names"]
     has_message = log.message[:K] != ""
-    out = {}
+    out = []
     for st in PlanStatus:
         hits = np.argwhere((log.status[:K] == st.code) & has_message)
         if hits.size:
             k, h = (int(v) for v in hits[0])
-            out[st.value] = {"slot": k, "uav": h, "uav_name": names[h], "message": str(log.message[k, h])}
-    return out
+            out.append((st, FirstMessage(k, h, names[h], str(log.message[k, h]))))
+    return FrozenMap.of(out)
 
 
-def _judged_counts(verdicts: dict, n: int) -> tuple[dict[str, int], list[dict[str, float | int | None]]]:
-    """The violation counts of every registered constraint judged in flight (0 where it
-    does not apply), run-level and per UAV: a per-UAV constraint judged at instants
-    counts (instant, UAV) pairs, the others instants or windows."""
-    run: dict[str, int] = {}
-    per_uav: list[dict[str, float | int | None]] = [{} for _ in range(n)]
-    for spec in registered_constraints():
-        if spec.judged is Judged.PLAN or spec.metric is None:
-            continue
+def _judged_counts(verdicts: dict, n: int) -> tuple[SpecCounts, list[SpecCounts]]:
+    """The counts of every registered constraint judged in flight (0 where it does not
+    apply), run-level and per UAV: a per-UAV constraint judged at instants counts
+    (instant, UAV) pairs, the others instants or windows."""
+    run: list = []
+    per_uav: list[list] = [[] for _ in range(n)]
+    for spec in in_flight():
         v: SpecVerdict | None = verdicts.get(spec)
         uav_level = spec.scope is Scope.PER_UAV
         if v is None:
-            run[spec.metric] = 0
+            run.append((spec, ConstraintCount(0)))
         elif uav_level and spec.judged is Judged.INSTANT:
-            run[spec.metric] = int(np.sum(v.bad_uav))
+            run.append((spec, ConstraintCount(int(np.sum(v.bad_uav)))))
         else:
-            run[spec.metric] = int(np.sum(v.bad))
+            run.append((spec, ConstraintCount(int(np.sum(v.bad)))))
         if not uav_level:
             continue
         for h in range(n):
-            per_uav[h][spec.metric] = 0 if v is None else int(np.sum(v.bad_uav[:, h]))
-            if spec.min_margin_metric is not None:
-                per_uav[h][spec.min_margin_metric] = None if v is None else _nanmin(v.margins[:, h])
-    return run, per_uav
+            count = 0 if v is None else int(np.sum(v.bad_uav[:, h]))
+            margin = None if v is None or spec.min_margin_metric is None else _nanmin(v.margins[:, h])
+            per_uav[h].append((spec, ConstraintCount(count, margin)))
+    return FrozenMap.of(run), [FrozenMap.of(u) for u in per_uav]
 
 
-def compute_metrics(log: SimLog) -> dict:
-    """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
+#: abs(theta) beyond this is flight past the vertical (inverted, or looped).
+VERTICAL = np.pi / 2
+
+
+def time_beyond(theta0: np.ndarray, theta1: np.ndarray, tau: float, limit: float = VERTICAL) -> np.ndarray:
+    """Seconds of a slot of length ``tau`` with abs(theta) > ``limit``, theta going
+    linearly from ``theta0`` to ``theta1`` (theta' = mu is constant over a slot,
+    docs/model.md section 2), elementwise; exact."""
+    lo, hi = np.minimum(theta0, theta1), np.maximum(theta0, theta1)
+    span = hi - lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        above = np.where(span > 0, np.clip((hi - limit) / span, 0.0, 1.0), (lo > limit).astype(float))
+        below = np.where(span > 0, np.clip((-limit - lo) / span, 0.0, 1.0), (hi < -limit).astype(float))
+    return tau * (above + below)
+
+
+def _inverted(log: SimLog, tau: float) -> list[InvertedFlight]:
+    """Per UAV: its time with abs(theta) > pi/2 and its flight time, over the slots it
+    flew from start to end (those the disguise counts)."""
+    K = log.slots_done
+    theta = log.uav_states[: K + 1, :, 3]
+    flying = log.alive[:K] & log.alive[1 : K + 1]  # (K, N)
+    beyond = np.where(flying, time_beyond(theta[:-1], theta[1:], tau), 0.0)
+    return [InvertedFlight(float(np.sum(beyond[:, h])), float(tau * np.sum(flying[:, h]))) for h in range(theta.shape[1])]
+
+
+def compute_metrics(log: SimLog) -> RunMetrics:
+    """The metrics of a run (its :meth:`~RunMetrics.to_dict` is the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
     verdicts = judge_run(log, FEASIBILITY_TOL)
     s = series(log, verdicts)
@@ -172,46 +205,45 @@ def compute_metrics(log: SimLog) -> dict:
     sep = s.min_separation[judged]
     counts, judged_per_uav = _judged_counts(verdicts, n)
     status = log.status[:K]
-    infeasible = np.isin(status, [PlanStatus.INFEASIBLE.code, PlanStatus.FAILED.code])
-    per_uav = []
+    inverted = _inverted(log, params.tau)
     names = log.meta["uav_names"]
     disguise = s.disguise  # (K, N, M)
-    for h in range(n):
-        per_uav.append(
-            {
-                "name": names[h],
-                "infeasible_slots": int(np.sum(infeasible[:, h])),
-                "fallback_slots": int(np.sum(log.fallback[:K, h])),
-                **judged_per_uav[h],
-                "disguise_mean_per_slot_per_node": [_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])],
-                "disguise_cumulative_per_node": [float(v) for v in np.nansum(disguise[:, h, :], axis=0)],
-                "estimation_error_m": _estimation_errors(log, h),
-                "solve_time": _time_stats(log.solve_time[:K, h]),
-                "status_counts": {st.value: int(np.sum(status[:, h] == st.code)) for st in PlanStatus},
-            }
+    per_uav = tuple(
+        UavMetrics(
+            name=names[h],
+            plans=PlanCounts(
+                FrozenMap.of((st, int(np.sum(status[:, h] == st.code))) for st in PlanStatus),
+                int(np.sum(log.fallback[:K, h])),
+                K,
+                None,  # the layer each fallback gave up: not in the log yet
+            ),
+            truth=judged_per_uav[h],
+            disguise_mean_per_slot_per_node=tuple(_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])),
+            disguise_cumulative_per_node=tuple(float(v) for v in np.nansum(disguise[:, h, :], axis=0)),
+            estimation_error_m=_estimation_errors(log, h),
+            solve_time=_time_stats(log.solve_time[:K, h]),
+            inverted=inverted[h],
         )
-    return {
-        "scenario": log.meta["scenario"],
-        "backend": log.meta["backend"],
-        "constraints": log.meta["constraints"],
-        "estimation": log.meta["estimation"],
-        "seed": log.meta["seed"],
-        "slots": K,
-        "complete": log.complete,
-        "C_db": params.C_db,
-        "S0_m": params.S0,
-        "min_snr_db": float(np.nanmin(min_db)) if np.any(np.isfinite(min_db)) else None,
-        "min_separation_m": float(np.min(sep)) if sep.size and np.isfinite(np.min(sep)) else None,
-        **counts,
-        "disguise_mean_per_uav_per_node_per_slot": _nanmean(disguise),
-        "disguise_cumulative_total": float(np.nansum(disguise)),
-        "uavs_lost": int(np.sum(~log.alive[K])),
-        "infeasible_slots": int(np.sum(infeasible)),
-        "fallback_slots": int(np.sum(log.fallback[:K])),
-        "uav_slots": int(K * n),
-        "fallback_share": float(np.sum(log.fallback[:K]) / (K * n)) if K * n else None,
-        "status_counts": {st.value: int(np.sum(status == st.code)) for st in PlanStatus},
-        "first_messages": _first_messages(log),
-        "solve_time": _time_stats(log.solve_time[:K].ravel()),
-        "per_uav": per_uav,
-    }
+        for h in range(n)
+    )
+    return RunMetrics(
+        scenario=log.meta["scenario"],
+        backend=log.meta["backend"],
+        constraints=log.meta["constraints"],
+        estimation=log.meta["estimation"],
+        seed=log.meta["seed"],
+        slots=K,
+        complete=log.complete,
+        C_db=params.C_db,
+        S0_m=params.S0,
+        min_snr_db=float(np.nanmin(min_db)) if np.any(np.isfinite(min_db)) else None,
+        min_separation_m=float(np.min(sep)) if sep.size and np.isfinite(np.min(sep)) else None,
+        truth=counts,
+        disguise_mean_per_uav_per_node_per_slot=_nanmean(disguise),
+        disguise_cumulative_total=float(np.nansum(disguise)),
+        per_uav=per_uav,
+        solve_time=_time_stats(log.solve_time[:K].ravel()),
+        uavs_lost=int(np.sum(~log.alive[K])),
+        first_messages=_first_messages(log),
+        window_slots=params.L,  # judge_run judges windows of the horizon L
+    )

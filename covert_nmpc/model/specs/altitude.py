@@ -28,6 +28,7 @@ class Altitude(UavConstraint):
     unit = "m"
     weight_field = "altitude_per_m"
     metric = "altitude_violations"
+    metric_label = "altitude violations"
 
     def state_margins(self, states, owner, instance):
         return altitude_margin(states[..., 2], instance, owner)[..., None]

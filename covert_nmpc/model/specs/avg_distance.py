@@ -32,6 +32,7 @@ class AvgDistance(UavHorizonConstraint):
     weight_field = "avg_distance_per_m"
     judged = Judged.WINDOW
     metric = "avg_distance_windows_violated"
+    metric_label = "avg-distance windows violated"
     min_margin_metric = "avg_distance_min_margin_m"
 
     def leaf_margins(self, leaves, instance):

@@ -139,6 +139,8 @@ class ConstraintSpec(RegisteredSingleton):
     metric: str | None = None
     #: per-UAV ``metrics.json`` key of the smallest margin on the truth (None: none reported)
     min_margin_metric: str | None = None
+    #: the count in a few words, for the run summary and the report (empty: the ``metric`` key)
+    metric_label: str = ""
 
     @property
     def value(self) -> str:

@@ -82,6 +82,7 @@ class Collision(PairConstraint):
     unit = "m"
     weight_field = "collision_per_m"
     metric = "slots_below_S0"
+    metric_label = "slots below S0"
 
     def pair_margins(self, positions_h, positions_g, instance, h, g):
         return collision_margin(positions_h, positions_g, instance, h, g)

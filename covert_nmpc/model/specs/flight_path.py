@@ -24,6 +24,7 @@ class FlightPath(UavConstraint):
     unit = "rad"
     weight_field = "flight_path_per_rad"
     metric = "flight_path_violations"
+    metric_label = "theta-envelope violations"
 
     def active(self, instance):
         return instance.params.theta_max is not None

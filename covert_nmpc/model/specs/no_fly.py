@@ -68,6 +68,7 @@ class NoFly(UavConstraint):
     unit = "m"
     weight_field = "no_fly_per_m"
     metric = "no_fly_violations"
+    metric_label = "no-fly entries"
 
     def active(self, instance):
         return bool(instance.no_fly)

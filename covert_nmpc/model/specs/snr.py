@@ -42,6 +42,7 @@ class Snr(SumConstraint):
     unit = "dB"
     weight_field = "snr_per_db"
     metric = "slots_below_C"
+    metric_label = "slots below C"
 
     def terms(self, leaves, instance):
         return snr_terms(leaves.d_future, instance, leaves.owner)
