@@ -195,7 +195,8 @@ def _print_run_summary(outcome) -> None:
         f"disguise {_fmt(m.disguise_mean_per_uav_per_node_per_slot)} per UAV per node per slot, "
         f"median plan {1e3 * m.solve_time.median_s:.2f} ms"
     )
-    print(_truth_line(m))
+    for line in _truth_lines(m):
+        print(line)
     plans = m.plans
     share = m.fallback_share
     given_up = "" if plans.given_up is None else "; layer given up: " + ", ".join(f"{name} {n}" for name, n in plans.given_up.items())
@@ -213,9 +214,9 @@ def _print_run_summary(outcome) -> None:
         print(f"  first {status.value} (slot {first.slot}, {first.uav_name}): {text}")
 
 
-def _truth_line(m) -> str:
-    """Every constraint judged on the truth (its count, from the registered specs) and
-    the inverted flight, in one line."""
+def _truth_lines(m) -> list[str]:
+    """Every constraint judged on the truth (its count, from the registered specs), then
+    the inverted flight."""
     from covert_nmpc.model.specs import Judged
     from covert_nmpc.sim.metrics_record import count_label
 
@@ -225,12 +226,12 @@ def _truth_line(m) -> str:
         if spec.judged is Judged.WINDOW and m.window_slots is not None:
             text += f" (W = {_count(m.window_slots, 'slot')})"
         parts.append(text)
-    line = "on the truth: " + ", ".join(parts)
+    lines = ["on the truth: " + ", ".join(parts)]
     inv = m.inverted
     if inv is not None:
         share = "" if inv.share is None else f" ({100 * inv.share:.1f} % of flight time)"
-        line += f"; inverted flight (abs(theta) > pi/2) {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}"
-    return line
+        lines.append(f"  inverted flight (abs(theta) > pi/2): {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}")
+    return lines
 
 
 def _warn_fallback(plans, backend: str) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from comparisons.reporting.claims import DIFFERS_SOME, DIFFERS_VALUES, HELD, NOT_HELD, NOT_MEASURED, evaluate_claims
-from comparisons.reporting.report import SUMMARY_HEADER, summary_rows
+from comparisons.reporting.report import SUMMARY_HEADER, summary_rows, truth_header, truth_rows
 from comparisons.reporting.stats import (
     INFEASIBLE_PERCENT,
     NONNEGATIVE,
@@ -19,7 +19,8 @@ from comparisons.reporting.stats import (
     Bounds,
     mean_ci,
 )
-from covert_nmpc.sim.metrics_record import RunMetrics
+from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, NO_FLY
+from covert_nmpc.sim.metrics_record import RunMetrics, count_label, in_flight
 from tests.support.metrics import run_metrics
 
 T_975 = {2: 4.302652729911275, 3: 3.182446305284263}  # Student-t quantiles by degrees of freedom
@@ -39,6 +40,7 @@ RANDOM = "random baseline fails (7)"
 NOM_VS_RANDOM = "nominal disguise close to random"
 ROB_VS_NOM = "robust disguise slightly below nominal"
 CASES = "case 3 vs case 2 (about 11 vs 9)"
+NONE_VIOLATED = "robust: no constraint violated on the truth"
 
 
 def test_robust_claim_needs_zero_slots_below_c_in_every_scenario():
@@ -57,6 +59,26 @@ def test_nominal_claim_needs_a_mean_of_at_least_one_slot_below_c():
     mixed = [_run("a", "tree-paper", "nominal", 3), _run("b", "tree-paper", "nominal", 0)]
     assert _verdicts(mixed)[NOMINAL] == DIFFERS_SOME
     assert _verdicts([_run("a", "tree-paper", "robust", 3)])[NOMINAL] == NOT_MEASURED
+
+
+def test_no_constraint_violated_claim_judges_every_constraint_on_the_truth():
+    """Section III-B: with error bounds none of the original constraints is violated. Held
+    where no run of the method (robust) breaks any constraint judged in flight."""
+    clean = [run_metrics(s, "tree-paper", "robust", seed=k) for s in ("a", "b") for k in range(2)]
+    assert _verdicts(clean)[NONE_VIOLATED] == HELD
+    theta = clean[:-1] + [run_metrics("b", "tree-paper", "robust", seed=1, violations={FLIGHT_PATH: 2})]
+    row = next(r for r in evaluate_claims(theta) if r.label == NONE_VIOLATED)
+    assert row.verdict == DIFFERS_SOME
+    assert row.measured == "a: 0 of 2 runs with a violation; b: 1 of 2 runs with a violation (theta-envelope violations 2)"
+    assert row.line() == f"{NONE_VIOLATED}: {DIFFERS_SOME} (runs with a violation: a 0/2, b 1/2)"
+    for spec in in_flight():  # each constraint alone breaks the claim
+        assert _verdicts([run_metrics("a", "tree-paper", "robust", violations={spec: 1})])[NONE_VIOLATED] == NOT_HELD, spec
+    others = [run_metrics("a", "tree-paper", "nominal", below=3), run_metrics("a", "nmpc", "robust", violations={ALTITUDE: 1})]
+    assert _verdicts(others + clean[:2])[NONE_VIOLATED] == HELD  # other modes and backends are other claims
+    assert _verdicts(others)[NONE_VIOLATED] == NOT_MEASURED
+    old = run_metrics("a", "tree-paper", "robust", violations={FLIGHT_PATH: None, NO_FLY: None})  # a file of an older version
+    row = next(r for r in evaluate_claims([old]) if r.label == NONE_VIOLATED)
+    assert row.verdict == HELD and "not judged: flight_path in 1, no_fly in 1 (written by an older version)" in row.measured
 
 
 def test_random_claim_counts_the_baseline_in_either_mode():
@@ -147,3 +169,19 @@ def test_summary_table_with_two_and_three_seeds():
     low, high = col["infeasible UAV-slots (%)"].split("[")[1].rstrip("]").split(", ")
     assert float(high) == 100.0 and float(low) > 90
     assert col["slots below C"].startswith("1.0 [0.0, ")
+
+
+def test_truth_table_has_every_constraint_and_the_inverted_flight():
+    runs = [
+        run_metrics("a", "nmpc", "robust", seed=k, violations={NO_FLY: k}, infeasible=10 * k, fallback=5 * k, inverted_s=20.0 * k)
+        for k in range(3)
+    ]
+    header, row = truth_header(), truth_rows(runs)[0]
+    extra = ["infeasible UAV-slots (%)", "fallback UAV-slots (%)", "abs(theta) > pi/2 (% of flight time)"]
+    assert header[4:] == [count_label(spec) for spec in in_flight()] + extra
+    col = dict(zip(header, row))
+    assert row[:4] == ["a", "nmpc", "robust", "3"] and col["slots below C"] == "0.0"
+    assert col["no-fly entries"].startswith("1.0 [0.0, ")  # 0, 1, 2 entries
+    assert col["infeasible UAV-slots (%)"].startswith("10.0 [0.0, ")  # 0, 10, 20 of 100
+    assert col["fallback UAV-slots (%)"].startswith("5.0 [0.0, ")
+    assert col["abs(theta) > pi/2 (% of flight time)"].startswith("20.0 [0.0, ")  # 0, 20, 40 s of 100 s

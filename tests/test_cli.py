@@ -172,6 +172,38 @@ def test_run_summary_counts_in_the_singular(tmp_path, capsys):
     assert "slots 1" not in text
 
 
+BREAKING = "\n[planner.random]\nkeep_altitude_band = false\n\n[[no_fly]]\ncenter = [80.0, -200.0]\nradius = 60.0\n"
+
+
+def test_run_summary_shows_every_constraint_on_the_truth(tmp_path, capsys):
+    """The summary's truth block: every constraint's count on the true positions (the
+    theta envelope counted by hand from the log), the windows' length W, and the time
+    beyond abs(theta) = pi/2 as UAV-seconds and share of the flight time."""
+    from covert_nmpc.config.scenario import preset_text
+
+    path = tmp_path / "breaking.toml"
+    path.write_text(preset_text("paper-case1").replace("fading = 1.0", "fading = 1.0\ntheta_max = 0.15") + BREAKING)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--backend", "random", "--slots", "30", "--no-plots", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    m = json.loads((out / "metrics.json").read_text())
+    log = SimLog.load(out / "log.npz")
+    assert m["flight_path_violations"] == int(np.sum(np.abs(log.uav_states[1:, :, 3]) > 0.15)) > 0
+    assert m["no_fly_violations"] > 0 and m["altitude_violations"] > 0 and m["slots_below_C"] > 0
+    block = lines.index("run directory: " + str(out)) + 2
+    assert lines[block] == (
+        f"on the truth: altitude violations {m['altitude_violations']}, slots below C {m['slots_below_C']}, "
+        f"slots below S0 {m['slots_below_S0']}, avg-distance windows violated {m['avg_distance_windows_violated']} (W = 3 slots), "
+        f"theta-envelope violations {m['flight_path_violations']}, no-fly entries {m['no_fly_violations']}"
+    )
+    assert m["flight_time_s"] == 60.0 and 0 < m["inverted_flight_s"] < 60.0
+    assert lines[block + 1] == (
+        f"  inverted flight (abs(theta) > pi/2): {m['inverted_flight_s']:.1f} of 60.0 UAV-s "
+        f"({100 * m['inverted_flight_s'] / 60.0:.1f} % of flight time)"
+    )
+    assert lines[block + 2].startswith("plans of 60 UAV-slots: 0 optimal, 0 feasible, 60 infeasible, 0 failed; fallback flown in 0")
+
+
 def test_presets_fly_the_papers_method():
     from covert_nmpc.config.scenario import load_scenario, preset_names
 

@@ -267,7 +267,7 @@ def test_tidy_tables_have_a_row_per_cell_and_per_uav(tmp_path):
     assert len(per_node) == 2 * 2 * 2
     assert float(per_node[1]["disguise_cumulative"]) == first.disguise_cumulative_per_node[1]
     text = path.read_text()
-    assert "tables/metrics.csv" in text
+    assert "tables/metrics.csv" in text and "Every constraint on the truth" in text
     assert ((tables / "metrics.parquet").exists() and "Parquet skipped" not in text) == parquet_available()
 
 
