@@ -1,11 +1,13 @@
-"""Metrics of a closed-loop run, judged on the true positions (docs/log_format.md).
+"""Metrics of a closed-loop run, judged on the true positions (docs/log_format.md),
+as the typed record :class:`~covert_nmpc.sim.metrics_record.RunMetrics`.
 
 Instants k = 1..K (after each flown slot) are judged; t_0 is the given initial state.
 Every constraint is judged by the shared checker on the true tracks with zero margins
 (:mod:`covert_nmpc.sim.truth`); the series here (combined SNR, separation, disguise) are
 measurements for the figures and the ``min_*`` values. Disguise is the paper's g_hj
 (10) per slot on the flown trajectory, without the 1/S_h weights (the paper's Figs.
-5h-7d plot it so).
+5h-7d plot it so). The inverted flight is the time with abs(theta) > pi/2, exact per
+slot since theta is linear over a slot (docs/model.md section 11).
 """
 
 from __future__ import annotations
