@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import json
 import pickle
+from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,7 +29,7 @@ from covert_nmpc.model.specs.altitude import Altitude
 from covert_nmpc.planners import PlanStatus
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics, time_beyond
-from covert_nmpc.sim.metrics_record import RunMetrics, in_flight
+from covert_nmpc.sim.metrics_record import FrozenMap, RunMetrics, in_flight
 from covert_nmpc.sim.simulator import Simulation
 
 RUNS = Path(__file__).parent / "data" / "runs"
@@ -152,3 +154,24 @@ def test_inverted_flight_of_a_hand_made_log():
     d = m.to_dict()
     assert d["inverted_flight_share"] == pytest.approx((first + 2.0) / 4.0)
     assert d["per_uav"][0]["inverted_flight_s"] == pytest.approx(first + 2.0)
+
+
+def test_the_place_for_the_layers_given_up_is_summed_written_read_and_shown(capsys):
+    """Reserved for the safety-first fallback (no log records it yet): per-UAV counts by
+    layer, summed over the team, in metrics.json as ``layers_given_up``, in the summary."""
+    from covert_nmpc.cli import _print_run_summary
+
+    stored = RunMetrics.from_dict(_stored("specs")[1])
+    layers = [FrozenMap.of({"safety": 1, "surveillance": 2}), FrozenMap.of({"surveillance": 1, "avg_distance": 3})]
+    m = replace(stored, per_uav=tuple(replace(u, plans=replace(u.plans, given_up=g)) for u, g in zip(stored.per_uav, layers)))
+    assert dict(m.plans.given_up) == {"safety": 1, "surveillance": 3, "avg_distance": 3}
+    d = m.to_dict()
+    assert d["layers_given_up"] == {"safety": 1, "surveillance": 3, "avg_distance": 3}
+    assert d["per_uav"][1]["layers_given_up"] == {"surveillance": 1, "avg_distance": 3}
+    assert RunMetrics.from_dict(d) == m and "layers_given_up" not in stored.to_dict()
+    _print_run_summary(SimpleNamespace(out_dir="runs/x", metrics=m))
+    plans = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("plans of"))
+    assert plans == (
+        "plans of 20 UAV-slots: 0 optimal, 15 feasible, 2 infeasible, 3 failed; fallback flown in 5 (25.0 %); "
+        "layer given up: safety 1, surveillance 3, avg_distance 3"
+    )
