@@ -204,6 +204,7 @@ def _print_run_summary(outcome) -> None:
         + f"; fallback flown in {m['fallback_slots']}"
         + (f" ({100 * share:.1f} %)" if share is not None else "")
     )
+    print("layer given up (docs/model.md section 7): " + ", ".join(f"{count} {layer.replace('_', ' ')}" for layer, count in m["given_up_slots"].items()))
     for status, first in m["first_messages"].items():
         text = first["message"]
         if len(text) > SUMMARY_MESSAGE_CHARS:

@@ -115,7 +115,7 @@ def test_instances_md_outputs_have_every_key_and_consistent_first_controls() -> 
     example = next(b for b in blocks if "format" in b)
     outputs = [b for b in blocks if "status" in b]
     assert len(outputs) >= 2
-    keys = {"status", "objective", "sequences", "controls", "first_control", "solve_time_s", "fallback", "total_violation", "stats", "message"}
+    keys = {"status", "objective", "sequences", "controls", "first_control", "solve_time_s", "fallback", "total_violation", "given_up", "stats", "message"}
     grid = np.array([[30.0, mu, phi] for mu in (-1.0, 0.0, 1.0) for phi in (-0.5, 0.0, 0.5)])
     for out in outputs:
         assert set(out) == keys

@@ -27,13 +27,18 @@ import numpy as np
 
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.tolerance import FEASIBILITY_TOL
-from covert_nmpc.model.specs import Constraint, ConstraintSpec, TrackView, active_constraints, pair_list
+from covert_nmpc.model.specs import Constraint, ConstraintSpec, Layer, TrackView, active_constraints, pair_list
 from covert_nmpc.model.specs.altitude import altitude_margin
 from covert_nmpc.model.specs.avg_distance import avg_distance_margin
 from covert_nmpc.model.specs.collision import collision_clear, collision_margin
 from covert_nmpc.model.specs.flight_path import flight_path_margin
 from covert_nmpc.model.specs.snr import snr_floor, snr_terms
 
+#: Differences of layered violations (in their weighted units: m, 10 x dB, 100 x rad by
+#: default) and of J below this (relative to 1 or to the values compared) are ties of
+#: the fallback rule: a micrometre more of an unavoidable violation (a continuous
+#: solver's tolerance, rounding) must not outweigh the next layer or J.
+LEXICOGRAPHIC_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -53,7 +58,10 @@ class Violation:
 
 @dataclass(frozen=True)
 class ViolationWeights:
-    """Weights that add violations of different units into one number (fallback rule).
+    """Weights that add violations of different units into one number per layer (fallback
+    rule, docs/model.md section 7): they weigh the constraints of one
+    :class:`~covert_nmpc.model.specs.Layer` against each other (metres of altitude
+    against radians of theta in the safety layer); layers are never added.
 
     Each constraint spec names its field (:attr:`~covert_nmpc.model.specs.ConstraintSpec.weight_field`).
     """
@@ -117,6 +125,24 @@ class ConstraintMargins:
         """Smallest margin of each constraint (over the batch dimensions)."""
         return {c: np.min(arr, axis=(-2, -1)) if arr.size else np.full(arr.shape[:-2], np.inf) for c, arr in self.arrays.items()}
 
+    def layer_violations(self, weights: ViolationWeights = ViolationWeights()) -> np.ndarray:
+        """Weighted violation of each :class:`~covert_nmpc.model.specs.Layer`, ``(..., len(Layer))``
+        in priority order: the amounts of the layer's constraints, each weighted by its
+        spec's field of ``weights``, added (0 where the layer is satisfied)."""
+        layers = list(Layer)
+        out = [0.0] * len(layers)
+        for c, arr in self.arrays.items():
+            k = layers.index(c.layer)
+            out[k] = out[k] + getattr(weights, c.weight_field) * np.sum(np.maximum(-arr, 0.0), axis=(-2, -1))
+        batch = next((np.shape(v) for v in out if np.ndim(v)), ())
+        return np.stack([np.broadcast_to(np.asarray(v, dtype=float), batch) for v in out], axis=-1)
+
+    def given_up(self, tol: float = FEASIBILITY_TOL) -> Layer | None:
+        """The first layer (in priority order) with a margin below -``tol``, or None when
+        every constraint holds (unbatched margins only)."""
+        bad = {c.layer for c, arr in self.arrays.items() if arr.size and np.min(arr) < -tol}
+        return next((layer for layer in Layer if layer in bad), None)
+
     def total_violation(self, weights: ViolationWeights = ViolationWeights()) -> np.ndarray | float:
         """Weighted sum of the amounts by which constraints are violated (0 if feasible),
         each constraint's amounts weighted by its spec's field of ``weights``."""
@@ -136,6 +162,36 @@ class ConstraintMargins:
         return out
 
 
+def lexicographic_best(layers: np.ndarray, J: np.ndarray, tol: float = LEXICOGRAPHIC_TOL) -> int:
+    """Index of the best candidate by the fallback rule (docs/model.md section 7).
+
+    ``layers (C, 3)`` are the candidates' :meth:`ConstraintMargins.layer_violations`, ``J
+    (C,)`` their exact J. Keep the candidates within ``tol`` (relative to 1 or to the
+    least) of the least violation of the first layer, of those the ones within ``tol``
+    of the least of the next layer, and so on; then the largest J (within ``tol``); then
+    the first. Deterministic: equal candidates in equal order give the same index.
+    """
+    layers = np.nan_to_num(np.asarray(layers, dtype=float), nan=np.inf)
+    J = np.nan_to_num(np.asarray(J, dtype=float), nan=-np.inf)
+    keep = np.arange(len(J))
+    for k in range(layers.shape[1]):
+        column = layers[keep, k]
+        least = np.min(column)
+        keep = keep[column <= least + tol * max(1.0, abs(least))]
+    best = np.max(J[keep])
+    keep = keep[J[keep] >= best - tol * max(1.0, abs(best))] if np.isfinite(best) else keep
+    return int(keep[0])
+
+
+def lexicographically_better(layers_a: np.ndarray, J_a: float, layers_b: np.ndarray, J_b: float, tol: float = LEXICOGRAPHIC_TOL) -> bool:
+    """Whether plan a beats plan b by the fallback rule: less violation of the first layer
+    where they differ by more than ``tol`` (relative to 1 or to b's), else a larger J."""
+    for a, b in zip(np.asarray(layers_a, dtype=float), np.asarray(layers_b, dtype=float)):
+        if abs(a - b) > tol * max(1.0, abs(b)):
+            return bool(a < b)
+    return bool(J_a > J_b + tol * max(1.0, abs(J_b)))
+
+
 def constraint_margins(tracks: np.ndarray, instance: PlanningInstance) -> ConstraintMargins:
     """Margins of the (robust) constraints for UAV tracks ``(..., N, L+1, 5)``.
 
@@ -150,6 +206,7 @@ __all__ = [
     "FEASIBILITY_TOL",
     "Constraint",
     "ConstraintMargins",
+    "LEXICOGRAPHIC_TOL",
     "Violation",
     "ViolationWeights",
     "altitude_margin",
@@ -158,6 +215,8 @@ __all__ = [
     "collision_margin",
     "constraint_margins",
     "flight_path_margin",
+    "lexicographic_best",
+    "lexicographically_better",
     "pair_list",
     "snr_floor",
     "snr_terms",

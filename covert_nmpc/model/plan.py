@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, constraint_margins
+from covert_nmpc.model.specs.base import Layer
 from covert_nmpc.model.specs.registry import objective_shares as _term_shares
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.kinematics import rollout
@@ -37,6 +38,11 @@ class PlanScore:
     @property
     def total_violation(self) -> float:
         return float(self.margins.total_violation())
+
+    @property
+    def given_up(self) -> Layer | None:
+        """The first layer of the fallback rule this plan violates (None: feasible)."""
+        return self.margins.given_up(self.tol)
 
 
 def plan_tracks(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:

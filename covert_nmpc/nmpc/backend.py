@@ -50,7 +50,9 @@ import numpy as np
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.nmpc.constraints import constraint_bounds
 from covert_nmpc.nmpc.estimate import nmpc_estimate
-from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
+from covert_nmpc.nmpc.fallback_nlp import RelaxedNlp
+from covert_nmpc.nmpc.nlp import build_problem
+from covert_nmpc.nmpc.options import AbsMode, FallbackMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
 from covert_nmpc.nmpc.solver import BuiltSolver, Duals, SolveOutcome
@@ -68,6 +70,7 @@ from covert_nmpc.nmpc.warm_start import (
 )
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import ProblemSize, WorkEstimate
+from covert_nmpc.planners.fallback import fallback_plan
 from covert_nmpc.planners.capabilities import BackendCapabilities
 from covert_nmpc.planners.spec import BackendSpec
 
@@ -81,6 +84,7 @@ class NmpcPlanner(Planner):
         super().__init__(context, options)
         self.options: NmpcOptions = options
         self._solvers: dict[ProblemShape, BuiltSolver] = {}
+        self._relaxed: dict[ProblemShape, RelaxedNlp] = {}
         self._previous: np.ndarray | None = None
         #: the shape, plan and multipliers of the last NLP result returned (for warm_multipliers)
         self._previous_duals: tuple[ProblemShape, np.ndarray, Duals] | None = None
@@ -292,13 +296,13 @@ class NmpcPlanner(Planner):
                 candidates.append(Candidate(f"nlp from {start.label}", into_box(instance, self._controls(instance, outcome)), True, outcome.duals))
         candidates.extend(Candidate(s.label, s.controls, False) for s in starts)
         message = "; ".join(notes)
-        scored = score_candidates(instance, candidates) if candidates else None
+        scored = score_candidates(instance, candidates, self.context.fallback_weights) if candidates else None
         best = scored.best_feasible() if scored is not None else None
         if best is None and all(s.label != FALLBACK_START for s in starts):
             # last resort before the fallback: the fallback rule's grid plan may be feasible
             extra = fallback_start(instance)
             candidates.append(Candidate(extra.label, extra.controls, False))
-            scored = score_candidates(instance, candidates)
+            scored = score_candidates(instance, candidates, self.context.fallback_weights)
             best = scored.best_feasible()
         if best is not None:
             winner = scored.candidates[best]
@@ -313,7 +317,49 @@ class NmpcPlanner(Planner):
         infeasible = infeasible or checked_out or any(out.infeasible for _, out in outcomes)
         status = PlanStatus.INFEASIBLE if infeasible else PlanStatus.FAILED
         start = scored.candidates[scored.least_violation()].controls if scored is not None else None
-        return SearchOutcome(start, status, stats=stats, message=message or "no start")
+        if o.fallback is FallbackMode.GRID:
+            return SearchOutcome(start, status, stats=stats, message=message or "no start")
+        grid, own, found = self._own_fallback(instance, start, stats, notes)
+        message = "; ".join(notes)
+        if found:
+            return SearchOutcome(own, PlanStatus.FEASIBLE, stats=stats, message=message + "; returned the fallback NLP's plan (it satisfies every constraint)")
+        return SearchOutcome(grid, status, stats=stats, message=message, fallback_controls=own)
+
+    def _own_fallback(self, instance: PlanningInstance, start: np.ndarray | None, stats: dict[str, float], notes: list[str]) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The backend's fallback in its own box (:mod:`covert_nmpc.nmpc.fallback_nlp`):
+        the relaxed NLP from the better (by the fallback rule) of the shared grid fallback
+        and ``start``. Returns the grid fallback, the best plan by the rule among it,
+        ``start`` and the NLP's iterates, and whether that plan is feasible."""
+        o, weights = self.options, self.context.fallback_weights
+        grid, _, _ = fallback_plan(instance, start, weights)
+        candidates = [Candidate(FALLBACK_START, grid, False)] + ([Candidate("least violation", start, False)] if start is not None else [])
+        begin = candidates[score_candidates(instance, candidates, weights).least_violation()].controls
+        shape = ProblemShape.of(instance)
+        relaxed, built_s = self._relaxed_for(shape)
+        values = instance_values(instance, with_signs=o.abs_mode is AbsMode.SIGN_FIX)
+        if o.abs_mode is AbsMode.SIGN_FIX:
+            values = dict(values, sign=sign_parameters(instance, begin))
+        iterates = relaxed.search(instance, relaxed.base.parameters.pack(values), begin, layered=o.fallback is FallbackMode.LAYERED)
+        stats["fallback_nlp_build_s"] = built_s
+        stats["fallback_nlp_solves"] = float(len(iterates))
+        stats["fallback_nlp_iterations"] = float(sum(it.iterations for it in iterates))
+        stats["fallback_nlp_time_s"] = float(sum(it.time_s for it in iterates))
+        notes.append("fallback nlp: " + (", ".join(f"{it.label}: {it.status} ({it.iterations} it)" for it in iterates) or "no solve"))
+        candidates += [Candidate(it.label, into_box(instance, it.controls), True) for it in iterates]
+        scored = score_candidates(instance, candidates, weights)
+        best = scored.least_violation()
+        return grid, scored.candidates[best].controls, bool(scored.feasible[best])
+
+    def _relaxed_for(self, shape: ProblemShape) -> tuple[RelaxedNlp, float]:
+        """The cached relaxed NLP of ``shape`` and the time spent building it now (0 if
+        cached); on the stacked layout of the planner's NLP (built apart for fatrop)."""
+        if shape in self._relaxed:
+            return self._relaxed[shape], 0.0
+        started = time.perf_counter()
+        cached = self._solvers.get(shape)
+        base = cached.problem if cached is not None and not cached.problem.variables.stagewise else build_problem(shape, self.options, stagewise=False)
+        self._relaxed[shape] = RelaxedNlp(base, self.options, self.context.fallback_weights)
+        return self._relaxed[shape], time.perf_counter() - started
 
     def _controls(self, instance: PlanningInstance, outcome: SolveOutcome) -> np.ndarray:
         return self._solvers[ProblemShape.of(instance)].problem.variables.controls(outcome.w)

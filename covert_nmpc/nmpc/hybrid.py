@@ -18,8 +18,10 @@ better of both is kept.
 The plan returned is the best by the exact J among the feasible results (each part
 comes back through the planner template, so its ``objective`` is the shared model's
 J), and it is re-scored once more by the hybrid's own template. Its status is ``feasible`` (the grid optimum is not an optimum
-over the continuous box), or ``infeasible`` / ``failed`` with the shared fallback
-when no part found a feasible plan.
+over the continuous box), or ``infeasible`` / ``failed`` when no part found a feasible
+plan: then the parts' fallbacks (the NMPC parts' own minimum-violation plans in their
+box, :mod:`covert_nmpc.nmpc.fallback_nlp`) are offered, the best by the fallback rule,
+and flown unless the shared grid fallback beats it (docs/model.md section 7).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcOptions
+from covert_nmpc.nmpc.selection import Candidate, score_candidates
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate
 from covert_nmpc.planners.capabilities import BackendCapabilities
@@ -160,7 +163,10 @@ class HybridPlanner(Planner):
             label, best = max(ok, key=lambda item: item[1].objective)  # first on ties: max keeps the first
             return SearchOutcome(best.controls, PlanStatus.FEASIBLE, best.sequences, stats, f"{message}; returned {label}")
         status = PlanStatus.INFEASIBLE if any(r.status is PlanStatus.INFEASIBLE for _, r in parts) else PlanStatus.FAILED
-        return SearchOutcome(None, status, stats=stats, message=message, fallback_start=parts[-1][1].controls)
+        # the parts' fallbacks (the NMPC parts' own, in their box): the best by the fallback rule
+        scored = score_candidates(instance, [Candidate(label, r.controls, False) for label, r in parts], self.context.fallback_weights)
+        own = scored.candidates[scored.least_violation()].controls
+        return SearchOutcome(None, status, stats=stats, message=message, fallback_start=parts[-1][1].controls, fallback_controls=own)
 
 
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:

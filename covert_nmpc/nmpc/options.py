@@ -34,6 +34,15 @@ class AbsMode(enum.Enum):
     SIGN_FIX = "sign-fix"  #: |x| = s x with s = sign(x) fixed at the guess, a few rounds
 
 
+class FallbackMode(enum.Enum):
+    """How the backend searches its fallback when no plan satisfies every constraint
+    (docs/nmpc.md, :mod:`covert_nmpc.nmpc.fallback_nlp`)."""
+
+    LAYERED = "layered"  #: minimum-violation NLP solved per layer, earlier layers capped at their optimum, then J
+    WEIGHTED = "weighted"  #: one minimum-violation NLP, each layer's penalty dominating the next's
+    GRID = "grid"  #: the shared grid fallback only (the rule before the fallback NLP)
+
+
 @dataclass(frozen=True)
 class NmpcOptions:
     """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``).
@@ -73,9 +82,14 @@ class NmpcOptions:
     jit: bool = option(False, "evaluate the NLP by compiled C (gcc), compiled once per NLP and cached in jit_cache_dir")
     jit_cache_dir: str = option("", "directory of the compiled NLPs; empty: $XDG_CACHE_HOME/covert_nmpc/nlp (or ~/.cache/covert_nmpc/nlp)", "path")
     memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger NLPs are refused before they are built (the estimate of covert_nmpc.nmpc.estimate)", "GiB")
+    fallback: FallbackMode = option(
+        FallbackMode.LAYERED,
+        "fallback when no plan satisfies every constraint: layered (a minimum-violation NLP in the box, one solve per layer, then J), "
+        "weighted (one such NLP, layer penalties dominating) or grid (the shared grid fallback only)",
+    )
 
     def __post_init__(self) -> None:
-        for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode)):
+        for name, enum_type in (("solver", NlpSolver), ("abs_mode", AbsMode), ("fallback", FallbackMode)):
             value = getattr(self, name)
             if isinstance(value, str):
                 try:

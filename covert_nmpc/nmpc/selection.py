@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, PlanningInstance, constraint_margins
+from covert_nmpc.model import FEASIBILITY_TOL, PlanningInstance, ViolationWeights, constraint_margins
+from covert_nmpc.model.constraints import lexicographic_best
 from covert_nmpc.model.plan import objective_shares, plan_tracks
 from covert_nmpc.nmpc.solver import Duals
 
@@ -30,7 +31,7 @@ class Candidate:
 
 @dataclass(frozen=True)
 class Scored:
-    """Exact J, feasibility and total violation of every candidate, in order."""
+    """Exact J, feasibility and layered violation ``(K, len(Layer))`` of every candidate, in order."""
 
     candidates: tuple[Candidate, ...]
     objective: np.ndarray
@@ -45,16 +46,18 @@ class Scored:
         return int(np.argmax(J))
 
     def least_violation(self) -> int:
-        """Index of the candidate with the smallest weighted violation (first on ties)."""
-        return int(np.argmin(np.nan_to_num(self.violation, nan=np.inf)))
+        """Index of the best candidate by the fallback rule's layers, then J (first on ties;
+        docs/model.md section 7)."""
+        return lexicographic_best(self.violation, self.objective)
 
 
-def score_candidates(instance: PlanningInstance, candidates: list[Candidate]) -> Scored:
-    """Score all candidates at once (batched over the shared model)."""
+def score_candidates(instance: PlanningInstance, candidates: list[Candidate], weights: ViolationWeights = ViolationWeights()) -> Scored:
+    """Score all candidates at once (batched over the shared model); ``weights`` weigh
+    the constraints inside each layer."""
     stack = np.stack([c.controls for c in candidates])  # (K, N, L, 3)
     tracks = plan_tracks(instance, stack)
     margins = constraint_margins(tracks, instance)
     J = np.sum(objective_shares(instance, tracks), axis=-1)
     feasible = np.asarray(margins.feasible(FEASIBILITY_TOL), dtype=bool) & np.isfinite(J)
-    violation = np.asarray(margins.total_violation(), dtype=float)
+    violation = np.asarray(margins.layer_violations(weights), dtype=float)
     return Scored(tuple(candidates), J, feasible, violation)

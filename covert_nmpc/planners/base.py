@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights, score_plan
+from covert_nmpc.model.constraints import lexicographically_better
+from covert_nmpc.model.specs import Layer
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, over_limit
 
 
@@ -61,6 +63,9 @@ class PlanResult:
     total_violation: float = 0.0  #: weighted violation of ``controls`` (0 if feasible)
     stats: dict[str, float] = field(default_factory=dict)  #: backend counters
     message: str = ""
+    #: the first layer (docs/model.md section 7) that ``controls`` violate: None when they
+    #: are feasible, else the layer the plan gave up (lower layers may be violated too)
+    given_up: Layer | None = None
 
     def first_control(self, uav: int) -> np.ndarray:
         return self.controls[uav, 0]
@@ -76,6 +81,7 @@ class PlanResult:
             "solve_time_s": self.solve_time_s,
             "fallback": self.fallback,
             "total_violation": self.total_violation,
+            "given_up": None if self.given_up is None else self.given_up.value,
             "stats": self.stats,
             "message": self.message,
         }
@@ -99,6 +105,9 @@ class SearchOutcome:
     (a plan claimed optimal that fails it is reported infeasible). There is no
     objective: the returned one is always the shared model's exact J. ``fallback_start``
     seeds the shared fallback when there is no plan (for example the seed plan).
+    ``fallback_controls``: the backend's own fallback plan (a continuous backend's
+    minimum-violation plan in its own box); the shared rule flies it instead of its grid
+    plan when it is lexicographically better (docs/model.md section 7).
     ``keep_if_infeasible``: the plan is returned even when it fails the check (status
     ``infeasible``, no fallback): the random baseline, which ignores the constraints by
     design (docs/model.md section 7).
@@ -111,6 +120,7 @@ class SearchOutcome:
     message: str = ""
     fallback_start: np.ndarray | None = None
     keep_if_infeasible: bool = False
+    fallback_controls: np.ndarray | None = None
 
     @classmethod
     def failed(cls, message: str, fallback_start: np.ndarray | None = None, stats: dict[str, float] | None = None) -> "SearchOutcome":
@@ -196,7 +206,9 @@ def finish_plan(
     ``FEASIBILITY_TOL``) is reported infeasible. Whenever the final status is
     infeasible or failed, the plan is replaced by the shared fallback with ``weights``
     (seeded from the backend's plan if it has one, else ``outcome.fallback_start``),
-    unless ``outcome.keep_if_infeasible``.
+    unless ``outcome.keep_if_infeasible``; the backend's own ``fallback_controls`` (if
+    valid) replace the grid plan when they are lexicographically better. The result's
+    ``given_up`` names the first layer its plan violates.
     """
     from covert_nmpc.planners.fallback import fallback_plan
 
@@ -213,13 +225,27 @@ def finish_plan(
             return PlanResult(status, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, 0.0, stats, message)
         if outcome.keep_if_infeasible:
             violation = float(score.margins.total_violation(weights))
-            return PlanResult(PlanStatus.INFEASIBLE, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, violation, stats, message)
+            return PlanResult(
+                PlanStatus.INFEASIBLE, controls, score.objective, time.perf_counter() - started, outcome.sequences, False, violation, stats, message, score.given_up
+            )
         worst = ", ".join(v.describe() for v in score.violations[:3])
         status, message = PlanStatus.INFEASIBLE, (message + "; " if message else "") + f"plan failed the shared check: {worst}"
     if status.ok:  # claimed success without a plan
         status = PlanStatus.FAILED
     start = controls if controls is not None else (outcome.fallback_start if _usable(instance, outcome.fallback_start) else None)
     fb_controls, fb_sequences, fb_score = fallback_plan(instance, start, weights)
+    own = outcome.fallback_controls
+    if own is not None and _usable(instance, own):
+        own, problem = _inside_box(instance, own)
+        if own is not None:
+            own_score = score_plan(instance, own)
+            if own_score.feasible or lexicographically_better(
+                own_score.margins.layer_violations(weights), own_score.objective, fb_score.margins.layer_violations(weights), fb_score.objective
+            ):
+                fb_controls, fb_sequences, fb_score = own, None, own_score
+                stats["own_fallback"] = 1.0
+            else:
+                stats["own_fallback"] = 0.0
     return PlanResult(
         status,
         fb_controls,
@@ -230,6 +256,7 @@ def finish_plan(
         0.0 if fb_score.feasible else float(fb_score.margins.total_violation(weights)),
         stats,
         message,
+        fb_score.given_up,
     )
 
 

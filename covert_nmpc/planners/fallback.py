@@ -1,13 +1,18 @@
 """The shared fallback rule for steps with no feasible plan (docs/model.md section 7).
 
-**[choice]** The fallback is the joint grid plan of least total constraint violation
-(weighted by :class:`~covert_nmpc.model.ViolationWeights`), found by block coordinate
+**[choice]** The fallback is the joint grid plan that is best *lexicographically* over
+the constraint layers (:class:`~covert_nmpc.model.specs.Layer`): least violation of the
+safety layer (altitude band, theta envelope, collision, no-fly zones), then of
+surveillance (7), then of the average distance (12), then the largest exact J, then the
+first sequence in the order of docs/model.md section 6
+(:func:`~covert_nmpc.model.constraints.lexicographic_best`). Inside a layer the amounts
+are added with the per-unit :class:`~covert_nmpc.model.ViolationWeights`; a layer's
+violation never trades against another's. The plan is found by block coordinate
 descent: starting from a given plan (the backend's best guess, or the tail of the
-previous plan) projected on the grid, each UAV in turn takes the sequence that
-minimises the total violation with the others fixed, until a full round changes
-nothing. Ties go to the larger exact J, then to the first sequence in the order of
-docs/model.md section 6. It is deterministic, so equal information gives every UAV the
-same fallback; when a feasible plan turns up on the way, it is returned.
+previous plan) projected on the grid, each UAV in turn takes the best sequence with the
+others fixed, until a full round changes nothing. It is deterministic, so equal
+information gives every UAV the same fallback; when a feasible plan turns up on the
+way, it is returned.
 
 The candidate sequences of each UAV, by grid size (the rule must stay cheap: it runs
 when a backend failed, possibly for lack of memory):
@@ -31,6 +36,8 @@ import math
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, PlanScore, ViolationWeights, constraint_margins, score_plan
+from covert_nmpc.model.constraints import lexicographic_best, lexicographically_better
+from covert_nmpc.model.specs import Layer
 from covert_nmpc.model.plan import objective_shares
 from covert_nmpc.model.kinematics import rollout
 from covert_nmpc.planners.budget import FALLBACK_CHUNK_BYTES, ProblemSize, WorkEstimate
@@ -109,7 +116,8 @@ def fallback_plan(
     start_controls: np.ndarray | None = None,
     weights: ViolationWeights = ViolationWeights(),
 ) -> tuple[np.ndarray, np.ndarray, PlanScore]:
-    """Least-violation joint grid plan. Returns (controls, sequences, score)."""
+    """The joint grid plan best by the layered (lexicographic) rule. Returns (controls,
+    sequences, score)."""
     p = instance.params
     grid = ControlGrid(p)
     L = p.L
@@ -140,7 +148,7 @@ def fallback_plan(
             joint = np.repeat(fixed, rows.shape[0], axis=0)  # (B, N, L+1, 5)
             joint[:, h] = rows
             margins = constraint_margins(joint, instance)
-            violation.append(np.broadcast_to(margins.total_violation(weights), rows.shape[:1]))
+            violation.append(np.broadcast_to(margins.layer_violations(weights), rows.shape[:1] + (len(Layer),)))
             J.append(np.sum(objective_shares(instance, joint), axis=-1))
         return np.concatenate(violation), np.concatenate(J)
 
@@ -148,12 +156,9 @@ def fallback_plan(
         changed = False
         for h in range(n):
             violation, J = evaluate(h)
-            pick = np.lexsort((np.arange(len(cands)), -J, violation))[0]
+            pick = lexicographic_best(violation, J)
             current = choice[h]
-            better = violation[pick] < violation[current] - 1e-12 or (
-                violation[pick] <= violation[current] + 1e-12 and J[pick] > J[current] + 1e-12
-            )
-            if better:
+            if lexicographically_better(violation[pick], J[pick], violation[current], J[current]):
                 choice[h] = pick
                 changed = True
         if not changed:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.io_utils import load_npz, save_npz
+from covert_nmpc.planners.base import PlanStatus
 
 LOG_FORMAT = "covert-log/1"
 
@@ -44,6 +45,9 @@ class SimLog:
     fallback: np.ndarray  #: (K, N) the plan came from the fallback rule
     total_violation: np.ndarray  #: (K, N) weighted violation of the plan as planned
     message: np.ndarray  #: (K, N) the plan's message (object array of str, "" for none)
+    #: (K, N) the first layer UAV i's plan violates: 0 none, else ``Layer.code`` (1 safety,
+    #: 2 surveillance, 3 average distance); -1 not logged (a log older than the field)
+    given_up: np.ndarray
 
     @property
     def slots_done(self) -> int:
@@ -75,6 +79,7 @@ class SimLog:
             fallback=np.zeros((slots, n), dtype=bool),
             total_violation=np.zeros((slots, n)),
             message=np.full((slots, n), "", dtype=object),
+            given_up=np.zeros((slots, n), dtype=np.int8),
         )
 
     def content_hash(self) -> str:
@@ -107,10 +112,15 @@ class SimLog:
         if message is None:  # a log written before messages were logged
             message = np.full(arrays["status"].shape, "")
         arrays["message"] = message.astype(object)
+        if "given_up" not in arrays:  # a log written before the layers were logged: unknown where a plan failed
+            failed = (arrays["status"] >= PlanStatus.INFEASIBLE.code) | arrays["fallback"]
+            arrays["given_up"] = np.where(failed, GIVEN_UP_UNKNOWN, 0).astype(np.int8)
         return cls(meta=meta, **arrays)
 
 
 #: Not part of :meth:`SimLog.content_hash`: meta is hashed apart, the rest may hold wall-clock numbers.
 _UNDECIDED = ("meta", "solve_time", "message")
 #: Arrays added to the format after its first version: older logs load without them.
-_ADDED = ("message",)
+_ADDED = ("message", "given_up")
+#: ``given_up`` of a failed plan in a log older than the field
+GIVEN_UP_UNKNOWN = -1

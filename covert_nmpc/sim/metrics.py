@@ -16,9 +16,9 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
-from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Scope, registered_constraints
+from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Layer, Scope, registered_constraints
 from covert_nmpc.planners.base import PlanStatus
-from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.log import GIVEN_UP_UNKNOWN, SimLog
 from covert_nmpc.sim.truth import SpecVerdict, judge_run
 
 
@@ -160,6 +160,15 @@ def _judged_counts(verdicts: dict, n: int) -> tuple[dict[str, int], list[dict[st
     return run, per_uav
 
 
+def given_up_counts(given_up: np.ndarray) -> dict[str, int]:
+    """UAV-slots whose plan gave up each layer (docs/model.md section 7), by the layer's
+    name, from the log's ``given_up`` codes; ``unknown``: failed plans of a log older than
+    the field."""
+    counts = {layer.value: int(np.sum(given_up == layer.code)) for layer in Layer}
+    unknown = int(np.sum(given_up == GIVEN_UP_UNKNOWN))
+    return {**counts, "unknown": unknown} if unknown else counts
+
+
 def compute_metrics(log: SimLog) -> dict:
     """The metrics of a run as a JSON-ready dict (the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
@@ -182,6 +191,7 @@ def compute_metrics(log: SimLog) -> dict:
                 "name": names[h],
                 "infeasible_slots": int(np.sum(infeasible[:, h])),
                 "fallback_slots": int(np.sum(log.fallback[:K, h])),
+                "given_up_slots": given_up_counts(log.given_up[:K, h]),
                 **judged_per_uav[h],
                 "disguise_mean_per_slot_per_node": [_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])],
                 "disguise_cumulative_per_node": [float(v) for v in np.nansum(disguise[:, h, :], axis=0)],
@@ -209,6 +219,7 @@ def compute_metrics(log: SimLog) -> dict:
         "infeasible_slots": int(np.sum(infeasible)),
         "fallback_slots": int(np.sum(log.fallback[:K])),
         "uav_slots": int(K * n),
+        "given_up_slots": given_up_counts(log.given_up[:K]),
         "fallback_share": float(np.sum(log.fallback[:K]) / (K * n)) if K * n else None,
         "status_counts": {st.value: int(np.sum(status == st.code)) for st in PlanStatus},
         "first_messages": _first_messages(log),

@@ -224,4 +224,5 @@ class Simulation:
         log.solve_time[k, i] = elapsed
         log.fallback[k, i] = result.fallback
         log.total_violation[k, i] = result.total_violation
+        log.given_up[k, i] = 0 if result.given_up is None else result.given_up.code
         log.message[k, i] = result.message

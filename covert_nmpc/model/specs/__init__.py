@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from covert_nmpc.model.specs.altitude import ALTITUDE
 from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
-from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Leaves, Scope, TrackView, pair_list
+from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Layer, Leaves, Scope, TrackView, pair_list
 from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
@@ -52,6 +52,7 @@ __all__ = [
     "ConstraintRegistry",
     "ConstraintSpec",
     "Judged",
+    "Layer",
     "Leaves",
     "Scope",
     "TrackView",

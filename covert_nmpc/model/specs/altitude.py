@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import UavConstraint
+from covert_nmpc.model.specs.base import Layer, UavConstraint
 
 
 def altitude_margin(z: np.ndarray, instance, h) -> np.ndarray:
@@ -26,6 +26,8 @@ def altitude_margin(z: np.ndarray, instance, h) -> np.ndarray:
 class Altitude(UavConstraint):
     name = "altitude"
     unit = "m"
+    layer = Layer.SAFETY
+    bounded_states = (2,)
     weight_field = "altitude_per_m"
     metric = "altitude_violations"
 

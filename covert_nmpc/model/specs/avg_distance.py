@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import MIN_SCALE, Judged, UavHorizonConstraint
+from covert_nmpc.model.specs.base import MIN_SCALE, Judged, Layer, UavHorizonConstraint
 
 
 def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
@@ -29,6 +29,7 @@ def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
 class AvgDistance(UavHorizonConstraint):
     name = "avg_distance"
     unit = "m"
+    layer = Layer.AVERAGE_DISTANCE
     weight_field = "avg_distance_per_m"
     judged = Judged.WINDOW
     metric = "avg_distance_windows_violated"

@@ -49,6 +49,31 @@ class Judged(enum.Enum):
     PLAN = "not in flight"  #: a rule of one planning step (what the others might do), not a property of the truth
 
 
+class Layer(enum.Enum):
+    """Priority of a constraint when no plan satisfies them all (docs/model.md section 7).
+
+    The fallback rule is lexicographic over the layers in this order: least violation of
+    the first layer, then of the next, ..., then the largest J. Inside a layer, the
+    amounts of its constraints are added with the per-unit weights of
+    :class:`~covert_nmpc.model.ViolationWeights`; amounts of different layers are never
+    added.
+    """
+
+    SAFETY = "safety"  #: what protects the aircraft: altitude band, theta envelope, collision (8), no-fly zones
+    SURVEILLANCE = "surveillance"  #: the SNR requirement (7)
+    AVERAGE_DISTANCE = "average_distance"  #: the average-distance requirement (12)
+
+    @property
+    def code(self) -> int:
+        """1, 2, 3 in priority order (0 in the log: nothing given up)."""
+        return list(Layer).index(self) + 1
+
+    @classmethod
+    def from_code(cls, code: int) -> "Layer | None":
+        """The layer of ``code`` (0: None, nothing given up)."""
+        return None if int(code) == 0 else list(cls)[int(code) - 1]
+
+
 #: NLP rows are scaled by 1 / max(distance, MIN_SCALE) (or its square): a zero
 #: threshold (S_h = 0, a zone of radius 0) keeps a finite scale (m).
 MIN_SCALE = 1.0
@@ -121,14 +146,20 @@ class NlpHorizon:
 
 
 class ConstraintSpec(RegisteredSingleton):
-    """One constraint: its name, unit, fallback weight, scope and judgement, and the hooks
-    of its scope. Subclass a scope class below, not this one."""
+    """One constraint: its name, unit, fallback layer and weight, scope and judgement, and
+    the hooks of its scope. Subclass a scope class below, not this one."""
 
     kind = "constraint"
     #: unit of its margins: ``m``, ``dB`` or ``rad``
     unit: str = "m"
-    #: field of :class:`~covert_nmpc.model.ViolationWeights` that weighs one unit of its violation
+    #: its priority in the fallback rule (every row of the constraint, whichever UAV it is of)
+    layer: Layer
+    #: field of :class:`~covert_nmpc.model.ViolationWeights` that weighs one unit of its
+    #: violation against the others of its layer
     weight_field: str = ""
+    #: state components (0..4) that :meth:`nlp_state_bounds` bounds (the fallback NLP
+    #: relaxes these bounds into rows with slack variables)
+    bounded_states: tuple[int, ...] = ()
     scope: Scope
     judged: Judged
     #: margins of this instant depend on the states of this instant only (the tree prunes vertices)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import MIN_SCALE, PairConstraint, pair_list
+from covert_nmpc.model.specs.base import MIN_SCALE, Layer, PairConstraint, pair_list
 from covert_nmpc.model.tolerance import FEASIBILITY_TOL
 
 
@@ -80,6 +80,7 @@ def collision_clear(positions_h: np.ndarray, positions_g: np.ndarray, instance, 
 class Collision(PairConstraint):
     name = "collision"
     unit = "m"
+    layer = Layer.SAFETY
     weight_field = "collision_per_m"
     metric = "slots_below_S0"
 

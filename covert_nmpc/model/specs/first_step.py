@@ -20,7 +20,7 @@ import numpy as np
 from covert_nmpc.model.channel import snr_casadi
 from covert_nmpc.model.control_grid import ControlGrid
 from covert_nmpc.model.first_step import first_step_collision_margins, first_step_snr_margins, others_worst_snr, reachable_first_positions
-from covert_nmpc.model.specs.base import MIN_SCALE, PlannerConstraint
+from covert_nmpc.model.specs.base import MIN_SCALE, Layer, PlannerConstraint
 
 
 class FirstStep(PlannerConstraint):
@@ -28,8 +28,8 @@ class FirstStep(PlannerConstraint):
     rows at stage 1 only, on an NLP keyed by the planner and the grid size K. Its margins
     are ``margins_of(instance, own_position)``."""
 
-    def __init__(self, name: str, unit: str, weight_field: str, margins_of: Callable[..., np.ndarray]) -> None:
-        self.name, self.unit, self.weight_field = name, unit, weight_field
+    def __init__(self, name: str, unit: str, layer: Layer, weight_field: str, margins_of: Callable[..., np.ndarray]) -> None:
+        self.name, self.unit, self.layer, self.weight_field = name, unit, layer, weight_field
         self._margins_of = margins_of
 
     def first_margins(self, own_position, instance):
@@ -108,5 +108,5 @@ class FirstStepSnr(FirstStep):
         return np.where(instance.transmitting[:, 1] > 0, backoff, -np.inf), np.full(size, np.inf)
 
 
-FIRST_STEP_COLLISION = FirstStepCollision("first_step_collision", "m", "collision_per_m", first_step_collision_margins)
-FIRST_STEP_SNR = FirstStepSnr("first_step_snr", "dB", "snr_per_db", first_step_snr_margins)
+FIRST_STEP_COLLISION = FirstStepCollision("first_step_collision", "m", Layer.SAFETY, "collision_per_m", first_step_collision_margins)
+FIRST_STEP_SNR = FirstStepSnr("first_step_snr", "dB", Layer.SURVEILLANCE, "snr_per_db", first_step_snr_margins)

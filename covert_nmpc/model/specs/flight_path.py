@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import UavConstraint
+from covert_nmpc.model.specs.base import Layer, UavConstraint
 
 
 def flight_path_margin(theta: np.ndarray, instance) -> np.ndarray | None:
@@ -22,6 +22,8 @@ def flight_path_margin(theta: np.ndarray, instance) -> np.ndarray | None:
 class FlightPath(UavConstraint):
     name = "flight_path"
     unit = "rad"
+    layer = Layer.SAFETY
+    bounded_states = (3,)
     weight_field = "flight_path_per_rad"
     metric = "flight_path_violations"
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs.base import MIN_SCALE, UavConstraint
+from covert_nmpc.model.specs.base import MIN_SCALE, Layer, UavConstraint
 
 #: Height (m) over which the NLP's row relaxes above a zone's ceiling (see the module text).
 CEILING_BAND = 10.0
@@ -66,6 +66,7 @@ def no_fly_margin(states: np.ndarray, instance, h) -> np.ndarray:
 class NoFly(UavConstraint):
     name = "no_fly"
     unit = "m"
+    layer = Layer.SAFETY
     weight_field = "no_fly_per_m"
     metric = "no_fly_violations"
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from covert_nmpc.model.channel import snr, snr_casadi
-from covert_nmpc.model.specs.base import SumConstraint
+from covert_nmpc.model.specs.base import Layer, SumConstraint
 from covert_nmpc.model.tolerance import FEASIBILITY_TOL
 
 
@@ -40,6 +40,7 @@ def snr_floor(instance, tol: float | None = None) -> float:
 class Snr(SumConstraint):
     name = "snr"
     unit = "dB"
+    layer = Layer.SURVEILLANCE
     weight_field = "snr_per_db"
     metric = "slots_below_C"
 
