@@ -154,7 +154,7 @@ class PlannerConfig:
     options: Any = internal(None)  #: the backend's options dataclass (from ``[planner.<backend>]``)
     other_options: dict[str, Any] = internal(factory=dict)  #: raw option tables of every backend named
     fallback: ViolationWeights = option(
-        help="weight of one unit of this violation in the sum the fallback rule minimises (docs/model.md section 7)", factory=ViolationWeights
+        help="weight of one unit of this violation against the others of its layer in the fallback rule (docs/model.md section 7)", factory=ViolationWeights
     )
     first_step_safe: bool = option(
         False, "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot"
