@@ -67,6 +67,11 @@ WEIGHTED_LAMBDA = tuple(DOMINANCE ** (len(Layer) - k) for k in range(len(Layer))
 #: IPOPT tol of the relaxed NLP (at most the planner's ``tol``): the layer sums it
 #: reaches are caps of the next solves, so they must be tight.
 FALLBACK_TOL = 1e-8
+#: Backoff of every row and state bound of the relaxed NLP (at least the planner's
+#: ``backoff``): a layer's cap lets its rows trade violation within IPOPT's tolerance, and
+#: a row that holds must hold on the truth too, where a UAV's own altitude and theta are
+#: its own commands' (judged at 1e-6).
+FALLBACK_BACKOFF = 1e-4
 
 
 @dataclass(frozen=True)
@@ -143,10 +148,10 @@ class RelaxedNlp:
             "linear_solver": "mumps",
             "max_iter": max(options.max_iter, 1),
             "tol": min(options.tol, FALLBACK_TOL),
-            "constr_viol_tol": options.constr_viol_tol,
+            "constr_viol_tol": min(options.constr_viol_tol, FALLBACK_TOL),
         }
         if options.time_budget_s is not None:
-            ipopt["max_wall_time"] = options.time_budget_s / (len(layers) + 1)
+            ipopt["max_wall_time"] = options.time_budget_s / 2
         self.function = ca.nlpsol("nmpc_fallback", "ipopt", {"x": z, "p": p, "f": f, "g": g}, {"ipopt": ipopt, **QUIET})
         self._g = ca.Function("g_base", [base.w, base.p], [base.g])
         self.build_time_s = time.perf_counter() - started
@@ -154,20 +159,25 @@ class RelaxedNlp:
     # -- bounds of one instance ---------------------------------------------------------
     def _bounds(self, instance: PlanningInstance, caps: np.ndarray) -> tuple[np.ndarray, ...]:
         """lbx, ubx, lbg, ubg for layer caps ``caps``; a cap 0 fixes the layer's slacks at 0."""
-        o, V, shape = self.options, self.base.variables, self.base.shape
-        lbw, ubw = V.bounds(instance, o.backoff)
+        V, shape = self.base.variables, self.base.shape
+        backoff = self._backoff
+        lbw, ubw = V.bounds(instance, backoff)
         for l in range(1, shape.L + 1):  # the state bounds are rows here, with slacks
             at = V.x_offset(l)
             lbw[at : at + shape.n_uavs * STATE_DIM] = -np.inf
             ubw[at : at + shape.n_uavs * STATE_DIM] = np.inf
         lbx = np.concatenate([lbw, np.zeros(self.n_slacks)])
         ubx = np.concatenate([ubw, np.where(caps[self.slack_layer] == 0.0, 0.0, np.inf)])
-        lbg, ubg = constraint_bounds(list(self.base.groups), instance, o.backoff)
+        lbg, ubg = constraint_bounds(list(self.base.groups), instance, backoff)
         lo, hi = self._state_limits(instance)
         inf = np.full(lo.size, np.inf)
         lbg = np.concatenate([lbg, lo, -inf, np.full(len(Layer), -np.inf)])
         ubg = np.concatenate([ubg, inf, hi, np.where(caps == 0.0, np.inf, caps)])
         return lbx, ubx, lbg, ubg
+
+    @property
+    def _backoff(self) -> float:
+        return max(self.options.backoff, FALLBACK_BACKOFF)
 
     def _state_limits(self, instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits of the state rows (+-inf where a spec is inactive)."""
@@ -175,7 +185,7 @@ class RelaxedNlp:
         active = set(active_constraints(instance))
         lo, hi = [], []
         for spec, c in self.state_bounds:
-            box = spec.nlp_state_bounds(instance, self.options.backoff) if spec in active else None
+            box = spec.nlp_state_bounds(instance, self._backoff) if spec in active else None
             lb = np.full(shape.n_uavs, -np.inf) if box is None else box[0][:, c]
             ub = np.full(shape.n_uavs, np.inf) if box is None else box[1][:, c]
             lo.append(np.tile(lb, shape.L))
