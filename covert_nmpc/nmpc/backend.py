@@ -30,12 +30,20 @@ Statuses (always with a plan, never an exception):
   the seed, kept because the NLP failed or found less).
 - ``infeasible``: no candidate passes, and the solver reported local
   infeasibility, or converged to a point that fails the check, or the robust
-  altitude band is empty. The shared fallback plan is returned.
+  altitude band is empty. The backend's own fallback (below) or the shared grid
+  fallback, the better by the fallback rule, is returned.
 - ``failed``: no candidate passes and the solver broke down (iteration or time
   budget, evaluation error, non-finite numbers), or the NLP's estimated memory is
   beyond ``memory_limit_gib`` (:mod:`covert_nmpc.nmpc.estimate`; checked before it is
-  built, by the planner template), or an allocation failed. The shared fallback plan
-  is returned.
+  built, by the planner template), or an allocation failed. The same fallback is
+  returned (the shared grid fallback alone when the backend never reached its search).
+
+The backend's own fallback (option ``fallback``, :mod:`covert_nmpc.nmpc.fallback_nlp`):
+when no candidate passes, a minimum-violation NLP in the backend's box, layer by layer
+(safety, surveillance, average distance, then J; docs/model.md section 7), started from
+the better of the shared grid fallback and the least-violation candidate; its best
+iterate by the rule is offered to the template (``SearchOutcome.fallback_controls``),
+or returned ``feasible`` when it satisfies every constraint.
 
 Ctrl-C is not a breakdown: it stops IPOPT within an iteration and leaves plan() as
 KeyboardInterrupt (no further start, no retry).

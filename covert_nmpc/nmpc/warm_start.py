@@ -39,7 +39,7 @@ FALLBACK_START = "fallback rule"
 
 
 def fallback_start(instance: PlanningInstance) -> Start:
-    """The shared fallback rule's grid plan (least violation, feasible when it finds one):
+    """The shared fallback rule's grid plan (safety first, feasible when it finds one):
     the cold start, and the retry when every other start failed."""
     controls, _, _ = fallback_plan(instance)
     return Start(FALLBACK_START, controls)
