@@ -122,6 +122,9 @@ def test_run_says_what_flies_and_counts_every_status_with_its_first_message(tmp_
         f"plans of 24 UAV-slots: {n[PlanStatus.OPTIMAL]} optimal, {n[PlanStatus.FEASIBLE]} feasible, "
         f"{n[PlanStatus.INFEASIBLE]} infeasible, 3 failed; fallback flown in {fallback} ({100 * fallback / 24:.1f} %)"
     ) in lines
+    given_up = {code: int(np.sum(log.given_up == code)) for code in (1, 2, 3)}
+    assert 0 < sum(given_up.values()) <= fallback  # a fallback plan may keep every constraint
+    assert f"layer given up (docs/model.md section 7): {given_up[1]} safety, {given_up[2]} surveillance, {given_up[3]} average distance" in lines
     injected = "backend raised RuntimeError: injected solver error (fault solver_error)"
     assert f"  first failed (slot 2, UAV1): {injected}" in lines
     k, h = np.argwhere(log.status == PlanStatus.INFEASIBLE.code)[0]
