@@ -277,7 +277,8 @@ def _solve(args: argparse.Namespace) -> int:
         print(json.dumps(out))
     else:
         print(f"status {out['status']}, objective J = {out['objective']:.6g}, first control {out['first_control']}")
-        print(f"solve time {1e3 * out['solve_time_s']:.2f} ms{', fallback plan' if result.fallback else ''}")
+        gave_up = f", layer given up: {result.given_up.value}" if result.given_up is not None else ""
+        print(f"solve time {1e3 * out['solve_time_s']:.2f} ms{', fallback plan' if result.fallback else ''}{gave_up}")
         if result.message:
             print(result.message)
     return EXIT_OK if result.status.value != "failed" else EXIT_FAILED

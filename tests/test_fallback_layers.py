@@ -108,6 +108,17 @@ def test_grid_fallback_mode_flies_the_grid_plan():
     assert err.value.field == "fallback" and "'lexicographic'" in err.value.message
 
 
+def test_solve_says_which_layer_its_plan_gave_up(tmp_path, capsys):
+    from covert_nmpc.cli import main
+
+    path = tmp_path / "climber.json"
+    _theta_bound_climber().save(path)
+    assert main(["solve", str(path), "--backend", "tree-exact"]) == 0
+    assert ", fallback plan, layer given up: safety" in capsys.readouterr().out.splitlines()[1]
+    assert main(["solve", str(path), "--backend", "nmpc"]) == 0
+    assert ", fallback plan, layer given up: surveillance" in capsys.readouterr().out.splitlines()[1]
+
+
 def test_the_layer_given_up_is_logged_counted_and_old_logs_load(tmp_path):
     # paper-case1, tree-exact: in slot 4 UAV 2's estimate of UAV 1 leaves the robust band whatever it does
     log = Simulation(load_scenario("paper-case1").with_backend("tree-exact").with_run(slots=6)).run()
