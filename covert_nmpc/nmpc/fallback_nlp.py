@@ -20,14 +20,19 @@ objective is sum_k lambda_k S_k - mu J, with lambda and mu parameters, so that o
 NLP serves both ways of making the layers dominate
 (:class:`~covert_nmpc.nmpc.options.FallbackMode`):
 
-* ``layered`` (default): one solve per layer that is violated at the current point,
-  lambda = e_k, mu = 0, the earlier layers capped at their optimum (cap = S_k* (1 +
+* ``weighted``: one solve with lambda = :data:`WEIGHTED_LAMBDA` and mu = 1, each layer
+  weighing :data:`DOMINANCE` times the next (exact only where a weight exceeds the
+  multipliers, which nothing guarantees).
+* ``layered`` (default): one solve per layer k that is violated at the current point,
+  lambda = :data:`WEIGHTED_LAMBDA` on layer k and the later ones (0 on the earlier),
+  mu = 1, every earlier layer capped at its optimum (cap = S_k* (1 +
   :data:`CAP_RELATIVE`) + :data:`CAP_ABSOLUTE`); a layer satisfied at the current point
   (S_k <= :data:`SATISFIED`), before or after its solve, has its slacks fixed at 0, so
   its rows are hard again; then one solve of J (lambda = 0, mu = 1) with every layer
-  capped or hard. Each solve starts from the previous one's result.
-* ``weighted``: one solve with lambda = :data:`WEIGHTED_LAMBDA` and mu = 1, each layer
-  weighing :data:`DOMINANCE` times the next.
+  capped or hard. Each solve starts from the previous one's result, so the first solve
+  is the weighted one and the others repair what its finite weights left and polish J
+  under the caps (measured in docs/nmpc.md: never worse than ``weighted`` by the rule,
+  better in a third to four fifths of the steps, for 2-3 solves instead of 1).
 
 The slacks of the scaled rows are in the rows' scaled units (order one), those of the
 state bounds in metres and radians, so the NLP's sums approximate the shared rule's;
