@@ -156,9 +156,9 @@ def test_inverted_flight_of_a_hand_made_log():
     assert d["per_uav"][0]["inverted_flight_s"] == pytest.approx(first + 2.0)
 
 
-def test_the_place_for_the_layers_given_up_is_summed_written_read_and_shown(capsys):
+def test_the_layers_given_up_is_summed_written_read_and_shown(capsys):
     """Reserved for the safety-first fallback (no log records it yet): per-UAV counts by
-    layer, summed over the team, in metrics.json as ``layers_given_up``, in the summary."""
+    layer, summed over the team, in metrics.json as ``given_up_slots``, in the summary."""
     from covert_nmpc.cli import _print_run_summary
 
     stored = RunMetrics.from_dict(_stored("specs")[1])
@@ -166,9 +166,9 @@ def test_the_place_for_the_layers_given_up_is_summed_written_read_and_shown(caps
     m = replace(stored, per_uav=tuple(replace(u, plans=replace(u.plans, given_up=g)) for u, g in zip(stored.per_uav, layers)))
     assert dict(m.plans.given_up) == {"safety": 1, "surveillance": 3, "avg_distance": 3}
     d = m.to_dict()
-    assert d["layers_given_up"] == {"safety": 1, "surveillance": 3, "avg_distance": 3}
-    assert d["per_uav"][1]["layers_given_up"] == {"surveillance": 1, "avg_distance": 3}
-    assert RunMetrics.from_dict(d) == m and "layers_given_up" not in stored.to_dict()
+    assert d["given_up_slots"] == {"safety": 1, "surveillance": 3, "avg_distance": 3}
+    assert d["per_uav"][1]["given_up_slots"] == {"surveillance": 1, "avg_distance": 3}
+    assert RunMetrics.from_dict(d) == m and "given_up_slots" not in stored.to_dict()
     _print_run_summary(SimpleNamespace(out_dir="runs/x", metrics=m))
     plans = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("plans of"))
     assert plans == (

@@ -51,6 +51,15 @@ class AbsMode(enum.Enum):
     SIGN_FIX = "sign-fix"  #: |x| = s x with s = sign(x) fixed at the guess, a few rounds
 
 
+class FallbackMode(enum.Enum):
+    """How the backend searches its fallback when no plan satisfies every constraint
+    (docs/nmpc.md, :mod:`covert_nmpc.nmpc.fallback_nlp`)."""
+
+    LAYERED = "layered"  #: minimum-violation NLP solved per layer, earlier layers capped at their optimum, then J
+    WEIGHTED = "weighted"  #: one minimum-violation NLP, each layer's penalty dominating the next's
+    GRID = "grid"  #: the shared grid fallback only (the rule before the fallback NLP)
+
+
 @dataclass(frozen=True)
 class NmpcFormulation:
     """Which NLP is solved (``[planner.nmpc.formulation]``)."""
@@ -111,8 +120,14 @@ class NmpcOrchestration:
     warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
     retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
     accept_unconverged: bool = option(False, "a non-converged iterate may be returned if it passes the shared check")
+    fallback: FallbackMode = option(
+        FallbackMode.LAYERED,
+        "fallback when no plan satisfies every constraint: layered (a minimum-violation NLP in the box, one solve per layer, then J), "
+        "weighted (one such NLP, layer penalties dominating) or grid (the shared grid fallback only)",
+    )
 
     def __post_init__(self) -> None:
+        _enum(self, "fallback", FallbackMode)
         if self.time_budget_s is not None:
             _positive(self, "time_budget_s")
         _integer(self, "n_starts", 1)

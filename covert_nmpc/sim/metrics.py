@@ -18,9 +18,9 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
-from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Scope
+from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Layer, Scope
 from covert_nmpc.planners.base import PlanStatus
-from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.log import GIVEN_UP_UNKNOWN, SimLog
 from covert_nmpc.sim.metrics_record import (
     ConstraintCount,
     EstimationErrors,
@@ -169,6 +169,15 @@ def _judged_counts(verdicts: dict, n: int) -> tuple[SpecCounts, list[SpecCounts]
     return FrozenMap.of(run), [FrozenMap.of(u) for u in per_uav]
 
 
+def given_up_counts(given_up: np.ndarray) -> dict[str, int]:
+    """UAV-slots whose plan gave up each layer (docs/model.md section 7), by the layer's
+    name, from the log's ``given_up`` codes; ``unknown``: failed plans of a log older than
+    the field."""
+    counts = {layer.value: int(np.sum(given_up == layer.code)) for layer in Layer}
+    unknown = int(np.sum(given_up == GIVEN_UP_UNKNOWN))
+    return {**counts, "unknown": unknown} if unknown else counts
+
+
 #: abs(theta) beyond this is flight past the vertical (inverted, or looped).
 VERTICAL = np.pi / 2
 
@@ -217,7 +226,7 @@ def compute_metrics(log: SimLog) -> RunMetrics:
                 FrozenMap.of((st, int(np.sum(status[:, h] == st.code))) for st in PlanStatus),
                 int(np.sum(log.fallback[:K, h])),
                 K,
-                None,  # the layer each fallback gave up: not in the log yet
+                FrozenMap.of(given_up_counts(log.given_up[:K, h]).items()),
             ),
             truth=judged_per_uav[h],
             disguise_mean_per_slot_per_node=tuple(_nanmean(disguise[:, h, j]) for j in range(disguise.shape[2])),

@@ -191,7 +191,7 @@ class PlanCounts:
     """What the planners returned over a set of UAV-slots.
 
     ``given_up``: UAV-slots whose fallback plan gave up each layer, keyed by the
-    layer's name (``metrics.json`` key ``layers_given_up``); None: the log does not
+    layer's name (``metrics.json`` key ``given_up_slots``); None: the log does not
     record it (no version writes it yet: the place is kept for the safety-first
     fallback).
     """
@@ -232,11 +232,11 @@ class PlanCounts:
 
 def _given_up_to_dict(plans: PlanCounts, out: dict[str, Any]) -> None:
     if plans.given_up is not None:
-        out["layers_given_up"] = dict(plans.given_up)
+        out["given_up_slots"] = dict(plans.given_up)
 
 
 def _given_up_from_dict(d: Mapping[str, Any]) -> FrozenMap[str, int] | None:
-    return FrozenMap.of(d["layers_given_up"]) if "layers_given_up" in d else None
+    return FrozenMap.of(d["given_up_slots"]) if "given_up_slots" in d else None
 
 
 @dataclass(frozen=True)
