@@ -137,7 +137,7 @@ CASES = [
     ("planner negative", mutate(["planner"], -1), "planner", "-1"),
     ("planner margin non-zero", mutate(["uavs", 0, "margin"], 5), "uavs[0].margin", "5"),
     ("missing format", mutate(["format"], delete=True), "format", "missing"),
-    ("wrong format", mutate(["format"], "covert-instance/2"), "format", "covert-instance/2"),
+    ("wrong format", mutate(["format"], "covert-instance/3"), "format", "covert-instance/3"),
     ("missing nodes", mutate(["nodes"], delete=True), "nodes", "missing"),
     ("missing params", mutate(["params"], delete=True), "params", "missing"),
     ("missing planner", mutate(["planner"], delete=True), "planner", "missing"),
@@ -259,7 +259,7 @@ def test_an_instance_without_a_parameter_is_refused(key: str) -> None:
 
 
 def test_only_the_formats_additions_may_be_left_out() -> None:
-    assert INSTANCE_OPTIONAL == {"g"}  # the format's params (the example) lack g
+    assert INSTANCE_OPTIONAL == {"g", "avg_window"}  # the format's params (the example) may lack g and avg_window
     inst = PlanningInstance.from_dict(example())  # no g, theta_max null
     assert inst.params.g == ModelParams().g and inst.params.theta_max is None
     data = mutate(["params", "theta_max"], 0.5)

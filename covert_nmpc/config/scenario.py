@@ -24,6 +24,7 @@ from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
+from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
@@ -158,6 +159,11 @@ class PlannerConfig:
     )
     first_step_safe: bool = option(
         False, "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot"
+    )
+    avg_constraint: AvgConstraint = option(
+        AvgConstraint.HORIZON,
+        "average distance (12)/(20): horizon (the paper's: the mean over each plan's horizon) or rolling "
+        "(every window of [model] avg_window slots ending in the horizon, flown slots from the UAV's memory)",
     )
 
 
@@ -303,19 +309,22 @@ def planner_table(table: Any) -> PlannerConfig:
     check_backend_name(backend, "planner.backend")
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
     first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
+    avg_constraint = convert(table.get("avg_constraint", AvgConstraint.HORIZON.value), AvgConstraint, "planner.avg_constraint")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint"):
             continue
         if not isinstance(value, dict):
-            raise InputError(f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, fallback, or a [planner.<backend>] table)")
+            raise InputError(
+                f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, avg_constraint, fallback, or a [planner.<backend>] table)"
+            )
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, avg_constraint)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -363,6 +372,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "constraints": s.planner.constraints.value,
         "fallback": table_of(s.planner.fallback),
         "first_step_safe": s.planner.first_step_safe,
+        "avg_constraint": s.planner.avg_constraint.value,
     }
     planner.update(s.planner.other_options)
     return {

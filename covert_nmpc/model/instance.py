@@ -1,7 +1,8 @@
 """The planning instance: everything one UAV knows when it plans once (docs/instances.md).
 
 A :class:`PlanningInstance` is the single input of every planner backend. It is
-read from and written to the versioned JSON format ``covert-instance/1``.
+written in the versioned JSON format ``covert-instance/2`` and read from it and from
+``covert-instance/1`` (the same format without the rolling average-distance windows).
 """
 
 from __future__ import annotations
@@ -15,10 +16,14 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.errors import InputError
+from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
-FORMAT = "covert-instance/1"
+FORMAT = "covert-instance/2"
+#: Formats read: version 1 lacks ``avg_constraint``, ``history`` and ``params.avg_window``
+#: (all optional in version 2), so a version-1 file reads as it always did.
+READ_FORMATS = ("covert-instance/1", FORMAT)
 #: Largest coordinate, threshold or margin accepted (m): a sanity bound on input.
 MAX_DISTANCE = 1e7
 
@@ -48,6 +53,10 @@ class PlanningInstance:
     first_step_safe: also require the planner's own first command to be safe against
         every grid command of the others (:mod:`covert_nmpc.model.first_step`).
     no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
+    avg_constraint: which windows of the average distance (12)/(20) the plan keeps
+        (:class:`~covert_nmpc.model.history.AvgConstraint`; the paper's ``horizon`` by default).
+    history: with ``rolling`` windows, the flown instants they reach back to
+        (:class:`~covert_nmpc.model.history.AvgHistory`); None: none flown yet.
     """
 
     params: ModelParams
@@ -62,9 +71,17 @@ class PlanningInstance:
     meta: dict[str, Any] = field(default_factory=dict)
     first_step_safe: bool = False
     no_fly: tuple[NoFlyZone, ...] = ()
+    avg_constraint: AvgConstraint = AvgConstraint.HORIZON
+    history: AvgHistory | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
+        if not isinstance(self.avg_constraint, AvgConstraint):
+            try:
+                object.__setattr__(self, "avg_constraint", AvgConstraint(self.avg_constraint))
+            except ValueError:
+                known = ", ".join(c.value for c in AvgConstraint)
+                raise InputError("avg_constraint", f"must be one of {known}, got {self.avg_constraint!r}") from None
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         if self.schedule is not None:
@@ -85,6 +102,11 @@ class PlanningInstance:
     @property
     def L(self) -> int:
         return self.params.L
+
+    @property
+    def avg_history(self) -> AvgHistory:
+        """The flown instants of the rolling windows (empty without a history)."""
+        return self.history if self.history is not None else AvgHistory.empty(self.n_uavs, self.n_nodes)
 
     @property
     def objective_weights(self) -> np.ndarray:
@@ -157,6 +179,10 @@ class PlanningInstance:
                 raise InputError("uavs[].weight", f"need {n} finite values >= 0")
         elif np.any(self.uav_S <= 0):
             raise InputError("uavs[].S", "must be > 0 when the objective weights default to 1/S")
+        if self.history is not None:
+            if self.avg_constraint is not AvgConstraint.ROLLING:
+                raise InputError("history", "the flown instants are kept by rolling windows only: give avg_constraint = \"rolling\" or no history")
+            self.history.validate(n, m, self.planner, self.params.W - 1, MAX_DISTANCE)
 
     # -- JSON -----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -178,7 +204,8 @@ class PlanningInstance:
             nodes.append(entry)
         out: dict[str, Any] = {
             "format": FORMAT,
-            "params": self.params.to_dict(),
+            # avg_window is written when set (unset: W = L, as in version 1)
+            "params": {k: v for k, v in self.params.to_dict().items() if k != "avg_window" or v is not None},
             "planner": int(self.planner),
             "uavs": uavs,
             "nodes": nodes,
@@ -187,6 +214,10 @@ class PlanningInstance:
             out["first_step_safe"] = True
         if self.no_fly:
             out["no_fly"] = [z.to_dict() for z in self.no_fly]
+        if self.avg_constraint is not AvgConstraint.HORIZON:
+            out["avg_constraint"] = self.avg_constraint.value
+        if self.history is not None:
+            out["history"] = self.history.to_list()
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -195,15 +226,19 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
         for key in ("format", "params", "planner", "uavs", "nodes"):
             if key not in data:
                 raise InputError(key, "missing")
+        if data["format"] not in READ_FORMATS:
+            raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            raise InputError("format", f"must be {FORMAT!r}, got {data['format']!r}")
+            for key in ("avg_constraint", "history"):
+                if key in data:
+                    raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
         # is required (docs/instances.md, "Required fields"); only additions are optional.
         uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S", "margin"})
@@ -231,6 +266,17 @@ class PlanningInstance:
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
+        avg_constraint = data.get("avg_constraint", AvgConstraint.HORIZON.value)
+        if not isinstance(avg_constraint, str):
+            raise InputError("avg_constraint", f"must be a string, got {avg_constraint!r}")
+        history = None
+        if "history" in data:
+            entries = data["history"]
+            if not isinstance(entries, list):
+                raise InputError("history", f"must be a list of flown instants, got {type(entries).__name__}")
+            if entries:
+                _list_of_objects(entries, "history", HISTORY_KEYS, HISTORY_KEYS)
+            history = AvgHistory.from_list(entries, len(uavs), len(nodes), _numbers)
         return cls(
             params=params,
             planner=data["planner"],
@@ -244,6 +290,8 @@ class PlanningInstance:
             meta=meta,
             first_step_safe=first_step_safe,
             no_fly=zones_from_list(data.get("no_fly", [])),
+            avg_constraint=avg_constraint,
+            history=history,
         )
 
     def save(self, path: str | Path) -> None:

@@ -63,6 +63,9 @@ class ModelParams:
     n_mu: int = option(1, "flight-path-rate levels n_mu of the control grid (14)")
     n_phi: int = option(1, "bank-angle levels n_phi of the control grid (14)")
     theta_max: float | None = option(None, "optional bound |theta| <= theta_max on the flight-path angle (unset: free, as in the paper)", "rad")
+    avg_window: int | None = option(
+        None, "window W of the average-distance requirement (12)/(20), in slots (unset: L, the paper's (12)); [planner] avg_constraint says how plans keep it", "slots"
+    )
     fading: float = option(1.0, "fading factor lambda of the objective, in (0, 1] (section III-A)")
     g: float = option(GRAVITY, "gravitational acceleration g", "m/s^2")
 
@@ -70,7 +73,7 @@ class ModelParams:
         prefix = "params"
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "theta_max" and value is None:
+            if f.name in ("theta_max", "avg_window") and value is None:
                 continue
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise InputError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
@@ -84,6 +87,10 @@ class ModelParams:
             if int(value) != value or not 1 <= value <= MAX_GRID_LEVELS:
                 raise InputError(f"{prefix}.{name}", f"must be an integer in 1..{MAX_GRID_LEVELS}, got {value!r}")
             object.__setattr__(self, name, int(value))
+        if self.avg_window is not None:
+            if int(self.avg_window) != self.avg_window or not 1 <= self.avg_window <= MAX_GRID_LEVELS:
+                raise InputError(f"{prefix}.avg_window", f"must be an integer in 1..{MAX_GRID_LEVELS} slots (or unset: L), got {self.avg_window!r}")
+            object.__setattr__(self, "avg_window", int(self.avg_window))
         for name in ("a", "kappa", "V_max", "tau", "g"):
             if getattr(self, name) <= 0:
                 raise InputError(f"{prefix}.{name}", f"must be > 0, got {getattr(self, name)!r}")
@@ -107,6 +114,11 @@ class ModelParams:
             raise InputError(
                 f"{prefix}.theta_max", f"must be in (0, pi/2] rad or null, got {self.theta_max!r}"
             )
+
+    @property
+    def W(self) -> int:
+        """Window W of the average-distance requirement, in slots (``avg_window``, else L)."""
+        return self.L if self.avg_window is None else self.avg_window
 
     # -- linear SI quantities -------------------------------------------------
     @property
@@ -171,4 +183,4 @@ class ModelParams:
 
 #: Keys of an instance's ``params`` that may be left out (then the default): the
 #: project's additions to the instance format, which files of other tools lack.
-INSTANCE_OPTIONAL = frozenset({"g"})
+INSTANCE_OPTIONAL = frozenset({"g", "avg_window"})

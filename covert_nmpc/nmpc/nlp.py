@@ -75,7 +75,8 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
     rows.append(path[L])
     groups.extend(path_groups[L])
     distance_sums = S.sums[L] if stagewise else sum(flat_distances(d[l]) for l in range(1, L + 1))
-    horizon, horizon_groups = horizon_rows(NlpHorizon(distance_sums), P, specs)
+    stage_distances = None if stagewise else tuple(flat_distances(d[l]) for l in range(1, L + 1))
+    horizon, horizon_groups = horizon_rows(NlpHorizon(distance_sums, stage_distances), P, specs)
     rows.append(horizon)
     groups.extend(horizon_groups)
     # common subexpressions (distances, steps) shared once: ~20 % fewer instructions

@@ -22,8 +22,10 @@ from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.model import PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.base import PlanResult, SearchOutcome, finish_plan
+from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.sim.estimation import make_estimator
 from covert_nmpc.sim.log import SimLog
+from covert_nmpc.sim.memory import WindowMemory
 from covert_nmpc.world.nodes import GroundNodes
 from covert_nmpc.world.roads import Road
 
@@ -62,6 +64,9 @@ class Simulation:
             for i in range(n)
         ]
         self._previous: dict[int, tuple[list[int], np.ndarray]] = {}
+        rolling = scenario.planner.avg_constraint is AvgConstraint.ROLLING
+        #: per UAV, the flown instants its rolling windows reach back to (None: horizon rule)
+        self.memories = [WindowMemory(scenario.model.W - 1, scenario.n_nodes) for _ in range(n)] if rolling else None
 
     def _meta(self) -> dict:
         s = self.scenario
@@ -92,6 +97,7 @@ class Simulation:
         (``meta["uav_ids"]`` maps instance indices back to the team)."""
         s = self.scenario
         ids = np.flatnonzero(estimate.uav_known)
+        history = None if self.memories is None else self.memories[uav].history(slot, ids)
         weights = None
         if any(u.weight is not None for u in s.uavs):
             weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in s.uavs])[ids]
@@ -114,6 +120,8 @@ class Simulation:
             },
             first_step_safe=s.planner.first_step_safe,
             no_fly=s.no_fly,
+            avg_constraint=s.planner.avg_constraint,
+            history=history,
         )
 
     def new_log(self) -> SimLog:
@@ -155,6 +163,8 @@ class Simulation:
                 uav_visible = alive & np.array([faults.sees(i, TargetKind.UAV, h, k) for h in range(n)])
                 node_visible = np.array([faults.sees(i, TargetKind.NODE, j, k) for j in range(m)])
                 estimate = self.estimators[i].estimate(k, true, node_future, uav_visible, node_visible)
+                if self.memories is not None:
+                    self.memories[i].record(k, estimate)
                 instance = self.instance_for(i, k, estimate, schedule)
                 started = time.perf_counter()
                 result = self._plan_safely(i, k, instance, started)

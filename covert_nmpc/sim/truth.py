@@ -10,8 +10,9 @@ is judged so:
   after a flown slot, over the UAVs flying at that instant (stretches of instants with
   the same UAVs flying go through the checker together, the instants as its columns;
   an instant with none flying is not judged);
-* ``WINDOW`` (average distance): every window of L instants t_w+1..t_w+L of the flown
-  trajectory, over the UAVs that flew throughout it.
+* ``WINDOW`` (average distance): every window of W instants t_w+1..t_w+W of the flown
+  trajectory (W = ``params.avg_window``, L unless set), over the UAVs that flew
+  throughout it.
 
 Rules of one planning step (first-step safety, ``PLAN``) are not judged on the truth.
 A constraint is violated where its margin is below -``tol``.
@@ -53,12 +54,13 @@ def truth(
     no_fly: tuple[NoFlyZone, ...] = (),
 ) -> Truth:
     """True ``states (T, n, 5)`` of n UAVs at T consecutive instants, with nodes
-    ``(T, M, 3)`` and schedule ``(T, M)`` there, as a :class:`Truth`."""
+    ``(T, M, 3)`` and schedule ``(T, M)`` there, as a :class:`Truth` (whose average
+    distance is the mean over its instants 1..T-1: the paper's rule, window = horizon)."""
     tracks = np.asarray(states, dtype=float).transpose(1, 0, 2)  # (n, T, 5)
     n, T = tracks.shape[:2]
     nodes = np.asarray(nodes, dtype=float)
     instance = PlanningInstance(
-        params=replace(params, L=T - 1),
+        params=replace(params, L=T - 1, avg_window=None),
         planner=0,
         uav_states=tracks[:, 0],
         uav_S=np.asarray(S, dtype=float),
@@ -119,12 +121,12 @@ def _record(verdicts: dict, margins: ConstraintMargins, judged: Judged, ids: np.
 
 def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
     """Every constraint judged in flight on the run of ``log`` (instants 1..K, windows
-    0..K-L), keyed by spec in registry order."""
+    0..K-W), keyed by spec in registry order."""
     params = ModelParams(**log.meta["params"])
     S = np.asarray(log.meta["uav_S"], dtype=float)
     zones = zones_from_list(log.meta.get("no_fly", []))  # logs written before zones existed have none
-    K, n, L = log.slots_done, log.uav_states.shape[1], params.L
-    windows = max(K + 1 - L, 0)
+    K, n, W = log.slots_done, log.uav_states.shape[1], params.W
+    windows = max(K + 1 - W, 0)
     # which constraints apply, and their shapes, from the whole team at the first slot
     probe = truth(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, zones).margins()
     verdicts: dict = {}
@@ -148,10 +150,10 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
         margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
         _record(verdicts, margins, Judged.INSTANT, ids, np.arange(a, b + 1), tol)
     for w in range(windows):
-        ids = np.flatnonzero(np.all(alive[w : w + L + 1], axis=0))
+        ids = np.flatnonzero(np.all(alive[w : w + W + 1], axis=0))
         if ids.size == 0:
             continue
-        sl = slice(w, w + L + 1)
+        sl = slice(w, w + W + 1)
         margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
         _record(verdicts, margins, Judged.WINDOW, ids, np.array([w]), tol)
     out = {}

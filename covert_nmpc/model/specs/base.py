@@ -115,9 +115,12 @@ class NlpStage:
 @dataclass(frozen=True)
 class NlpHorizon:
     """The symbols of the horizon-wide rows: ``distance_sums`` are the N*M sums
-    sum_{l=1..L} d_hj(l), h major (running-sum states in the stage-wise layout)."""
+    sum_{l=1..L} d_hj(l), h major (running-sum states in the stage-wise layout);
+    ``stage_distances[l - 1]`` the N*M distances d_hj(l) of stage l = 1..L, h major
+    (None in the stage-wise layout, whose rows may not span stages)."""
 
     distance_sums: Any
+    stage_distances: tuple[Any, ...] | None = None
 
 
 class ConstraintSpec(RegisteredSingleton):
