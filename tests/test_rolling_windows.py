@@ -247,7 +247,7 @@ def _away_from_the_node() -> tuple[PlanningInstance, PlanningInstance]:
     return horizon, horizon.replace(avg_constraint=ROLLING, history=history)
 
 
-@pytest.mark.parametrize("backend", ["tree-exact", "tree-paper", "tree-brute", "nmpc"])
+@pytest.mark.parametrize("backend", ["tree-exact", "tree-paper", "tree-brute", "nmpc", "hybrid"])
 def test_every_backend_keeps_the_windows_the_spec_keeps(backend):
     horizon, rolling = _away_from_the_node()
     paper = make_planner(backend, PlannerContext(uav=0)).plan(horizon)
@@ -267,6 +267,11 @@ def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path):
     # the last flown instant is the plan's start: its own row is its own state, exactly
     np.testing.assert_array_equal(instance.history.uav_positions[-1, 1], instance.uav_states[1, :3])
     np.testing.assert_array_equal(instance.history.uav_positions[-2, 1], log.uav_states[2, 1, :3])
+    # the others and the nodes as UAV 1 estimated them at slot 2, with the margins it used then
+    np.testing.assert_array_equal(instance.history.uav_positions[-2], log.est_uav_states[2, 1, :, :3])
+    np.testing.assert_array_equal(instance.history.uav_margins[-2], log.uav_margins[2, 1])
+    np.testing.assert_array_equal(instance.history.node_positions[-2], log.est_node_trajectories[2, 1, :, 0])
+    np.testing.assert_array_equal(instance.history.node_margins[-2], log.node_margins[2, 1])
     result = make_planner("tree-exact", PlannerContext(uav=1)).plan(instance)
     np.testing.assert_array_equal(result.controls, log.plans[3, 1])
     assert PlanningInstance.load(tmp_path / "slot0000_uav0.json").history.length == 0
