@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario, parse_scenario, scenario_to_toml
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import Constraint, ModelParams, PlanningInstance, constraint_margins
@@ -73,6 +74,12 @@ def test_rolling_margins_are_the_hand_computed_window_means():
     # the horizon rule of the same tracks: the mean over l = 1, 2 against S + D + E
     horizon = instance.replace(avg_constraint=AvgConstraint.HORIZON, history=None)
     np.testing.assert_allclose(constraint_margins(tracks, horizon).avg_distance, [[225 - 107], [125 - 72]], rtol=0, atol=1e-9)
+
+
+def test_the_nominal_windows_drop_the_flown_margins_too():
+    instance, tracks = _hand_instance()
+    m = constraint_margins(tracks, instance.nominal()).avg_distance
+    np.testing.assert_allclose(m, [[(200 + 210 + 220) / 3 - 100, (210 + 220 + 230) / 3 - 100], [110 - 50, 120 - 50]], rtol=0, atol=1e-9)
 
 
 def test_a_violated_window_is_named_by_uav_node_and_end():
@@ -258,7 +265,7 @@ def test_every_backend_keeps_the_windows_the_spec_keeps(backend):
     assert np.min(constraint_margins(plan_tracks(rolling, result.controls), rolling).avg_distance) >= -FEASIBILITY_TOL
 
 
-def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path):
+def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path, capsys):
     s = load_scenario("paper-case1").with_backend("tree-exact").with_run(slots=4)
     s = dataclasses.replace(s, planner=dataclasses.replace(s.planner, avg_constraint=ROLLING), model=dataclasses.replace(s.model, avg_window=3))
     log = Simulation(s, dump_dir=tmp_path).run()
@@ -274,6 +281,8 @@ def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path):
     np.testing.assert_array_equal(instance.history.node_margins[-2], log.node_margins[2, 1])
     result = make_planner("tree-exact", PlannerContext(uav=1)).plan(instance)
     np.testing.assert_array_equal(result.controls, log.plans[3, 1])
+    assert main(["solve", str(tmp_path / "slot0003_uav1.json"), "--backend", "tree-exact", "--json"]) == 0
+    np.testing.assert_allclose(json.loads(capsys.readouterr().out)["controls"], log.plans[3, 1], rtol=0, atol=1e-12)
     assert PlanningInstance.load(tmp_path / "slot0000_uav0.json").history.length == 0
 
 

@@ -127,8 +127,11 @@ class PlanningInstance:
         return PlanningInstance(**data)
 
     def nominal(self) -> "PlanningInstance":
-        """The same instance with all margins 0 (the nominal problem)."""
-        return self.replace(uav_margins=np.zeros(self.n_uavs), node_margins=np.zeros(self.n_nodes))
+        """The same instance with all margins 0 (the nominal problem), the history's too."""
+        history = self.history
+        if history is not None:
+            history = AvgHistory(history.uav_positions, np.zeros_like(history.uav_margins), history.node_positions, np.zeros_like(history.node_margins))
+        return self.replace(uav_margins=np.zeros(self.n_uavs), node_margins=np.zeros(self.n_nodes), history=history)
 
     def _validate(self) -> None:
         n, m, L = self.uav_states.shape[0] if self.uav_states.ndim == 2 else -1, None, self.params.L
