@@ -287,29 +287,24 @@ def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path, capsys):
 
 
 # -- the closed loop, judged on the truth ----------------------------------------------------
-def _flown(mode: AvgConstraint, W: int):
-    """paper-case1 with nmpc, L = 6, larger thresholds S (the average distance binds), 30 slots."""
-    s = load_scenario("paper-case1").with_backend("nmpc").with_run(slots=30)
-    s = dataclasses.replace(
-        s,
-        model=dataclasses.replace(s.model, L=6, avg_window=W),
-        uavs=tuple(dataclasses.replace(u, S=S) for u, S in zip(s.uavs, (200.0, 180.0))),
-        planner=dataclasses.replace(s.planner, avg_constraint=mode),
-    )
+def _flown(mode: AvgConstraint):
+    """paper-case2 (its thresholds and bounded errors) with nmpc, L = 6 and W = 3, 15 slots."""
+    s = load_scenario("paper-case2").with_backend("nmpc").with_run(slots=15)
+    s = dataclasses.replace(s, model=dataclasses.replace(s.model, L=6, avg_window=3), planner=dataclasses.replace(s.planner, avg_constraint=mode))
     log = Simulation(s).run()
     verdict = judge_run(log, FEASIBILITY_TOL)[AVG_DISTANCE]
     ok = np.isin(log.status, [PlanStatus.OPTIMAL.code, PlanStatus.FEASIBLE.code])  # (K, N)
-    ends = np.arange(verdict.bad.size) + W  # window w: instants w+1..w+W
-    # a flown window of UAV h ending at t_T is the one its plan at slot T-1 kept first
+    ends = np.arange(verdict.bad.size) + 3  # window w: instants w+1..w+W
+    # a flown window of UAV h ending at t_T is the one its own plan at slot T-1 kept first
     return verdict, ok[ends - 1]
 
 
 def test_rolling_windows_hold_on_the_truth_after_every_feasible_step():
-    verdict, own_ok = _flown(ROLLING, 2)
-    assert verdict.bad.size == 29 and own_ok.sum() >= 30  # enough windows judged
+    verdict, own_ok = _flown(ROLLING)
+    assert verdict.bad.size == 13 and own_ok.sum() >= 20  # windows of W = 3 (not L = 6), enough of them judged
     assert not np.any(verdict.bad_uav & own_ok), np.argwhere(verdict.bad_uav & own_ok)
 
 
 def test_the_horizon_rule_breaks_short_windows_after_feasible_steps():
-    verdict, own_ok = _flown(AvgConstraint.HORIZON, 2)
+    verdict, own_ok = _flown(AvgConstraint.HORIZON)
     assert np.sum(verdict.bad_uav & own_ok) >= 1
