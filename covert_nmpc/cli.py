@@ -137,6 +137,8 @@ def _load(name: str, backend: str | None = None, constraints: str | None = None)
 def cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from covert_nmpc.model.history import AvgConstraint
+
     from covert_nmpc.runs import default_run_dir, run_scenario
 
     scenario = _load(args.scenario, args.backend, args.constraints)
@@ -149,7 +151,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = scenario.with_run(**changes)
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
-    flies = f"{r.name}: backend {p.backend}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}"
+    windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if p.avg_constraint is AvgConstraint.ROLLING else ""
+    flies = f"{r.name}: backend {p.backend}, {p.constraints.value} constraints{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(

@@ -308,3 +308,17 @@ def test_rolling_windows_hold_on_the_truth_after_every_feasible_step():
 def test_the_horizon_rule_breaks_short_windows_after_feasible_steps():
     verdict, own_ok = _flown(AvgConstraint.HORIZON)
     assert np.sum(verdict.bad_uav & own_ok) >= 1
+
+
+def test_run_says_it_flies_rolling_windows_and_judges_windows_of_W(tmp_path, capsys):
+    from covert_nmpc.config.scenario import preset_text
+    from covert_nmpc.sim.log import SimLog
+
+    text = preset_text("paper-case2").replace("L = 3\n", "L = 3\navg_window = 2\n").replace("[planner]\n", '[planner]\navg_constraint = "rolling"\n')
+    path = tmp_path / "rolling.toml"
+    path.write_text(text)
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--backend", "tree-exact", "--slots", "6", "--no-plots", "--out", str(out)]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "paper-case2: backend tree-exact, robust constraints, rolling average-distance windows of 2 slots, 6 slots, seed 2"
+    assert judge_run(SimLog.load(out / "log.npz"), FEASIBILITY_TOL)[AVG_DISTANCE].bad.size == 5  # windows t_1..t_2 to t_5..t_6
