@@ -322,3 +322,26 @@ def test_run_says_it_flies_rolling_windows_and_judges_windows_of_W(tmp_path, cap
     first = capsys.readouterr().out.splitlines()[0]
     assert first == "paper-case2: backend tree-exact, robust constraints, rolling average-distance windows of 2 slots, 6 slots, seed 2"
     assert judge_run(SimLog.load(out / "log.npz"), FEASIBILITY_TOL)[AVG_DISTANCE].bad.size == 5  # windows t_1..t_2 to t_5..t_6
+
+
+def test_the_memory_keeps_the_last_instants_without_a_gap_or_a_lost_uav():
+    from covert_nmpc.sim.estimation import Estimate
+    from covert_nmpc.sim.memory import WindowMemory
+
+    def estimate(x: float, lost: bool = False) -> Estimate:
+        uavs = np.array([[x, 0, 100, 0, 0], [np.nan if lost else -x, 0, 100, 0, 0]])
+        nodes = np.full((1, 4, 3), x / 10)
+        return Estimate(uavs, nodes, np.array([0.0, 10.0]), np.array([20.0]), np.array([True, not lost]), np.zeros(2), np.zeros(1))
+
+    memory = WindowMemory(keep=3, n_nodes=1)
+    memory.record(0, estimate(0.0))  # the start t_0 is not a flown instant
+    assert memory.history(0, np.array([0, 1])).length == 0
+    for k, lost in ((1, False), (2, True), (3, False), (4, False)):
+        memory.record(k, estimate(float(k), lost))
+    both = memory.history(4, np.array([0, 1]))
+    np.testing.assert_array_equal(both.uav_positions[:, :, 0], [[3, -3], [4, -4]])  # back to the instant UAV 1 was lost
+    own = memory.history(4, np.array([0]))
+    np.testing.assert_array_equal(own.uav_positions[:, 0, 0], [2, 3, 4])  # the last keep = W - 1 instants
+    np.testing.assert_array_equal(own.node_positions[:, 0, 0], [0.2, 0.3, 0.4])
+    np.testing.assert_array_equal(own.node_margins, [[20.0]] * 3)
+    assert memory.history(6, np.array([0])).length == 0  # slot 5 not recorded: a gap
