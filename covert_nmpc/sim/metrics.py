@@ -256,5 +256,5 @@ def compute_metrics(log: SimLog) -> RunMetrics:
         solve_time=_time_stats(log.solve_time[:K].ravel()),
         uavs_lost=int(np.sum(~log.alive[K])),
         first_messages=_first_messages(log),
-        window_slots=params.L,  # judge_run judges windows of the horizon L
+        window_slots=params.W,  # judge_run judges every flown window of W slots
     )
