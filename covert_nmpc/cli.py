@@ -199,14 +199,14 @@ def _print_run_summary(outcome) -> None:
         print(line)
     plans = m.plans
     share = m.fallback_share
-    given_up = "" if plans.given_up is None else "; layer given up: " + ", ".join(f"{name} {n}" for name, n in plans.given_up.items())
     print(
         f"plans of {_count(m.uav_slots, 'UAV-slot')}: "
         + ", ".join(f"{plans.status[st]} {st.value}" for st in PlanStatus)
         + f"; fallback flown in {plans.fallback}"
         + (f" ({100 * share:.1f} %)" if share is not None else "")
-        + given_up
     )
+    if plans.given_up is not None:
+        print("layer given up (docs/model.md section 7): " + ", ".join(f"{count} {layer.replace('_', ' ')}" for layer, count in plans.given_up.items()))
     for status, first in (m.first_messages or {}).items():
         text = first.message
         if len(text) > SUMMARY_MESSAGE_CHARS:

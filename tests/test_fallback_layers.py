@@ -127,7 +127,7 @@ def test_the_layer_given_up_is_logged_counted_and_old_logs_load(tmp_path):
     log.save(tmp_path / "log.npz")
     back = SimLog.load(tmp_path / "log.npz")
     np.testing.assert_array_equal(back.given_up, log.given_up)
-    m = compute_metrics(back)
+    m = compute_metrics(back).to_dict()
     assert set(m["given_up_slots"]) == {layer.value for layer in Layer}
     assert sum(m["given_up_slots"].values()) == m["fallback_slots"] and m["given_up_slots"]["safety"] >= 1
     assert m["per_uav"][1]["given_up_slots"]["safety"] >= 1
@@ -137,4 +137,4 @@ def test_the_layer_given_up_is_logged_counted_and_old_logs_load(tmp_path):
     np.savez_compressed(tmp_path / "old.npz", **arrays)
     old = SimLog.load(tmp_path / "old.npz")
     np.testing.assert_array_equal(old.given_up, np.where(log.fallback, GIVEN_UP_UNKNOWN, 0))
-    assert compute_metrics(old)["given_up_slots"]["unknown"] == m["fallback_slots"]
+    assert compute_metrics(old).plans.given_up["unknown"] == m["fallback_slots"]

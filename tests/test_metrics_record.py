@@ -34,8 +34,8 @@ from covert_nmpc.sim.simulator import Simulation
 
 RUNS = Path(__file__).parent / "data" / "runs"
 #: keys the record adds to a metrics.json of the versions above (run level, per UAV)
-NEW_KEYS = {"window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
-NEW_UAV_KEYS = {"inverted_flight_s", "flight_time_s", "inverted_flight_share"}
+NEW_KEYS = {"given_up_slots", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
+NEW_UAV_KEYS = {"given_up_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 JUDGED_SINCE = {"flight_path_violations", "no_fly_violations"}
 
 
@@ -157,21 +157,20 @@ def test_inverted_flight_of_a_hand_made_log():
 
 
 def test_the_layers_given_up_is_summed_written_read_and_shown(capsys):
-    """Reserved for the safety-first fallback (no log records it yet): per-UAV counts by
-    layer, summed over the team, in metrics.json as ``given_up_slots``, in the summary."""
+    """Per-UAV counts by layer (the log's ``given_up``), summed over the team, in
+    metrics.json as ``given_up_slots``, in the summary."""
     from covert_nmpc.cli import _print_run_summary
 
     stored = RunMetrics.from_dict(_stored("specs")[1])
-    layers = [FrozenMap.of({"safety": 1, "surveillance": 2}), FrozenMap.of({"surveillance": 1, "avg_distance": 3})]
+    layers = [FrozenMap.of({"safety": 1, "surveillance": 2}), FrozenMap.of({"surveillance": 1, "average_distance": 3})]
     m = replace(stored, per_uav=tuple(replace(u, plans=replace(u.plans, given_up=g)) for u, g in zip(stored.per_uav, layers)))
-    assert dict(m.plans.given_up) == {"safety": 1, "surveillance": 3, "avg_distance": 3}
+    assert dict(m.plans.given_up) == {"safety": 1, "surveillance": 3, "average_distance": 3}
     d = m.to_dict()
-    assert d["given_up_slots"] == {"safety": 1, "surveillance": 3, "avg_distance": 3}
-    assert d["per_uav"][1]["given_up_slots"] == {"surveillance": 1, "avg_distance": 3}
+    assert d["given_up_slots"] == {"safety": 1, "surveillance": 3, "average_distance": 3}
+    assert d["per_uav"][1]["given_up_slots"] == {"surveillance": 1, "average_distance": 3}
     assert RunMetrics.from_dict(d) == m and "given_up_slots" not in stored.to_dict()
     _print_run_summary(SimpleNamespace(out_dir="runs/x", metrics=m))
-    plans = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("plans of"))
-    assert plans == (
-        "plans of 20 UAV-slots: 0 optimal, 15 feasible, 2 infeasible, 3 failed; fallback flown in 5 (25.0 %); "
-        "layer given up: safety 1, surveillance 3, avg_distance 3"
-    )
+    lines = capsys.readouterr().out.splitlines()
+    plans = lines.index(next(line for line in lines if line.startswith("plans of")))
+    assert lines[plans] == "plans of 20 UAV-slots: 0 optimal, 15 feasible, 2 infeasible, 3 failed; fallback flown in 5 (25.0 %)"
+    assert lines[plans + 1] == "layer given up (docs/model.md section 7): 1 safety, 3 surveillance, 3 average distance"
