@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
     run.add_argument("--slots", type=int, help="override [scenario] slots")
     run.add_argument("--seed", type=int, help="override [scenario] seed")
+    run.add_argument("--horizon", help="slots per planning horizon of the backend flown (override [planner.<backend>] horizon, default [model] L)")
     run.add_argument(
         "--out", type=Path,
         help="run directory (default runs/<file stem or preset>-<backend>-<constraints>-seed<seed>-<hash>, "
@@ -80,9 +81,14 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--scenarios", default="paper-case1,paper-case2,paper-case3", help="comma-separated presets or files")
     comp.add_argument(
         "--backends", default=None,
-        help="comma-separated (default: the installed backends marked in_default_comparison on their registry entry; as shipped: tree-paper, tree-exact, nmpc, hybrid, random)",
+        help="comma-separated, each a backend or a backend at a horizon, nmpc@L=10 (default: the installed backends marked in_default_comparison "
+        "on their registry entry; as shipped: tree-paper, tree-exact, nmpc, hybrid, random)",
     )
     comp.add_argument("--constraints", default="robust,nominal", help="comma-separated: robust, nominal")
+    comp.add_argument(
+        "--horizon", default=None,
+        help="comma-separated horizons (slots): every backend of --backends without its own @L=N is flown at each (default: each backend's own)",
+    )
     comp.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 20, --quick 2)")
     comp.add_argument("--slots", type=int, default=None, help="slots per run (default the scenario's, --quick 30)")
     comp.add_argument("--quick", action="store_true", help="2 seeds of 30 slots: a few minutes on 2 cores")
@@ -111,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--out", type=Path, required=True, help="shadow directory to write")
     sh.add_argument("--slots", type=int, help="override [scenario] slots")
     sh.add_argument("--seed", type=int, help="override [scenario] seed")
+    sh.add_argument("--horizon", help="slots per planning horizon of the flown backend and of every shadow lane without its own @L=N")
     sh.add_argument("--force", action="store_true", help="replace an existing directory")
     sh.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sh.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -123,7 +130,7 @@ def _version() -> str:
     return f"covert-nmpc {covert_nmpc.__version__}"
 
 
-def _load(name: str, backend: str | None = None, constraints: str | None = None):
+def _load(name: str, backend: str | None = None, constraints: str | None = None, horizon: str | None = None):
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
 
     scenario = load_scenario(name)
@@ -131,7 +138,19 @@ def _load(name: str, backend: str | None = None, constraints: str | None = None)
         scenario = scenario.with_backend(
             backend or scenario.planner.backend, ConstraintMode(constraints) if constraints else None
         )
-    return scenario
+    return scenario.with_horizon(_one_horizon(horizon))
+
+
+def _one_horizon(text: str | None) -> int | None:
+    """The value of ``--horizon`` on run and shadow (one horizon), None when not given."""
+    from covert_nmpc.planners.horizon import parse_horizons
+
+    if text is None:
+        return None
+    horizons = parse_horizons(text)
+    if len(horizons) != 1:
+        raise InputError("--horizon", f"takes one horizon here, got {text!r} (compare flies several)")
+    return horizons[0]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -139,7 +158,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from covert_nmpc.runs import default_run_dir, run_scenario
 
-    scenario = _load(args.scenario, args.backend, args.constraints)
+    scenario = _load(args.scenario, args.backend, args.constraints, args.horizon)
     changes = {}
     if args.slots is not None:
         changes["slots"] = args.slots
@@ -149,7 +168,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = scenario.with_run(**changes)
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
-    flies = f"{r.name}: backend {p.backend}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}"
+    flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
@@ -330,6 +349,18 @@ def _csv(value: str, field: str, allowed: list[str] | None = None) -> tuple[str,
     return items
 
 
+def _lanes(value: str, field: str, known: list[str]) -> tuple[str, ...]:
+    """Comma-separated backends, each maybe at a horizon (``nmpc@L=10``), checked."""
+    from covert_nmpc.planners.horizon import Lane
+
+    items = _csv(value, field)
+    for item in items:
+        name = Lane.parse(item, field).backend
+        if name not in known:
+            raise InputError(field, f"unknown backend {name!r} in {item!r} (known: {', '.join(known)})")
+    return items
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     import os
 
@@ -339,10 +370,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from comparisons.reporting.claims import evaluate_claims
     from comparisons.reporting.report import write_report
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
+    from covert_nmpc.planners.horizon import Lane, parse_horizons
     from covert_nmpc.planners.registry import backend_names, default_comparison
 
     known = backend_names()
-    backends = _csv(args.backends, "--backends", known) if args.backends else default_comparison()
+    backends = _lanes(args.backends, "--backends", known) if args.backends else default_comparison()
+    horizons = parse_horizons(args.horizon) if args.horizon is not None else ()
     scenarios = _csv(args.scenarios, "--scenarios")
     for name in scenarios:
         load_scenario(name)  # bad names fail before any work
@@ -354,8 +387,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if slots is not None and slots < 1:
         raise InputError("--slots", f"must be >= 1, got {slots}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    spec = SweepSpec(scenarios, backends, modes, tuple(range(n_seeds)), slots)
-    scaling = _scaling_spec(args, backends, known) if args.scaling else None  # bad names fail before any work
+    spec = SweepSpec(scenarios, backends, modes, tuple(range(n_seeds)), slots, horizons)
+    plain = tuple(dict.fromkeys(Lane.parse(b, "--backends").backend for b in backends))
+    scaling = _scaling_spec(args, plain, known) if args.scaling else None  # bad names fail before any work
     cells = spec.cells()
     bar = tqdm(total=len(cells), unit="run", disable=args.quiet, desc="compare", file=sys.stderr)
     try:
@@ -364,7 +398,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         bar.close()
     command = "covert-nmpc compare " + " ".join(
         [f"--scenarios {','.join(scenarios)}", f"--backends {','.join(backends)}", f"--constraints {','.join(m.value for m in modes)}",
-         f"--seeds {n_seeds}"] + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
+         f"--seeds {n_seeds}"] + ([f"--horizon {','.join(map(str, horizons))}"] if horizons else [])
+        + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
     )
     if scaling is not None:
         command += f" --scaling-backends {','.join(scaling.backends)}"

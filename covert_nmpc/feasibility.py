@@ -34,6 +34,7 @@ from covert_nmpc.model import PlanningInstance, range_for_threshold, snr
 from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.model.params import linear_to_db
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
+from covert_nmpc.planners.horizon import planning_params
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.sim.truth import truth
 
@@ -77,7 +78,7 @@ def _budget(s: Scenario, facts: list[str], warnings: list[str]) -> tuple[str, st
     """The backend's memory estimate: a fact, a warning above half the limit, the
     refusal beyond it."""
     spec = get_backend(s.planner.backend)
-    size = ProblemSize.of(s.model, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
     estimate = spec.work_estimate(size, s.planner.options)
     if estimate is None:
         return None
@@ -171,8 +172,8 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
 def other_backends_memory(s: Scenario) -> str:
     """One line: the memory estimate of every other backend for the scenario's size
     (with the options the scenario gives it, else its defaults), marked where it is
-    beyond the limit, so that a change of ``--backend`` holds no surprise."""
-    size = ProblemSize.of(s.model, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    beyond the limit, so that a change of ``--backend`` holds no surprise. Each at the
+    horizon it would fly (its ``horizon`` option, else ``[model] L``)."""
     parts = []
     for name in backend_names():
         if name == s.planner.backend:
@@ -180,6 +181,7 @@ def other_backends_memory(s: Scenario) -> str:
         spec = get_backend(name)
         table = s.planner.other_options.get(name)
         options = load_table(spec.options_type, table, f"planner.{name}") if table else spec.options_type()
+        size = ProblemSize.of(planning_params(s.model, options), s.n_uavs, s.n_nodes, s.planner.first_step_safe)
         estimate = spec.work_estimate(size, options)
         if estimate is None:
             continue

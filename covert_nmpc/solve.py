@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance, ViolationWeights
 from covert_nmpc.planners import PlannerContext, PlanResult, get_backend, make_planner
 from covert_nmpc.planners.budget import ProblemSize
@@ -35,7 +36,18 @@ def solve_instance(
     instance: PlanningInstance, backend: str, options: object | None = None, fallback_weights: ViolationWeights = ViolationWeights()
 ) -> SolveOutcome:
     """Plan ``instance`` with ``backend`` and its ``options`` (the defaults if None); the
-    shared fallback, when it flies, weighs violations by ``fallback_weights``."""
+    shared fallback, when it flies, weighs violations by ``fallback_weights``. Options
+    with a ``horizon`` shorter than the instance's L plan its first ``horizon`` slots
+    (:meth:`~covert_nmpc.model.PlanningInstance.cut`); a longer one is refused (the
+    instance holds no node predictions that far)."""
+    horizon = getattr(options, "horizon", None)
+    if horizon is not None and horizon != instance.L:
+        if horizon > instance.L:
+            raise InputError(
+                f"planner.{backend}.horizon",
+                f"{horizon} slots is longer than the instance's horizon L = {instance.L}: it has node predictions for {instance.L} slots only",
+            )
+        instance = instance.cut(horizon)
     planner = make_planner(backend, PlannerContext(uav=instance.planner, fallback_weights=fallback_weights), options)
     started = time.perf_counter()
     get_backend(backend).check_size(ProblemSize.of_instance(instance), options)  # refused before anything is allocated

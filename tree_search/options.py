@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
+from covert_nmpc.planners.horizon import PlannerOptions
 from tree_search.paper import CollisionTie
 
 
@@ -18,7 +19,7 @@ def _check_budget(max_nodes: int | None, time_limit_s: float | None) -> None:
 
 
 @dataclass(frozen=True)
-class TreeExactOptions:
+class TreeExactOptions(PlannerOptions):
     """``tree-exact``: branch and bound (``covert-nmpc options tree-exact`` lists the fields).
 
     After a budget the incumbent is returned as ``feasible``, or the fallback as
@@ -38,6 +39,7 @@ class TreeExactOptions:
     memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         _check_budget(self.max_nodes, self.time_limit_s)
         check_memory_limit(self.memory_limit_gib)
         for name in ("snr_prefilter", "aggregate_bounds", "share_bounds"):
@@ -46,7 +48,7 @@ class TreeExactOptions:
 
 
 @dataclass(frozen=True)
-class TreePaperOptions:
+class TreePaperOptions(PlannerOptions):
     """``tree-paper``: the paper's pruning and vertex-removal rule, then (7) on the survivors
     (``covert-nmpc options tree-paper`` lists the fields)."""
 
@@ -58,6 +60,7 @@ class TreePaperOptions:
     memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not isinstance(self.collision_tie, CollisionTie):
             try:
                 object.__setattr__(self, "collision_tie", CollisionTie(self.collision_tie))
@@ -69,7 +72,7 @@ class TreePaperOptions:
 
 
 @dataclass(frozen=True)
-class TreeBruteOptions:
+class TreeBruteOptions(PlannerOptions):
     """``tree-brute``: plain enumeration of all (K^L)^N combinations
     (``covert-nmpc options tree-brute`` lists the fields)."""
 
@@ -78,6 +81,7 @@ class TreeBruteOptions:
     memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of tree_search.estimate)", "GiB")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("max_combinations", "chunk_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -1,4 +1,4 @@
-"""Closed-loop sweeps: scenarios x backends x constraints x seeds, one run per cell.
+"""Closed-loop sweeps: scenarios x backends (at horizons) x constraints x seeds, one run per cell.
 
 Each cell is an ordinary run directory (``<out>/runs/<cell id>/``, written atomically
 by :func:`covert_nmpc.runs.run_scenario`), so an interrupted sweep resumes where it
@@ -8,6 +8,12 @@ so an edited scenario file or other code reruns it, replacing the old directory)
 Cells run on a local process pool, or on an existing Dask cluster given its scheduler
 address; a cell's result depends only on the cell (its seed fixes every random draw),
 so both give the same results.
+
+A backend is flown at its own horizon (its ``[planner.<backend>] horizon``, else the
+scenario's ``[model] L``), or at one given as a lane label ``nmpc@L=10``
+(:class:`~covert_nmpc.planners.horizon.Lane`) or by ``horizons`` (every backend without
+a horizon of its own label at each of them): one backend at several horizons gives
+several cells side by side, filed under ``<scenario>__nmpc@L=10__...``.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Callable, Iterable
 from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.planners.horizon import Lane
 from covert_nmpc.planners.registry import capabilities_of
 from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
 
@@ -34,10 +41,15 @@ class Cell:
     constraints: ConstraintMode
     seed: int
     slots: int
+    horizon: int | None = None  #: None: the backend's own (its table's, else [model] L)
+
+    @property
+    def lane(self) -> Lane:
+        return Lane(self.backend, self.horizon)
 
     @property
     def id(self) -> str:
-        return f"{scenario_label(self.scenario)}__{self.backend}__{self.constraints.value}__seed{self.seed}__k{self.slots}"
+        return f"{scenario_label(self.scenario)}__{self.lane.label}__{self.constraints.value}__seed{self.seed}__k{self.slots}"
 
 
 def scenario_label(scenario: str) -> str:
@@ -52,6 +64,18 @@ class SweepSpec:
     constraints: tuple[ConstraintMode, ...]
     seeds: tuple[int, ...]
     slots: int | None = None  #: None: each scenario's own
+    #: every backend named without its own ``@L=N`` is flown at each of these (empty: at its own)
+    horizons: tuple[int, ...] = ()
+
+    def lanes(self) -> list[Lane]:
+        """The backends at their horizons, in the order given (``backends`` may hold lane
+        labels ``nmpc@L=10``)."""
+        out: list[Lane] = []
+        for label in self.backends:
+            lane = Lane.parse(label, "--backends")
+            given = (lane,) if lane.horizon is not None or not self.horizons else tuple(Lane(lane.backend, h) for h in self.horizons)
+            out += [g for g in given if g not in out]
+        return out
 
     def __post_init__(self) -> None:
         seen: dict[str, str] = {}
@@ -66,15 +90,22 @@ class SweepSpec:
 
     def cells(self) -> list[Cell]:
         out = []
+        lanes = self.lanes()
         for scen in self.scenarios:
-            slots = self.slots or load_scenario(scen).run.slots
-            for backend in self.backends:
-                enforces = capabilities_of(backend).enforces_constraints
+            base = load_scenario(scen)
+            slots = self.slots or base.run.slots
+            flown: dict[tuple[str, int], str] = {}
+            for lane in lanes:
+                horizon = base.with_backend(lane.backend).with_horizon(lane.horizon, "--backends").horizon
+                twin = flown.setdefault((lane.backend, horizon), lane.label)
+                if twin != lane.label:
+                    raise InputError("--backends", f"{twin} and {lane.label} both fly {lane.backend} at horizon {horizon} in {scen}; name it once")
+                enforces = capabilities_of(lane.backend).enforces_constraints
                 for mode in self.constraints:
                     if not enforces and mode is ConstraintMode.NOMINAL and ConstraintMode.ROBUST in self.constraints:
                         continue  # a baseline that ignores the constraints: one mode is enough
                     for seed in self.seeds:
-                        out.append(Cell(scen, backend, mode, seed, slots))
+                        out.append(Cell(scen, lane.backend, mode, seed, slots, lane.horizon))
         return out
 
 
@@ -84,9 +115,10 @@ def cell_dir(root: Path, cell: Cell) -> Path:
 
 def flown_scenario(cell: Cell, base: Scenario | None = None) -> Scenario:
     """The scenario exactly as the cell flies it: ``base`` (default: its scenario
-    loaded afresh) with the cell's backend, constraints, seed and slots."""
+    loaded afresh) with the cell's backend at its horizon, constraints, seed and slots."""
     base = base if base is not None else load_scenario(cell.scenario)
-    return base.with_backend(cell.backend, cell.constraints).with_run(seed=cell.seed, slots=cell.slots)
+    flown = base.with_backend(cell.backend, cell.constraints).with_horizon(cell.horizon, "--backends")
+    return flown.with_run(seed=cell.seed, slots=cell.slots)
 
 
 def cell_identity(scenario: Scenario) -> dict[str, str]:

@@ -34,11 +34,25 @@ def _select(metrics: list[dict], **where) -> list[dict]:
     return [m for m in metrics if all(m.get(k) == v for k, v in where.items())]
 
 
+def at_shortest_horizon(metrics: list[dict]) -> list[dict]:
+    """The cells of each (scenario, backend) at the shortest horizon it flew there (the
+    paper's L = 3 in the presets): a backend flown at several horizons is judged once.
+    Files without a horizon (older versions) are all kept."""
+    shortest: dict[tuple, int] = {}
+    for m in metrics:
+        if m.get("horizon") is not None:
+            key = (m["scenario"], m["backend"])
+            shortest[key] = min(shortest.get(key, m["horizon"]), m["horizon"])
+    return [m for m in metrics if m.get("horizon") is None or m["horizon"] == shortest[(m["scenario"], m["backend"])]]
+
+
 def evaluate_claims(metrics: list[dict], method: str | None = None) -> list[ClaimRow]:
     """The claims table from the metrics of all cells of a sweep. ``method``: the
     backend the claims are about (default: the one marked ``paper_method``, tree-paper);
-    "the random baseline" is every backend that does not enforce the constraints."""
+    "the random baseline" is every backend that does not enforce the constraints. Each
+    backend is judged at its shortest horizon flown (:func:`at_shortest_horizon`)."""
     method = method or paper_method()
+    metrics = at_shortest_horizon(metrics)
     rows: list[ClaimRow] = []
     scenarios = sorted({m["scenario"] for m in metrics})
     baseline = [m for m in metrics if not capabilities_of(m["backend"]).enforces_constraints]

@@ -20,6 +20,7 @@ from matplotlib.lines import Line2D
 from comparisons.reporting import plot_style as ps
 from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, mean_ci
 from covert_nmpc.model import ModelParams
+from covert_nmpc.planners.horizon import Lane
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import series
 
@@ -37,15 +38,24 @@ def label_of(log: SimLog) -> str:
 
 @dataclass(frozen=True)
 class RunGroup:
-    """The runs of one (backend, constraints) cell, one per seed."""
+    """The runs of one (backend, horizon, constraints) cell, one per seed;
+    ``show_horizon``: the label names the horizon (a figure with one backend at
+    several horizons), and each horizon has its own colour and marker."""
 
     backend: str
     constraints: str
     logs: tuple[SimLog, ...]
+    horizon: int | None = None
+    show_horizon: bool = False
 
     @classmethod
-    def of(cls, logs: Sequence[SimLog]) -> "RunGroup":
-        return cls(logs[0].meta["backend"], logs[0].meta["constraints"], tuple(logs))
+    def of(cls, logs: Sequence[SimLog], show_horizon: bool = False) -> "RunGroup":
+        return cls(logs[0].meta["backend"], logs[0].meta["constraints"], tuple(logs), logs[0].horizon, show_horizon)
+
+    @property
+    def name(self) -> str:
+        """The backend, at its horizon when :attr:`show_horizon` (``nmpc@L=10``)."""
+        return Lane(self.backend, self.horizon).label if self.show_horizon else self.backend
 
     @property
     def seeds(self) -> list[int]:
@@ -61,7 +71,7 @@ class RunGroup:
         return f"mean of n = {n} seeds, shaded: 95 % t-interval of the mean"
 
     def label(self, with_seeds: bool = True) -> str:
-        text = ps.series_label(self.backend, self.constraints)
+        text = ps.series_label(self.backend, self.constraints, self.name)
         return f"{text} ({self.seed_note()})" if with_seeds else text
 
 
@@ -191,7 +201,7 @@ def mean_band(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 def draw_group(ax, group: RunGroup, t: np.ndarray, Y: np.ndarray, with_seeds: bool = True) -> Line2D:
     """The mean line of a group over seeds, with its band from :data:`MIN_SEEDS_FOR_INTERVAL` seeds on."""
     mean, low, high, n = mean_band(Y)
-    kw = ps.line_kwargs(group.backend, group.constraints, len(t))
+    kw = ps.line_kwargs(group.backend, group.constraints, len(t), style_key=group.name)
     line = ax.plot(t, mean, label=group.label(with_seeds), **kw)[0]
     if len(group.logs) >= MIN_SEEDS_FOR_INTERVAL:
         ok = n >= MIN_SEEDS_FOR_INTERVAL

@@ -109,15 +109,18 @@ def constraint_linestyle(backend: str, constraints: str) -> str:
     return CONSTRAINT_LINESTYLES.get(constraints, "-.")
 
 
-def series_label(backend: str, constraints: str) -> str:
-    return f"{backend} (ignores constraints)" if is_baseline(backend) else f"{backend}, {constraints}"
+def series_label(backend: str, constraints: str, name: str | None = None) -> str:
+    """``name`` (default the backend; a lane label ``nmpc@L=10``) and the constraint mode."""
+    name = name or backend
+    return f"{name} (ignores constraints)" if is_baseline(backend) else f"{name}, {constraints}"
 
 
-def line_kwargs(backend: str, constraints: str, points: int, marks: int = 10) -> dict:
+def line_kwargs(backend: str, constraints: str, points: int, marks: int = 10, style_key: str | None = None) -> dict:
     """Keyword arguments of ``ax.plot`` for a series of ``points`` points: about
     ``marks`` markers, at the backend's phase of the marker period (so two backends'
-    markers never sit on the same points)."""
-    s = backend_style(backend)
+    markers never sit on the same points). ``style_key`` (default the backend) picks
+    the colour and marker: a lane label ``nmpc@L=10`` gets a spare style of its own."""
+    s = backend_style(style_key or backend)
     step = max(1, points // marks)
     return dict(
         color=s.colour, marker=s.marker, ls=constraint_linestyle(backend, constraints), lw=1.4, ms=4.5,

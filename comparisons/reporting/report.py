@@ -26,22 +26,33 @@ def load_cells(root: Path) -> list[tuple[Path, dict]]:
 
 
 def summary_rows(metrics: list[dict]) -> list[list[str]]:
+    """A row per (scenario, backend, horizon, constraints) over its seeds (a
+    ``metrics.json`` of a version before horizons has none: shown empty)."""
     groups: dict[tuple, list[dict]] = {}
     for m in metrics:
-        groups.setdefault((m["scenario"], m["backend"], m["constraints"]), []).append(m)
+        groups.setdefault((m["scenario"], m["backend"], m.get("horizon"), m["constraints"]), []).append(m)
     rows = []
-    for (scen, backend, mode), ms in sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2])):
+    order = lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2] or 0, kv[0][3])  # noqa: E731
+    for (scen, backend, horizon, mode), ms in sorted(groups.items(), key=order):
         median_ms = 1e3 * float(sorted(m["solve_time"]["median_s"] for m in ms)[len(ms) // 2])
-        rows.append([scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
+        shown = "" if horizon is None else str(horizon)
+        rows.append([scen, backend, shown, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
     return rows
 
 
-SUMMARY_HEADER = ["scenario", "backend", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
+SUMMARY_HEADER = ["scenario", "backend", "horizon", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
 
 
 def _pick(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
-    runs = _runs(cells, scenario, backend, constraints)
+    """The first seed's run of ``backend`` in ``scenario`` at its shortest horizon flown."""
+    runs = _runs(cells, scenario, backend, constraints, shortest_horizon(cells, scenario, backend))
     return runs[0] if runs else None
+
+
+def shortest_horizon(cells: list[tuple[Path, dict]], scenario: str, backend: str) -> int | None:
+    """The shortest horizon ``backend`` flew in ``scenario`` (None: none flown, or files without horizons)."""
+    flown = [m.get("horizon") for _, m in cells if m["scenario"] == scenario and m["backend"] == backend and m.get("horizon") is not None]
+    return min(flown) if flown else None
 
 
 def _baseline_run(cells: list[tuple[Path, dict]], scenario: str) -> Path | None:
@@ -54,12 +65,15 @@ def _baseline_run(cells: list[tuple[Path, dict]], scenario: str) -> Path | None:
     return None
 
 
-def _runs(cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
-    """The run directories of one cell, by seed."""
+def _runs(
+    cells: list[tuple[Path, dict]], scenario: str, backend: str, constraints: str | None = None, horizon: int | None = None
+) -> list[Path]:
+    """The run directories of one cell (at ``horizon``; None: any), by seed."""
     seeds = sorted(
         (m["seed"], path)
         for path, m in cells
         if m["scenario"] == scenario and m["backend"] == backend and (constraints is None or m["constraints"] == constraints)
+        and (horizon is None or m.get("horizon") == horizon)
     )
     return [path for _, path in seeds]
 
@@ -86,8 +100,12 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         seeds = ", ".join(label for label, _ in rows)
         made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
-    compare = sorted({(m["backend"], m["constraints"]) for _, m in cells if m["scenario"] == scenario}, key=lambda bc: (backend_order(bc[0]), bc[1]))
-    groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
+    compare = sorted(
+        {(m["backend"], m.get("horizon"), m["constraints"]) for _, m in cells if m["scenario"] == scenario},
+        key=lambda bhc: (backend_order(bhc[0]), bhc[1] or 0, bhc[2]),
+    )
+    several = len({(b, h) for b, h, _ in compare}) > len({b for b, _, _ in compare})  # a backend at several horizons
+    groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode, h)], several) for b, h, mode in compare]
     if groups:
         n = sorted({len(g.logs) for g in groups})
         band = (

@@ -93,7 +93,7 @@ def write_tables(tables: Iterable[Table], out_dir: Path) -> tuple[list[Path], bo
 # -- the metrics of a compare directory -------------------------------------------
 
 #: Identity of a cell, first in every metrics table.
-CELL_KEYS = ("cell", "scenario", "backend", "constraints", "estimation", "seed", "slots", "complete")
+CELL_KEYS = ("cell", "scenario", "backend", "horizon", "constraints", "estimation", "seed", "slots", "complete")
 
 
 def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:

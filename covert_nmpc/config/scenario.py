@@ -25,6 +25,7 @@ from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.zones import NoFlyZone
+from covert_nmpc.planners.horizon import horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
@@ -208,6 +209,27 @@ class Scenario:
             constraints=constraints or self.planner.constraints,
         )
         return replace(self, planner=planner)
+
+    @property
+    def horizon(self) -> int:
+        """The horizon the flown backend plans over: its ``[planner.<backend>] horizon``,
+        else ``[model] L`` (:mod:`covert_nmpc.planners.horizon`)."""
+        return horizon_of(self.planner.options, self.model)
+
+    @property
+    def planning_params(self) -> ModelParams:
+        """The model parameters of the flown backend's planning instances: ``[model]``
+        with L = :attr:`horizon`."""
+        return planning_params(self.model, self.planner.options)
+
+    def with_horizon(self, horizon: int | None, field: str = "--horizon") -> "Scenario":
+        """The same scenario with the flown backend planning over ``horizon`` slots
+        (None: unchanged); a bad value is an InputError naming ``field``."""
+        if horizon is None:
+            return self
+        options = with_horizon(self.planner.options, horizon, field)
+        others = {**self.planner.other_options, self.planner.backend: table_of(options)}
+        return replace(self, planner=replace(self.planner, options=options, other_options=others))
 
     def with_run(self, **changes: Any) -> "Scenario":
         return replace(self, run=replace(self.run, **changes))

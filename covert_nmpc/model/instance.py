@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +103,19 @@ class PlanningInstance:
         data = {name: getattr(self, name) for name in self.__dataclass_fields__}
         data.update(changes)
         return PlanningInstance(**data)
+
+    def cut(self, horizon: int) -> "PlanningInstance":
+        """The same step planned over the first ``horizon`` slots only (the node tracks
+        and the schedule cut to l = 0..horizon); ``self`` when it is that long already."""
+        if horizon == self.L:
+            return self
+        if not 1 <= horizon < self.L:
+            raise InputError("horizon", f"an instance of L = {self.L} slots can only be cut to 1..{self.L} slots, got {horizon!r}")
+        return self.replace(
+            params=replace(self.params, L=horizon),
+            node_trajectories=self.node_trajectories[:, : horizon + 1],
+            schedule=None if self.schedule is None else self.schedule[:, : horizon + 1],
+        )
 
     def nominal(self) -> "PlanningInstance":
         """The same instance with all margins 0 (the nominal problem)."""

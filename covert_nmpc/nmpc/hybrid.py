@@ -39,6 +39,7 @@ from covert_nmpc.nmpc.options import AbsMode, NmpcOptions
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate, check_memory_limit
 from covert_nmpc.planners.capabilities import BackendCapabilities
+from covert_nmpc.planners.horizon import PlannerOptions
 from covert_nmpc.planners.spec import BackendSpec
 from tree_search.backends import solve_exact
 from tree_search.estimate import exact_estimate
@@ -56,7 +57,7 @@ HYBRID_TREE_DEFAULT = TreeExactOptions(max_nodes=2_000_000)
 
 
 @dataclass(frozen=True)
-class HybridOptions:
+class HybridOptions(PlannerOptions):
     """Options of ``hybrid`` (TOML table ``[planner.hybrid]``): its own keys, the tree part
     ``tree`` (``[planner.hybrid.tree]``, the keys of tree-exact) and the NMPC part ``nmpc``
     (``[planner.hybrid.nmpc.formulation]``, ``.solver``, ``.orchestration``, ``.build``,
@@ -74,7 +75,9 @@ class HybridOptions:
         "nmpc_jit": "nmpc.build.jit",
     }
     #: Keys of the parts that the hybrid's own key sets (its one limit for both parts).
-    SHARED_OPTIONS: ClassVar[dict[str, str]] = {"tree.memory_limit_gib": "memory_limit_gib", "nmpc.build.memory_limit_gib": "memory_limit_gib"}
+    SHARED_OPTIONS: ClassVar[dict[str, str]] = {
+        "tree.memory_limit_gib": "memory_limit_gib", "nmpc.build.memory_limit_gib": "memory_limit_gib", "tree.horizon": "horizon", "nmpc.horizon": "horizon",
+    }
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
     sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
@@ -85,6 +88,7 @@ class HybridOptions:
     nmpc: NmpcOptions = option(factory=NmpcOptions, help="the NMPC part")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if isinstance(self.mode, str):
             try:
                 object.__setattr__(self, "mode", HybridMode(self.mode))
@@ -100,8 +104,10 @@ class HybridOptions:
         if not isinstance(self.nmpc, NmpcOptions):
             raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
         # the one limit of both parts (a limit the parts were given is replaced)
-        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib))
-        object.__setattr__(self, "nmpc", replace(self.nmpc, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib)))
+        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.horizon))
+        object.__setattr__(
+            self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib))
+        )
 
     def nmpc_part(self, abs_mode: AbsMode | None = None) -> NmpcOptions:
         """The options of the NMPC part; with ``abs_mode`` those of the part seeded with

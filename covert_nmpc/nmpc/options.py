@@ -35,6 +35,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.specs import active_constraints, registered_constraints
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
+from covert_nmpc.planners.horizon import PlannerOptions
 
 
 class NlpSolver(enum.Enum):
@@ -135,7 +136,7 @@ class NmpcBuild:
 
 
 @dataclass(frozen=True)
-class NmpcOptions:
+class NmpcOptions(PlannerOptions):
     """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``): four groups,
     each a sub-table (this module's docstring says which setting is in which).
 
@@ -159,6 +160,7 @@ class NmpcOptions:
     build: NmpcBuild = option(factory=NmpcBuild, help="how the NLP is built and what it may cost")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name, cls in (("formulation", NmpcFormulation), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(name, f"must be a {cls.__name__} ([planner.nmpc.{name}] table), got {getattr(self, name)!r}")

@@ -139,7 +139,7 @@ def over_limit(estimate: WorkEstimate, limits: ResourceLimits) -> str | None:
         return (
             f"{estimate.backend} refused for {estimate.size.describe()}: one plan needs about {format_bytes(estimate.bytes)} "
             f"({estimate.dominant}), over its memory limit of {format_bytes(limits.memory_bytes)} "
-            f"({limits.where(estimate.backend)}); lower L or N, or choose another backend"
+            f"({limits.where(estimate.backend)}); lower the horizon ([planner.{estimate.backend}] horizon, else [model] L) or N, or choose another backend"
         )
     return None
 

@@ -26,11 +26,12 @@ from covert_nmpc.model import ControlGrid, PlanningInstance, step
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, MIB, ProblemSize, WorkEstimate, check_memory_limit
 from covert_nmpc.planners.capabilities import BackendCapabilities
+from covert_nmpc.planners.horizon import PlannerOptions
 from covert_nmpc.planners.spec import BackendSpec
 
 
 @dataclass(frozen=True)
-class RandomOptions:
+class RandomOptions(PlannerOptions):
     """Options of the random baseline (``[planner.random]``)."""
 
     keep_altitude_band: bool = option(
@@ -39,6 +40,7 @@ class RandomOptions:
     memory_limit_gib: float = option(DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the estimate of the random planner)", "GiB")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         check_memory_limit(self.memory_limit_gib)
 
 

@@ -169,7 +169,9 @@ class KalmanEstimator(Estimator):
         super().__init__(scenario, uav, rng)
         self.cfg = scenario.estimation.kalman
         self.tau = scenario.model.tau
-        self.L = scenario.model.L
+        #: the covariance margins are the largest over the flown backend's horizon (a
+        #: longer prediction for a shadow lane leaves the flown instances unchanged)
+        self.margin_slots = scenario.horizon
         self.uav_filters: dict[int, KalmanFilter] = {}
         self.node_filters: dict[int, KalmanFilter] = {}
 
@@ -224,7 +226,7 @@ class KalmanEstimator(Estimator):
                 uavs[h, 3] = np.arctan2(vel[2], np.hypot(vel[0], vel[1]))
                 uavs[h, 4] = np.arctan2(vel[1], vel[0])
             uav_sigma[h] = self._position_sigma(kf, kf.P)
-        nodes = np.zeros((m, self.L + 1, 3))
+        nodes = np.zeros((m, true_node_future.shape[1], 3))  # the horizon asked for, l = 0..L
         node_sigma = np.zeros(m)
         for j in range(m):
             z = true_node_future[j, 0, :2] + self.rng.normal(0.0, cfg.node_measurement_std, 2)
@@ -233,9 +235,10 @@ class KalmanEstimator(Estimator):
                 raise RuntimeError(f"node {j} was never measured")
             x, P = kf.x.copy(), kf.P.copy()
             sig = 0.0
-            for l in range(self.L + 1):
+            for l in range(nodes.shape[1]):
                 nodes[j, l, :2] = x[0::2]
-                sig = max(sig, self._position_sigma(kf, P))
+                if l <= self.margin_slots:
+                    sig = max(sig, self._position_sigma(kf, P))
                 x = kf.F @ x
                 P = kf.F @ P @ kf.F.T + kf.Q
             node_sigma[j] = sig

@@ -50,6 +50,12 @@ class SimLog:
         return int(self.meta.get("slots_done", self.commands.shape[0]))
 
     @property
+    def horizon(self) -> int:
+        """The horizon flown: slots per plan (``meta["horizon"]``; a log written before
+        the key existed planned over its ``L``, the plans' length)."""
+        return int(self.meta.get("horizon", self.plans.shape[3]))
+
+    @property
     def complete(self) -> bool:
         return not self.meta.get("partial", False)
 

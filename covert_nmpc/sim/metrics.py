@@ -193,6 +193,7 @@ def compute_metrics(log: SimLog) -> dict:
     return {
         "scenario": log.meta["scenario"],
         "backend": log.meta["backend"],
+        "horizon": log.horizon,
         "constraints": log.meta["constraints"],
         "estimation": log.meta["estimation"],
         "seed": log.meta["seed"],

@@ -9,7 +9,7 @@ advances with the shared step; constraints are judged on the true positions
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -36,6 +36,9 @@ class SlotRecord:
     instances: list[PlanningInstance]
     results: list[PlanResult]
     planners: list[int] = field(default_factory=list)  #: team index of the UAV behind each entry
+    #: each entry's instance predicted :attr:`Simulation.predict_horizon` slots ahead (its
+    #: first slots are ``instances``; :meth:`~covert_nmpc.model.PlanningInstance.cut`)
+    predicted: list[PlanningInstance] = field(default_factory=list)
 
 
 def build_world(scenario: Scenario) -> GroundNodes:
@@ -46,9 +49,14 @@ def build_world(scenario: Scenario) -> GroundNodes:
 class Simulation:
     """One closed-loop run of a scenario with the backend its planner table names."""
 
-    def __init__(self, scenario: Scenario, dump_dir: Path | None = None) -> None:
+    def __init__(self, scenario: Scenario, dump_dir: Path | None = None, predict_horizon: int | None = None) -> None:
         self.scenario = scenario
         self.dump_dir = dump_dir
+        #: the model parameters of the planning instances: L is the flown backend's horizon
+        self.params = scenario.planning_params
+        #: every UAV's predictions reach this many slots ahead (a shadow lane may plan
+        #: further than the flown backend: :attr:`SlotRecord.predicted`)
+        self.predict_horizon = max(self.params.L, predict_horizon or 0)
         self.world = build_world(scenario)
         seed = scenario.run.seed
         n = scenario.n_uavs
@@ -74,7 +82,8 @@ class Simulation:
             "slots": s.run.slots,
             "n_uavs": s.n_uavs,
             "n_nodes": s.n_nodes,
-            "L": s.model.L,
+            "horizon": self.params.L,
+            "L": self.params.L,
             "uav_names": [u.name or f"UAV{h + 1}" for h, u in enumerate(s.uavs)],
             "node_names": [nd.name or f"node{j + 1}" for j, nd in enumerate(s.nodes)],
             "status_names": [st.value for st in PlanStatus],
@@ -96,7 +105,7 @@ class Simulation:
         if any(u.weight is not None for u in s.uavs):
             weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in s.uavs])[ids]
         return PlanningInstance(
-            params=s.model,
+            params=replace(self.params, L=self.predict_horizon),
             planner=int(np.flatnonzero(ids == uav)[0]),
             uav_states=estimate.uav_states[ids],
             uav_S=np.array([u.S for u in s.uavs])[ids],
@@ -119,7 +128,7 @@ class Simulation:
     def new_log(self) -> SimLog:
         """An empty log of this run, for :meth:`run` to fill."""
         s = self.scenario
-        return SimLog.empty(self._meta(), s.run.slots, s.n_uavs, s.n_nodes, s.model.L)
+        return SimLog.empty(self._meta(), s.run.slots, s.n_uavs, s.n_nodes, self.params.L)
 
     def run(self, on_slot: Callable[[SlotRecord], None] | None = None, log: SimLog | None = None) -> SimLog:
         """Fly the whole scenario. ``on_slot`` is called after every slot.
@@ -132,7 +141,7 @@ class Simulation:
         s = self.scenario
         p = s.model
         faults = s.fault_schedule
-        n, m, L, slots = s.n_uavs, s.n_nodes, p.L, s.run.slots
+        n, m, L, slots = s.n_uavs, s.n_nodes, self.predict_horizon, s.run.slots
         log = log if log is not None else self.new_log()
         self.log = log
         true = np.array([u.state for u in s.uavs], dtype=float)
@@ -150,12 +159,13 @@ class Simulation:
             node_future = self.world.positions(t_future)  # (M, L+1, 3)
             schedule = self.world.schedule(k + np.arange(L + 1)) if self.world.has_schedule else None
             commands = np.full((n, 3), np.nan)
-            instances, results, planners = [], [], []
+            instances, predictions, results, planners = [], [], [], []
             for i in np.flatnonzero(alive):
                 uav_visible = alive & np.array([faults.sees(i, TargetKind.UAV, h, k) for h in range(n)])
                 node_visible = np.array([faults.sees(i, TargetKind.NODE, j, k) for j in range(m)])
                 estimate = self.estimators[i].estimate(k, true, node_future, uav_visible, node_visible)
-                instance = self.instance_for(i, k, estimate, schedule)
+                predicted = self.instance_for(i, k, estimate, schedule)
+                instance = predicted.cut(self.params.L)
                 started = time.perf_counter()
                 result = self._plan_safely(i, k, instance, started)
                 elapsed = time.perf_counter() - started + faults.extra_seconds(i, k)
@@ -166,6 +176,7 @@ class Simulation:
                 if self.dump_dir is not None:
                     instance.save(self.dump_dir / f"slot{k:04d}_uav{i}.json")  # both from 0, like the log
                 instances.append(instance)
+                predictions.append(predicted)
                 results.append(result)
                 planners.append(int(i))
             log.commands[k] = commands
@@ -175,7 +186,7 @@ class Simulation:
             log.alive[k + 1] = alive & np.array([not faults.dropped(h, k + 1) for h in range(n)])
             log.meta["slots_done"] = k + 1
             if on_slot is not None:
-                on_slot(SlotRecord(k, instances, results, planners))
+                on_slot(SlotRecord(k, instances, results, planners, predictions))
         log.meta["partial"] = False
         return log
 

@@ -1,0 +1,117 @@
+"""The planning horizon, a planner setting: ``[planner.<backend>] horizon``.
+
+Every built-in backend's options derive from :class:`PlannerOptions`, whose one key
+``horizon`` is the number of slots the backend plans over. Unset, it is the
+scenario's ``[model] L``, so that a file without the key flies as before. The horizon
+reaches a backend through its planning instance: the simulator builds each UAV's
+instance with ``params.L`` = the flown backend's horizon (:func:`planning_params`), and
+a backend plans over ``instance.L`` as always. The scenario's ``[model] L`` stays what
+the truth is judged on (the windows of the average distance (12), docs/log_format.md).
+
+A comparison names a backend at a horizon as a :class:`Lane`, written ``nmpc@L=10``
+(docs/comparisons.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from covert_nmpc.config.docfield import option
+from covert_nmpc.errors import InputError
+from covert_nmpc.model.params import MAX_GRID_LEVELS, ModelParams
+
+#: Largest planning horizon accepted (slots), the bound of ``[model] L``.
+MAX_HORIZON = MAX_GRID_LEVELS
+#: Between a backend's name and its horizon in a lane's label: ``nmpc@L=10``.
+LANE_SEPARATOR = "@L="
+
+
+def check_horizon(value: object, field: str = "horizon") -> int:
+    """``value`` as a horizon (an integer in 1..:data:`MAX_HORIZON`), else an
+    :class:`InputError` naming ``field``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_HORIZON:
+        raise InputError(field, f"must be an integer in 1..{MAX_HORIZON} (slots), got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """What every backend's options have: the planning horizon (the base of every
+    built-in backend's options dataclass; a subclass that defines ``__post_init__``
+    calls this one's)."""
+
+    horizon: int | None = option(None, "slots per planning horizon (unset: the scenario's [model] L)", "slots", default_text="[model] L")
+
+    def __post_init__(self) -> None:
+        if self.horizon is not None:
+            check_horizon(self.horizon)
+
+
+def horizon_of(options: object, params: ModelParams) -> int:
+    """The horizon a backend with ``options`` plans over in a scenario of ``params``:
+    its ``horizon`` option, else ``params.L`` (also for the options of a third-party
+    backend without the key)."""
+    horizon = getattr(options, "horizon", None)
+    return params.L if horizon is None else int(horizon)
+
+
+def planning_params(params: ModelParams, options: object) -> ModelParams:
+    """The model parameters of the planning instances of a backend with ``options``:
+    ``params`` with L = its horizon (:func:`horizon_of`)."""
+    horizon = horizon_of(options, params)
+    return params if horizon == params.L else replace(params, L=horizon)
+
+
+@dataclass(frozen=True)
+class Lane:
+    """A backend at a horizon, as a comparison flies it: ``horizon`` None is the
+    backend's own (its table's, else the scenario's ``[model] L``)."""
+
+    backend: str
+    horizon: int | None = None
+
+    @property
+    def label(self) -> str:
+        """``nmpc@L=10``, or the backend's name alone for its own horizon."""
+        return self.backend if self.horizon is None else f"{self.backend}{LANE_SEPARATOR}{self.horizon}"
+
+    @classmethod
+    def parse(cls, text: str, field: str) -> "Lane":
+        """``nmpc`` or ``nmpc@L=10``; a bad horizon is an :class:`InputError` naming ``field``."""
+        backend, sep, rest = text.partition(LANE_SEPARATOR)
+        if not sep:
+            if "@" in text:
+                raise InputError(field, f"{text!r}: a backend at a horizon is written backend{LANE_SEPARATOR}N, for example nmpc{LANE_SEPARATOR}10")
+            return cls(text)
+        try:
+            value = int(rest)
+        except ValueError:
+            raise InputError(field, f"{text!r}: the horizon after {LANE_SEPARATOR!r} must be an integer in 1..{MAX_HORIZON} (slots)") from None
+        return cls(backend, check_horizon(value, field))
+
+
+def parse_horizons(text: str, field: str = "--horizon") -> tuple[int, ...]:
+    """A comma-separated list of horizons (``3,6,10``), each checked."""
+    items = [v.strip() for v in text.split(",") if v.strip()]
+    if not items:
+        raise InputError(field, f"needs at least one horizon, got {text!r}")
+    out = []
+    for item in items:
+        try:
+            value = int(item)
+        except ValueError:
+            raise InputError(field, f"must be integers in 1..{MAX_HORIZON} (slots), got {item!r}") from None
+        out.append(check_horizon(value, field))
+    if len(set(out)) != len(out):
+        raise InputError(field, f"names a horizon twice: {text}")
+    return tuple(out)
+
+
+def with_horizon(options: object, horizon: int | None, field: str = "horizon") -> object:
+    """``options`` with their ``horizon`` set (None: unchanged); a backend whose options
+    have no ``horizon`` key cannot be given one."""
+    if horizon is None:
+        return options
+    if not isinstance(options, PlannerOptions):
+        raise InputError(field, f"{type(options).__name__} has no horizon option: this backend plans over [model] L only")
+    return replace(options, horizon=check_horizon(horizon, field))
