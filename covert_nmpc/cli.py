@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh = sub.add_parser("shadow", help="fly one backend and run others on the same planning instances every slot")
     sh.add_argument("scenario", help="preset name or scenario .toml file")
     sh.add_argument("--fly", required=True, choices=backend_names(), help="the backend that flies")
-    sh.add_argument("--shadow", required=True, help="comma-separated backends run beside it on every instance")
+    sh.add_argument("--shadow", required=True, help="comma-separated backends run beside it on every instance, each maybe at a horizon: nmpc@L=10")
     sh.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
     sh.add_argument("--out", type=Path, required=True, help="shadow directory to write")
     sh.add_argument("--slots", type=int, help="override [scenario] slots")
@@ -493,7 +493,7 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     from comparisons.reporting.shadow_report import write_shadow_outputs
 
     shadows = _csv(args.shadow, "--shadow")
-    scenario = _load(args.scenario, args.fly, args.constraints)
+    scenario = _load(args.scenario, args.fly, args.constraints, args.horizon)
     changes = {k: v for k, v in (("slots", args.slots), ("seed", args.seed)) if v is not None}
     if changes:
         scenario = scenario.with_run(**changes)
@@ -501,7 +501,7 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     try:
         outcome = run_shadow(
             scenario, args.fly, shadows, args.out, force=args.force, figures=_figure_writer(args.no_plots),
-            outputs=write_shadow_outputs, on_slot=lambda record: bar.update(1),
+            outputs=write_shadow_outputs, on_slot=lambda record: bar.update(1), horizon=_one_horizon(args.horizon),
         )
     finally:
         bar.close()

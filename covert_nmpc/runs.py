@@ -99,6 +99,7 @@ def run_scenario(
     dump_instances: bool = False,
     on_slot: Callable[[SlotRecord], None] | None = None,
     on_start: Callable[[], None] | None = None,
+    predict_horizon: int | None = None,
 ) -> RunOutcome:
     """Check, fly and write one run. Raises InputError before flying for bad input;
     ``on_start`` is called once the checks have passed, just before the first slot.
@@ -106,7 +107,8 @@ def run_scenario(
     ``figures`` draws ``plots/`` once the log is saved (None: no figures). A backend
     error or Ctrl-C during the flight, and Ctrl-C afterwards, end in an outcome with
     ``error`` and ``stage`` and the directory in place; after Ctrl-C no figures are
-    drawn."""
+    drawn. ``predict_horizon``: the UAVs predict that far (at least the flown horizon)
+    for ``on_slot`` (shadow lanes that plan further than the flown backend)."""
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     check_scenario(scenario).raise_if_refused(scenario.run.name)
@@ -118,7 +120,7 @@ def run_scenario(
     drawn = False
     try:
         with staged:
-            sim = Simulation(scenario, dump_dir=staged.path / "instances" if dump_instances else None)
+            sim = Simulation(scenario, dump_dir=staged.path / "instances" if dump_instances else None, predict_horizon=predict_horizon)
             log = sim.new_log()
             error = _fly(sim, log, on_slot)
             stage = RunStage.FLIGHT if error is not None else None

@@ -9,6 +9,14 @@ by the shared model (:func:`~covert_nmpc.model.score_plan`): exact J (13), feasi
 and the worst margin of every constraint (17)-(20), and compared with the flying plan:
 whether UAV i's first command agrees.
 
+A shadow lane is a backend at its own horizon (its ``[planner.<backend>] horizon``, else
+``[model] L``), or at one given as ``nmpc@L=10``
+(:class:`~covert_nmpc.planners.horizon.Lane`): the UAVs then predict the nodes as far
+as the longest lane plans, and each lane plans the first slots of that prediction
+(:meth:`~covert_nmpc.model.PlanningInstance.cut`), the flying lane its own horizon. Its
+J is over its own horizon: the agreement of the first commands compares lanes of other
+horizons, J does not.
+
 A shadow directory holds ``run/`` (the ordinary run directory of the flight),
 ``shadow.npz`` (the arrays of :class:`~comparisons.experiments.shadow_data.ShadowData`),
 and what the caller's writers draw from them: ``shadow.csv`` (tidy, one row per slot, UAV
@@ -36,6 +44,7 @@ from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, command_distance
 from covert_nmpc.planners import PlannerContext, PlanResult, PlanStatus, finish_plan, make_planner
 from covert_nmpc.planners.base import SearchOutcome
 from covert_nmpc.planners.budget import ProblemSize
+from covert_nmpc.planners.horizon import Lane, horizon_of, planning_params
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.runs import FigureWriter, prepare_out_dir, run_scenario
 from covert_nmpc.sim.simulator import SlotRecord
@@ -48,15 +57,18 @@ OutputWriter = Callable[[ShadowData, Path, bool], object]
 class ShadowRecorder:
     """The ``on_slot`` callback of the flight: plans every shadow lane and records all."""
 
-    def __init__(self, scenario: Scenario, shadows: Sequence[str]) -> None:
+    def __init__(self, scenario: Scenario, shadows: Sequence[str], horizon: int | None = None) -> None:
         self.scenario = scenario
         self.shadows = tuple(shadows)
         s = scenario
         weights = s.planner.fallback
+        options = [lane_options(s, label, horizon) for label in self.shadows]
+        #: the horizon of each shadow lane
+        self.horizons = [horizon_of(o, s.model) for o in options]
         self.planners = [
             [
-                make_planner(b, PlannerContext(uav=i, seed=s.run.seed, fallback_weights=weights), s.with_backend(b).planner.options)
-                for b in self.shadows
+                make_planner(Lane.parse(b, "--shadow").backend, PlannerContext(uav=i, seed=s.run.seed, fallback_weights=weights), o)
+                for b, o in zip(self.shadows, options)
             ]
             for i in range(s.n_uavs)
         ]
@@ -66,6 +78,7 @@ class ShadowRecorder:
             "fly": s.planner.backend,
             "shadows": list(self.shadows),
             "lanes": lane_labels(s.planner.backend, self.shadows),
+            "horizons": [s.horizon] + self.horizons,
             "constraints": s.planner.constraints.value,
             "seed": s.run.seed,
             "tau": p.tau,
@@ -104,13 +117,19 @@ class ShadowRecorder:
         d.command_distance[k, i, b] = distance
         d.agrees[k, i, b] = distance <= COMMAND_AGREEMENT_TOL
 
+    @property
+    def predict_horizon(self) -> int:
+        """How far the UAVs must predict for every lane (:class:`~covert_nmpc.sim.simulator.Simulation`)."""
+        return max([self.scenario.horizon, *self.horizons])
+
     def __call__(self, record: SlotRecord) -> None:
         k = record.slot
-        for i, (instance, flown) in enumerate(zip(record.instances, record.results)):
+        for i, (instance, flown, predicted) in enumerate(zip(record.instances, record.results, record.predicted)):
             self._store(k, i, 0, instance, flown, flown.solve_time_s)
-            for b in range(len(self.shadows)):
-                result, elapsed = self._plan(i, b, instance)
-                self._store(k, i, b + 1, instance, result, elapsed)
+            for b, horizon in enumerate(self.horizons):
+                lane_instance = predicted.cut(horizon)
+                result, elapsed = self._plan(i, b, lane_instance)
+                self._store(k, i, b + 1, lane_instance, result, elapsed)
         self.data.meta["slots_done"] = k + 1
 
 
@@ -123,9 +142,17 @@ class ShadowOutcome:
     interrupted: bool = False  #: the flight was stopped by Ctrl-C
 
 
+def lane_options(scenario: Scenario, label: str, horizon: int | None = None) -> object:
+    """The options of shadow lane ``label`` (``nmpc`` or ``nmpc@L=10``): its table's in
+    ``scenario``, at the label's horizon, else at ``horizon`` (``--horizon``) if given."""
+    lane = Lane.parse(label, "--shadow")
+    given = lane.horizon if lane.horizon is not None else horizon
+    return scenario.with_backend(lane.backend).with_horizon(given, "--shadow" if lane.horizon is not None else "--horizon").planner.options
+
+
 def check_backends(fly: str, shadows: Sequence[str]) -> None:
     known = backend_names()
-    for field, names in (("--fly", [fly]), ("--shadow", list(shadows))):
+    for field, names in (("--fly", [fly]), ("--shadow", [Lane.parse(b, "--shadow").backend for b in shadows])):
         for name in names:
             if name not in known:
                 raise InputError(field, f"unknown backend {name!r} (known: {', '.join(known)})")
@@ -145,8 +172,10 @@ def run_shadow(
     figures: FigureWriter | None = None,
     outputs: OutputWriter | None = None,
     on_slot: Callable[[SlotRecord], None] | None = None,
+    horizon: int | None = None,
 ) -> ShadowOutcome:
-    """Fly ``scenario`` with ``fly`` and shadow it with ``shadows``; write ``out_dir``:
+    """Fly ``scenario`` with ``fly`` and shadow it with ``shadows`` (lane labels; those
+    without a horizon of their own at ``horizon`` if given); write ``out_dir``:
     ``run/`` (with ``plots/`` drawn by ``figures``, None: no figures), ``shadow.npz``,
     and what ``outputs`` writes from the data (its figures too when ``figures`` is
     given and the flight was not interrupted)."""
@@ -154,10 +183,11 @@ def run_shadow(
     out_dir = Path(out_dir)
     prepare_out_dir(out_dir, force)
     scenario = scenario.with_backend(fly)
-    size = ProblemSize.of(scenario.model, scenario.n_uavs, scenario.n_nodes, scenario.planner.first_step_safe)
-    for name in shadows:  # a shadow beyond its memory limit is refused before the flight, like the flown one
-        get_backend(name, "--shadow").check_size(size, scenario.with_backend(name).planner.options)
-    recorder = ShadowRecorder(scenario, shadows)
+    for label in shadows:  # a shadow beyond its memory limit is refused before the flight, like the flown one
+        options = lane_options(scenario, label, horizon)
+        size = ProblemSize.of(planning_params(scenario.model, options), scenario.n_uavs, scenario.n_nodes, scenario.planner.first_step_safe)
+        get_backend(Lane.parse(label, "--shadow").backend, "--shadow").check_size(size, options)
+    recorder = ShadowRecorder(scenario, shadows, horizon)
 
     def callback(record: SlotRecord) -> None:
         recorder(record)
@@ -166,7 +196,7 @@ def run_shadow(
 
     with StagedDirectory(out_dir) as stage:
         tmp = stage.path
-        outcome = run_scenario(scenario, tmp / "run", force=True, figures=figures, on_slot=callback)
+        outcome = run_scenario(scenario, tmp / "run", force=True, figures=figures, on_slot=callback, predict_horizon=recorder.predict_horizon)
         stage.keep()  # from here on, an interrupt (while saving, of the figures) keeps the run
         # a slot interrupted inside the callback is flown but not fully shadowed: drop it
         data = recorder.data.truncated(min(outcome.log.slots_done, recorder.data.slots_done))

@@ -18,6 +18,7 @@ from comparisons.reporting.document import Document
 from comparisons.experiments.shadow_data import ShadowData
 from comparisons.reporting.tidy import Table, write_tables
 from covert_nmpc.io_utils import atomic_write_text
+from covert_nmpc.planners.horizon import Lane
 
 #: Shading of the slots where the flying lane flew the fallback plan.
 FALLBACK_COLOUR = "#F4A582"
@@ -25,14 +26,14 @@ FALLBACK_COLOUR = "#F4A582"
 #: Columns of ``shadow.csv`` before the worst margins (one ``worst_<constraint>_<unit>``
 #: column per constraint follows).
 ROW_COLUMNS = (
-    "slot", "t_s", "uav", "uav_name", "lane", "backend", "role", "status", "feasible", "fallback",
+    "slot", "t_s", "uav", "uav_name", "lane", "backend", "horizon", "role", "status", "feasible", "fallback",
     "objective", "objective_minus_flying", "total_violation", "solve_time_s",
     "first_v", "first_mu", "first_phi", "command_distance", "agrees",
 )
 
 
 def _backend(label: str) -> str:
-    return label.removesuffix(" (flying)")
+    return Lane.parse(label.removesuffix(" (flying)"), "lane").backend
 
 
 def _worst_columns(data: ShadowData) -> list[str]:
@@ -47,6 +48,7 @@ def _num(x) -> float | None:
 def shadow_table(data: ShadowData) -> Table:
     """The tidy table of a shadow run (``shadow.csv``)."""
     names = data.meta["status_names"]
+    horizons = data.meta.get("horizons")  # shadow files of versions before horizons have none
     worst_cols = _worst_columns(data)
     tau = float(data.meta["tau"])
     rows = []
@@ -56,7 +58,7 @@ def shadow_table(data: ShadowData) -> Table:
             for b, label in enumerate(data.lanes):
                 row = {
                     "slot": k, "t_s": k * tau, "uav": i, "uav_name": data.meta["uav_names"][i], "lane": b,
-                    "backend": _backend(label), "role": "fly" if b == 0 else "shadow",
+                    "backend": _backend(label), "horizon": horizons[b] if horizons else None, "role": "fly" if b == 0 else "shadow",
                     "status": names[data.status[k, i, b]], "feasible": bool(data.feasible[k, i, b]),
                     "fallback": bool(data.fallback[k, i, b]), "objective": _num(data.objective[k, i, b]),
                     "objective_minus_flying": _num(data.objective[k, i, b] - data.objective[k, i, 0]),
