@@ -357,7 +357,7 @@ def _lanes(value: str, field: str, known: list[str]) -> tuple[str, ...]:
     for item in items:
         name = Lane.parse(item, field).backend
         if name not in known:
-            raise InputError(field, f"unknown backend {name!r} in {item!r} (known: {', '.join(known)})")
+            raise InputError(field, f"unknown value {name!r} (known: {', '.join(known)})")
     return items
 
 

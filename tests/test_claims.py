@@ -133,7 +133,7 @@ def test_intervals_are_clipped_to_the_physical_range():
     assert Bounds(-1.0, 1.0).clip(5.0) == 1.0 and Bounds(-1.0, 1.0).clip(-5.0) == -1.0
     # the ranges of the report's metrics, given once with the metric
     assert INFEASIBLE_PERCENT.bounds == PERCENT and SLOTS_BELOW_C.bounds == NONNEGATIVE
-    assert SUMMARY_HEADER[4:-1] == [m.label for m in SUMMARY_METRICS]
+    assert SUMMARY_HEADER[5:-1] == [m.label for m in SUMMARY_METRICS]
 
 
 def _cell(infeasible: int, below: int, seed: int) -> dict:
@@ -146,7 +146,7 @@ def _cell(infeasible: int, below: int, seed: int) -> dict:
 
 def test_summary_table_with_two_and_three_seeds():
     two = summary_rows([_cell(70, 0, 0), _cell(78, 1, 1)])[0]
-    assert two[4] == "0.5 (n = 2)" and two[8] == "74.0 (n = 2)"
+    assert two[5] == "0.5 (n = 2)" and two[9] == "74.0 (n = 2)"
     three = summary_rows([_cell(98, 0, 0), _cell(100, 0, 1), _cell(100, 3, 2)])[0]
     col = dict(zip(SUMMARY_HEADER, three))
     low, high = col["infeasible UAV-slots (%)"].split("[")[1].rstrip("]").split(", ")

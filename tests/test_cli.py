@@ -113,7 +113,7 @@ def test_run_says_what_flies_and_counts_every_status_with_its_first_message(tmp_
     out = tmp_path / "run"
     assert main(["run", str(path), "--slots", "12", "--no-plots", "--out", str(out)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "paper-case1: backend tree-paper, robust constraints, 12 slots, seed 1"
+    assert lines[0] == "paper-case1: backend tree-paper, horizon 3, robust constraints, 12 slots, seed 1"
     log = SimLog.load(out / "log.npz")
     n = {st: int(np.sum(log.status == st.code)) for st in PlanStatus}
     fallback = int(np.sum(log.fallback))
@@ -163,7 +163,7 @@ def test_run_summary_counts_in_the_singular(tmp_path, capsys):
     out = tmp_path / "one"
     assert main(["run", "paper-case1", "--backend", "random", "--slots", "1", "--no-plots", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "random, robust constraints, 1 slot, seed 1" in text
+    assert "random, horizon 3, robust constraints, 1 slot, seed 1" in text
     assert "\n1 slot: min F" in text and "plans of 2 UAV-slots:" in text
     assert "slots 1" not in text
 

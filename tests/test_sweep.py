@@ -123,7 +123,7 @@ def test_the_report_shows_only_the_cells_of_the_last_sweep(tmp_path):
     run_sweep(one_seed, tmp_path)
     assert (cell_dir(tmp_path, SPEC.cells()[1]) / "log.npz").exists()  # never lost
     assert [path.name for path, _ in reported_cells(tmp_path)] == [one_seed.cells()[0].id]
-    assert "| paper-case2 | random | robust | 1 |" in write_report(tmp_path).read_text()
+    assert "| paper-case2 | random | 3 | robust | 1 |" in write_report(tmp_path).read_text()
     assert [r["cell"] for r in _metrics_rows(tmp_path)] == [one_seed.cells()[0].id]
     # a listed cell whose provenance is not the listed identity (interrupted before its rerun)
     provenance = cell_dir(tmp_path, one_seed.cells()[0]) / PROVENANCE_FILE
@@ -209,7 +209,7 @@ def test_report_is_redrawn_from_saved_runs(tmp_path, capsys):
     path = write_report(tmp_path)
     text = path.read_text()
     assert "The paper's claims beside our measurements" in text
-    assert "| paper-case2 | random | robust | 2 |" in text
+    assert "| paper-case2 | random | 3 | robust | 2 |" in text
     assert (tmp_path / "report.html").read_text().startswith("<!DOCTYPE html>")
     assert (tmp_path / "figures" / "paper-case2_min_snr.png").exists()
     (tmp_path / "report.md").unlink()
