@@ -1,7 +1,8 @@
 """Options of the NMPC backend and the shape that keys its NLP cache.
 
-:class:`NmpcOptions` (TOML table ``[planner.nmpc]``) has no keys of its own: it is four
-groups, each a sub-table, split by what a setting changes:
+:class:`NmpcOptions` (TOML table ``[planner.nmpc]``) has one key of its own, the
+``horizon`` of every backend (:class:`~covert_nmpc.planners.horizon.PlannerOptions`), and
+four groups, each a sub-table, split by what a setting changes:
 
 - :class:`NmpcFormulation` ``[planner.nmpc.formulation]``: the NLP itself, that is
   which problem is solved (the smoothing of the objective (13), the sign-fix rounds
