@@ -98,7 +98,9 @@ class Simulation:
 
     def instance_for(self, uav: int, slot: int, estimate, schedule: np.ndarray | None) -> PlanningInstance:
         """UAV ``uav``'s planning instance: the UAVs it knows, in team order
-        (``meta["uav_ids"]`` maps instance indices back to the team)."""
+        (``meta["uav_ids"]`` maps instance indices back to the team), over
+        :attr:`predict_horizon` slots (the flown backend plans its first
+        ``params.L``: :meth:`~covert_nmpc.model.PlanningInstance.cut`)."""
         s = self.scenario
         ids = np.flatnonzero(estimate.uav_known)
         weights = None
