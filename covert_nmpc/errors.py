@@ -24,6 +24,11 @@ class InputError(ValueError):
         self.message = message
         super().__init__(f"{field}: {message}" if field else message)
 
+    def __reduce__(self):
+        """Pickled with its two arguments, so that it crosses a process pool (a cell of
+        ``compare`` refused in a worker broke the pool before)."""
+        return type(self), (self.field, self.message)
+
 
 class InfeasibleScenarioError(InputError):
     """The closed-form feasibility check (docs/model.md section 9) refused a scenario."""

@@ -225,3 +225,21 @@ def test_lane_labels_round_trip():
 
     assert Lane.parse("nmpc@L=10", "x") == Lane("nmpc", 10) and Lane("nmpc", 10).label == "nmpc@L=10"
     assert Lane.parse("nmpc", "x").label == "nmpc"
+
+
+def test_compare_refuses_a_lane_beyond_its_memory_limit_before_any_work(tmp_path, capsys):
+    # tree-paper at 6 slots (K = 9) needs terabytes: refused with one line, no run directory written
+    out = tmp_path / "compare"
+    args = ["compare", "--scenarios", "paper-case1", "--backends", "random,tree-paper", "--horizon", "3,6", "--constraints", "robust",
+            "--seeds", "1", "--slots", "1", "--no-scaling", "--workers", "2", "--quiet", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("covert-nmpc: error: planner.tree-paper.memory_limit_gib: tree-paper@L=6 in paper-case1: tree-paper refused")
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_an_input_error_crosses_a_process_pool():
+    import pickle
+
+    err = pickle.loads(pickle.dumps(InputError("planner.nmpc.horizon", "must be an integer in 1..100 (slots), got 0")))
+    assert isinstance(err, InputError) and err.field == "planner.nmpc.horizon" and str(err).endswith("got 0")

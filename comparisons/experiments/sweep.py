@@ -28,7 +28,8 @@ from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.horizon import Lane
-from covert_nmpc.planners.registry import capabilities_of
+from covert_nmpc.planners.budget import ProblemSize
+from covert_nmpc.planners.registry import capabilities_of, get_backend
 from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
 
 
@@ -121,6 +122,17 @@ def flown_scenario(cell: Cell, base: Scenario | None = None) -> Scenario:
     return flown.with_run(seed=cell.seed, slots=cell.slots)
 
 
+def check_size(cell: Cell, scenario: Scenario) -> None:
+    """Raise :class:`InputError` (one line naming the cell's lane) when the cell's
+    backend at its horizon is beyond its memory limit (``scenario``: as flown)."""
+    s = scenario
+    size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    try:
+        get_backend(cell.backend).check_size(size, s.planner.options)
+    except InputError as err:
+        raise InputError(err.field, f"{cell.lane.label} in {scenario_label(cell.scenario)}: {err.message}") from None
+
+
 def cell_identity(scenario: Scenario) -> dict[str, str]:
     """What decides a cell's result: the code and the scenario as flown."""
     return {"code": code_fingerprint(), "scenario": scenario_fingerprint(scenario)}
@@ -181,10 +193,12 @@ def run_sweep(
     cell id. The cells and their identities are first written to :data:`SWEEP_FILE`,
     which decides what the report shows (:func:`reported_cells`)."""
     root = Path(root)
-    (root / "runs").mkdir(parents=True, exist_ok=True)
     cells = spec.cells()
     bases = {name: load_scenario(name) for name in spec.scenarios}
     flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
+    for cell in cells:  # a cell beyond its backend's memory limit is refused before any work
+        check_size(cell, flown[cell.id])
+    (root / "runs").mkdir(parents=True, exist_ok=True)
     identities = {cell.id: cell_identity(flown[cell.id]) for cell in cells}
     atomic_write_text(root / SWEEP_FILE, json.dumps({"format": SWEEP_FORMAT, "cells": identities}, indent=1))
     results: dict[str, dict] = {}
