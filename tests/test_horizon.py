@@ -243,3 +243,13 @@ def test_an_input_error_crosses_a_process_pool():
 
     err = pickle.loads(pickle.dumps(InputError("planner.nmpc.horizon", "must be an integer in 1..100 (slots), got 0")))
     assert isinstance(err, InputError) and err.field == "planner.nmpc.horizon" and str(err).endswith("got 0")
+
+
+def test_a_backend_at_several_horizons_is_drawn_in_distinct_shades_and_markers():
+    from comparisons.reporting.plot_style import backend_style, horizon_style
+
+    styles = [horizon_style("nmpc", rank, 3) for rank in range(3)]
+    assert len({s.colour for s in styles}) == 3 and len({s.marker for s in styles}) == 3
+    assert styles[-1].colour.lower() == backend_style("nmpc").colour.lower()  # the longest in the backend's colour
+    assert styles[0].marker == backend_style("nmpc").marker
+    assert horizon_style("nmpc", 0, 1) == backend_style("nmpc")  # one horizon: the usual style

@@ -39,18 +39,25 @@ def label_of(log: SimLog) -> str:
 @dataclass(frozen=True)
 class RunGroup:
     """The runs of one (backend, horizon, constraints) cell, one per seed;
-    ``show_horizon``: the label names the horizon (a figure with one backend at
-    several horizons), and each horizon has its own colour and marker."""
+    ``show_horizon``: the label names the horizon (a figure with a backend at several
+    horizons); ``horizons``: the horizons its backend has in the figure, each drawn in
+    a shade and marker of its own (:func:`~comparisons.reporting.plot_style.horizon_style`)."""
 
     backend: str
     constraints: str
     logs: tuple[SimLog, ...]
     horizon: int | None = None
     show_horizon: bool = False
+    horizons: tuple[int, ...] = ()
 
     @classmethod
-    def of(cls, logs: Sequence[SimLog], show_horizon: bool = False) -> "RunGroup":
-        return cls(logs[0].meta["backend"], logs[0].meta["constraints"], tuple(logs), logs[0].horizon, show_horizon)
+    def of(cls, logs: Sequence[SimLog], show_horizon: bool = False, horizons: Sequence[int] = ()) -> "RunGroup":
+        return cls(logs[0].meta["backend"], logs[0].meta["constraints"], tuple(logs), logs[0].horizon, show_horizon, tuple(horizons))
+
+    @property
+    def horizon_rank(self) -> int:
+        """Where :attr:`horizon` is among :attr:`horizons` (0: the shortest)."""
+        return sorted(self.horizons).index(self.horizon) if self.horizon in self.horizons else 0
 
     @property
     def name(self) -> str:
@@ -201,7 +208,7 @@ def mean_band(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 def draw_group(ax, group: RunGroup, t: np.ndarray, Y: np.ndarray, with_seeds: bool = True) -> Line2D:
     """The mean line of a group over seeds, with its band from :data:`MIN_SEEDS_FOR_INTERVAL` seeds on."""
     mean, low, high, n = mean_band(Y)
-    kw = ps.line_kwargs(group.backend, group.constraints, len(t), style_key=group.name)
+    kw = ps.line_kwargs(group.backend, group.constraints, len(t), horizon_rank=group.horizon_rank, horizon_count=max(len(group.horizons), 1))
     line = ax.plot(t, mean, label=group.label(with_seeds), **kw)[0]
     if len(group.logs) >= MIN_SEEDS_FOR_INTERVAL:
         ok = n >= MIN_SEEDS_FOR_INTERVAL

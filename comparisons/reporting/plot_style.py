@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_hex, to_rgb
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
@@ -115,12 +116,33 @@ def series_label(backend: str, constraints: str, name: str | None = None) -> str
     return f"{name} (ignores constraints)" if is_baseline(backend) else f"{name}, {constraints}"
 
 
-def line_kwargs(backend: str, constraints: str, points: int, marks: int = 10, style_key: str | None = None) -> dict:
+#: Markers of a backend's further horizons (its own marker is the shortest's).
+HORIZON_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h")
+#: How far towards white the shortest of several horizons of a backend is drawn (the
+#: longest in the backend's colour).
+HORIZON_LIGHTEN = 0.6
+
+
+def horizon_style(backend: str, rank: int, count: int) -> BackendStyle:
+    """The style of ``backend`` at the ``rank``-th shortest of ``count`` horizons in a
+    figure: its colour, lighter for shorter horizons, and a marker of its own per horizon
+    (its usual style for one horizon)."""
+    s = backend_style(backend)
+    if count <= 1:
+        return s
+    mix = HORIZON_LIGHTEN * (count - 1 - rank) / (count - 1)
+    colour = to_hex(tuple(c + (1.0 - c) * mix for c in to_rgb(s.colour)))
+    others = [m for m in HORIZON_MARKERS if m != s.marker]
+    marker = s.marker if rank == 0 else others[(rank - 1) % len(others)]
+    return BackendStyle(colour, marker, s.zorder, (s.phase + rank / (2 * count)) % 1.0)
+
+
+def line_kwargs(backend: str, constraints: str, points: int, marks: int = 10, horizon_rank: int = 0, horizon_count: int = 1) -> dict:
     """Keyword arguments of ``ax.plot`` for a series of ``points`` points: about
     ``marks`` markers, at the backend's phase of the marker period (so two backends'
-    markers never sit on the same points). ``style_key`` (default the backend) picks
-    the colour and marker: a lane label ``nmpc@L=10`` gets a spare style of its own."""
-    s = backend_style(style_key or backend)
+    markers never sit on the same points). A backend at the ``horizon_rank``-th of
+    ``horizon_count`` horizons in the figure is drawn in :func:`horizon_style`."""
+    s = horizon_style(backend, horizon_rank, horizon_count)
     step = max(1, points // marks)
     return dict(
         color=s.colour, marker=s.marker, ls=constraint_linestyle(backend, constraints), lw=1.4, ms=4.5,

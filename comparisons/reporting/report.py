@@ -104,8 +104,11 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         {(m["backend"], m.get("horizon"), m["constraints"]) for _, m in cells if m["scenario"] == scenario},
         key=lambda bhc: (backend_order(bhc[0]), bhc[1] or 0, bhc[2]),
     )
-    several = len({(b, h) for b, h, _ in compare}) > len({b for b, _, _ in compare})  # a backend at several horizons
-    groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode, h)], several) for b, h, mode in compare]
+    horizons = {b: sorted({h for c, h, _ in compare if c == b and h is not None}) for b, _, _ in compare}
+    several = any(len(hs) > 1 for hs in horizons.values())  # a backend at several horizons: labels name them
+    groups = [
+        RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode, h)], several, horizons[b]) for b, h, mode in compare
+    ]
     if groups:
         n = sorted({len(g.logs) for g in groups})
         band = (
