@@ -26,38 +26,54 @@ def load_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
     return reported_cells(root)
 
 
-def _groups(metrics: list[RunMetrics]) -> list[tuple[tuple[str, str, str], list[RunMetrics]]]:
-    """The runs by (scenario, backend, constraints), in report order."""
-    groups: dict[tuple[str, str, str], list[RunMetrics]] = {}
+def _groups(metrics: list[RunMetrics]) -> list[tuple[tuple[str, str, int | None, str], list[RunMetrics]]]:
+    """The runs by (scenario, backend, horizon, constraints), in report order (a
+    ``metrics.json`` of a version before horizons has none: None)."""
+    groups: dict[tuple[str, str, int | None, str], list[RunMetrics]] = {}
     for m in metrics:
-        groups.setdefault((m.scenario, m.backend, m.constraints), []).append(m)
-    return sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2]))
+        groups.setdefault((m.scenario, m.backend, m.horizon, m.constraints), []).append(m)
+    return sorted(groups.items(), key=lambda kv: (kv[0][0], backend_order(kv[0][1]), kv[0][2] or 0, kv[0][3]))
+
+
+def _shown(horizon: int | None) -> str:
+    return "" if horizon is None else str(horizon)
 
 
 def summary_rows(metrics: list[RunMetrics]) -> list[list[str]]:
+    """A row per (scenario, backend, horizon, constraints) over its seeds."""
     rows = []
-    for (scen, backend, mode), ms in _groups(metrics):
+    for (scen, backend, horizon, mode), ms in _groups(metrics):
         median_ms = 1e3 * float(sorted(m.solve_time.median_s for m in ms)[len(ms) // 2])
-        rows.append([scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
+        rows.append([scen, backend, _shown(horizon), mode, str(len(ms))] + [metric.fmt(ms) for metric in SUMMARY_METRICS] + [f"{median_ms:.2f}"])
     return rows
 
 
-SUMMARY_HEADER = ["scenario", "backend", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
+SUMMARY_HEADER = ["scenario", "backend", "horizon", "constraints", "seeds"] + [m.label for m in SUMMARY_METRICS] + ["median plan (ms)"]
 
 
 def truth_header() -> list[str]:
-    return ["scenario", "backend", "constraints", "seeds"] + [m.label for m in truth_metrics()]
+    return ["scenario", "backend", "horizon", "constraints", "seeds"] + [m.label for m in truth_metrics()]
 
 
 def truth_rows(metrics: list[RunMetrics]) -> list[list[str]]:
-    """Per (scenario, backend, constraints): the mean per run of every constraint's
+    """Per (scenario, backend, horizon, constraints): the mean per run of every constraint's
     count on the truth, the infeasible and fallback UAV-slots and the inverted flight."""
-    return [[scen, backend, mode, str(len(ms))] + [metric.fmt(ms) for metric in truth_metrics()] for (scen, backend, mode), ms in _groups(metrics)]
+    return [
+        [scen, backend, _shown(horizon), mode, str(len(ms))] + [metric.fmt(ms) for metric in truth_metrics()]
+        for (scen, backend, horizon, mode), ms in _groups(metrics)
+    ]
 
 
 def _pick(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
-    runs = _runs(cells, scenario, backend, constraints)
+    """The first seed's run of ``backend`` in ``scenario`` at its shortest horizon flown."""
+    runs = _runs(cells, scenario, backend, constraints, shortest_horizon(cells, scenario, backend))
     return runs[0] if runs else None
+
+
+def shortest_horizon(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str) -> int | None:
+    """The shortest horizon ``backend`` flew in ``scenario`` (None: none flown, or files without horizons)."""
+    flown = [m.horizon for _, m in cells if m.scenario == scenario and m.backend == backend and m.horizon is not None]
+    return min(flown) if flown else None
 
 
 def _baseline_run(cells: list[tuple[Path, RunMetrics]], scenario: str) -> Path | None:
@@ -70,12 +86,15 @@ def _baseline_run(cells: list[tuple[Path, RunMetrics]], scenario: str) -> Path |
     return None
 
 
-def _runs(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None) -> list[Path]:
-    """The run directories of one cell, by seed."""
+def _runs(
+    cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None, horizon: int | None = None
+) -> list[Path]:
+    """The run directories of one cell (at ``horizon``; None: any), by seed."""
     seeds = sorted(
         (m.seed, path)
         for path, m in cells
         if m.scenario == scenario and m.backend == backend and (constraints is None or m.constraints == constraints)
+        and (horizon is None or m.horizon == horizon)
     )
     return [path for _, path in seeds]
 
@@ -102,8 +121,15 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
         seeds = ", ".join(label for label, _ in rows)
         made.append((name, f"{scenario}: UAV tracks and altitudes (a-f of the paper's figure): {seeds}; vector copy figures/{Path(name).with_suffix('.pdf')}"))
     # SNR and disguise: every backend and constraint mode, the mean over seeds
-    compare = sorted({(m.backend, m.constraints) for _, m in cells if m.scenario == scenario}, key=lambda bc: (backend_order(bc[0]), bc[1]))
-    groups = [RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode)]) for b, mode in compare]
+    compare = sorted(
+        {(m.backend, m.horizon, m.constraints) for _, m in cells if m.scenario == scenario},
+        key=lambda bhc: (backend_order(bhc[0]), bhc[1] or 0, bhc[2]),
+    )
+    horizons = {b: sorted({h for c, h, _ in compare if c == b and h is not None}) for b, _, _ in compare}
+    several = any(len(hs) > 1 for hs in horizons.values())  # a backend at several horizons: labels name them
+    groups = [
+        RunGroup.of([SimLog.load(p / "log.npz") for p in _runs(cells, scenario, b, mode, h)], several, horizons[b]) for b, h, mode in compare
+    ]
     if groups:
         n = sorted({len(g.logs) for g in groups})
         band = (

@@ -1,7 +1,8 @@
 """Options of the NMPC backend and the shape that keys its NLP cache.
 
-:class:`NmpcOptions` (TOML table ``[planner.nmpc]``) has no keys of its own: it is four
-groups, each a sub-table, split by what a setting changes:
+:class:`NmpcOptions` (TOML table ``[planner.nmpc]``) has one key of its own, the
+``horizon`` of every backend (:class:`~covert_nmpc.planners.horizon.PlannerOptions`), and
+four groups, each a sub-table, split by what a setting changes:
 
 - :class:`NmpcFormulation` ``[planner.nmpc.formulation]``: the NLP itself, that is
   which problem is solved (the smoothing of the objective (13), the sign-fix rounds
@@ -35,6 +36,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.specs import active_constraints, registered_constraints
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
+from covert_nmpc.planners.horizon import PlannerOptions
 
 
 class NlpSolver(enum.Enum):
@@ -150,7 +152,7 @@ class NmpcBuild:
 
 
 @dataclass(frozen=True)
-class NmpcOptions:
+class NmpcOptions(PlannerOptions):
     """Options of the ``nmpc`` backend (TOML table ``[planner.nmpc]``): four groups,
     each a sub-table (this module's docstring says which setting is in which).
 
@@ -174,6 +176,7 @@ class NmpcOptions:
     build: NmpcBuild = option(factory=NmpcBuild, help="how the NLP is built and what it may cost")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name, cls in (("formulation", NmpcFormulation), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(name, f"must be a {cls.__name__} ([planner.nmpc.{name}] table), got {getattr(self, name)!r}")

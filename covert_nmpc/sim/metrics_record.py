@@ -315,8 +315,10 @@ class RunMetrics:
     uavs_lost: int | None = None  #: None: not measured by the version that wrote the file
     first_messages: FrozenMap[PlanStatus, FirstMessage] | None = None  #: None: not recorded by the version that wrote the file
     #: length W (slots) of the flown windows the window-judged constraints (12) were
-    #: judged on (today the horizon L); None: not recorded (older files judged windows of L)
+    #: judged on (``[model] avg_window``, else L); None: not recorded (older files judged windows of L)
     window_slots: int | None = None
+    #: the planning horizon flown, in slots; None: not recorded (older files flew ``[model] L``)
+    horizon: int | None = None
 
     @property
     def plans(self) -> PlanCounts:
@@ -355,6 +357,7 @@ class RunMetrics:
         out: dict[str, Any] = {
             "scenario": self.scenario,
             "backend": self.backend,
+            **({} if self.horizon is None else {"horizon": self.horizon}),
             "constraints": self.constraints,
             "estimation": self.estimation,
             "seed": self.seed,
@@ -413,6 +416,7 @@ class RunMetrics:
                 uavs_lost=d.get("uavs_lost"),
                 first_messages=None if firsts is None else FrozenMap.of((PlanStatus(k), FirstMessage.from_dict(v)) for k, v in firsts.items()),
                 window_slots=d.get("window_slots"),
+                horizon=d.get("horizon"),
             )
         except KeyError as err:
             raise InputError(source, f"missing key {err.args[0]!r}: not the metrics.json of a run") from None
