@@ -178,9 +178,9 @@ def test_truth_table_has_every_constraint_and_the_inverted_flight():
     ]
     header, row = truth_header(), truth_rows(runs)[0]
     extra = ["infeasible UAV-slots (%)", "fallback UAV-slots (%)", "abs(theta) > pi/2 (% of flight time)"]
-    assert header[4:] == [count_label(spec) for spec in in_flight()] + extra
+    assert header[5:] == [count_label(spec) for spec in in_flight()] + extra
     col = dict(zip(header, row))
-    assert row[:4] == ["a", "nmpc", "robust", "3"] and col["slots below C"] == "0.0"
+    assert row[:5] == ["a", "nmpc", "", "robust", "3"] and col["slots below C"] == "0.0"
     assert col["no-fly entries"].startswith("1.0 [0.0, ")  # 0, 1, 2 entries
     assert col["infeasible UAV-slots (%)"].startswith("10.0 [0.0, ")  # 0, 10, 20 of 100
     assert col["fallback UAV-slots (%)"].startswith("5.0 [0.0, ")

@@ -165,12 +165,13 @@ def test_compare_lane_labels_beside_the_backends_own_horizon(tmp_path, capsys):
 
 def test_claims_judge_a_backend_at_its_shortest_horizon():
     from comparisons.reporting.claims import at_shortest_horizon  # new with horizons
+    from tests.support.metrics import run_metrics
 
     cells = [
-        {"scenario": "a", "backend": "tree-paper", "horizon": h, "seed": s} for h in (4, 3) for s in (0, 1)
-    ] + [{"scenario": "a", "backend": "random", "seed": 0}]  # a metrics.json of a version before horizons
+        run_metrics("a", "tree-paper", "robust", horizon=h, seed=s) for h in (4, 3) for s in (0, 1)
+    ] + [run_metrics("a", "random", "robust")]  # a metrics.json of a version before horizons
     kept = at_shortest_horizon(cells)
-    assert [m.get("horizon") for m in kept] == [3, 3, None]
+    assert [m.horizon for m in kept] == [3, 3, None]
 
 
 def test_a_log_written_before_horizons_loads_with_its_plans_horizon(tmp_path):
@@ -179,7 +180,7 @@ def test_a_log_written_before_horizons_loads_with_its_plans_horizon(tmp_path):
     log.save(tmp_path / "log.npz")
     old = SimLog.load(tmp_path / "log.npz")
     assert old.horizon == 3
-    assert compute_metrics(old)["horizon"] == 3
+    assert compute_metrics(old).horizon == 3
 
 
 def test_solve_plans_an_instance_over_a_shorter_horizon(tmp_path, capsys):

@@ -34,7 +34,7 @@ from covert_nmpc.sim.simulator import Simulation
 
 RUNS = Path(__file__).parent / "data" / "runs"
 #: keys the record adds to a metrics.json of the versions above (run level, per UAV)
-NEW_KEYS = {"given_up_slots", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
+NEW_KEYS = {"given_up_slots", "horizon", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 NEW_UAV_KEYS = {"given_up_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 JUDGED_SINCE = {"flight_path_violations", "no_fly_violations"}
 

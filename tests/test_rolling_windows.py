@@ -320,7 +320,7 @@ def test_run_says_it_flies_rolling_windows_and_judges_windows_of_W(tmp_path, cap
     out = tmp_path / "run"
     assert main(["run", str(path), "--backend", "tree-exact", "--slots", "6", "--no-plots", "--out", str(out)]) == 0
     first = capsys.readouterr().out.splitlines()[0]
-    assert first == "paper-case2: backend tree-exact, robust constraints, rolling average-distance windows of 2 slots, 6 slots, seed 2"
+    assert first == "paper-case2: backend tree-exact, horizon 3, robust constraints, rolling average-distance windows of 2 slots, 6 slots, seed 2"
     assert judge_run(SimLog.load(out / "log.npz"), FEASIBILITY_TOL)[AVG_DISTANCE].bad.size == 5  # windows t_1..t_2 to t_5..t_6
 
 

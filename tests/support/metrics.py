@@ -31,6 +31,7 @@ def run_metrics(
     min_snr_db: float | None = 6.0,
     median_s: float = 0.01,
     inverted_s: float = 0.0,
+    horizon: int | None = None,
 ) -> RunMetrics:
     """A one-UAV run: ``below`` slots below C and the other counts in ``violations``
     (0 for the rest), ``infeasible`` of its ``slots`` UAV-slots infeasible."""
@@ -54,5 +55,5 @@ def run_metrics(
         complete=True, C_db=5.0, S0_m=100.0, min_snr_db=min_snr_db, min_separation_m=None,
         truth=FrozenMap.of((spec, ConstraintCount(n)) for spec, n in counts.items()),
         disguise_mean_per_uav_per_node_per_slot=disguise, disguise_cumulative_total=disguise * slots,
-        per_uav=(uav,), solve_time=times, uavs_lost=0, first_messages=FrozenMap(),
+        per_uav=(uav,), solve_time=times, uavs_lost=0, first_messages=FrozenMap(), horizon=horizon,
     )
