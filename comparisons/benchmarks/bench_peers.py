@@ -1,0 +1,248 @@
+"""Peers benchmark (issue 12, item 5): ``python -m comparisons.benchmarks.bench_peers [--quick]``.
+
+The NMPC's per-slot NLP solved by our backend's solver and by the same NLP written in
+do-mpc and in rockit (:mod:`comparisons.peers`; optional extra ``peers``), all with IPOPT
+and MUMPS and the NMPC's IPOPT options, on the same instances, from the same start (the
+NMPC's cold start: the shared fallback rule's grid plan), one process. Prints a Markdown
+table per instance family: median wall time per solve, iterations, where the time goes
+(CasADi's function evaluations against IPOPT's and MUMPS's own work), the exact J of
+every plan re-scored by the shared model (:func:`covert_nmpc.model.score_plan`) against
+ours, and how many plans pass the shared checker.
+
+Solvers (rows):
+
+- ``ours``: the NMPC's ``BuiltSolver`` with the default options (the CasADi virtual
+  machine), one call of its nlpsol Function;
+- ``ours + jit``: the fastest IPOPT configuration of docs/nmpc.md, compiled NLP functions
+  (compiled once per shape and cached; the compile is not in the times);
+- ``do-mpc``: ``make_step`` of a discrete-time do-mpc MPC;
+- ``rockit``: ``ocp.solve()`` (rockit's default, through Opti; MX graph);
+- ``rockit + expand, to_function``: rockit's fastest documented way for repeated
+  solves, with the MX graph expanded to SX.
+
+Each instance is solved ``--repeats`` times by every solver, the solvers taking turns
+(so the machine's load falls on all alike); a solver's time on an instance is the median
+of its repeats, the table shows the median over the instances and the median of the
+per-instance ratios to ``ours``. Saved instances (docs/instances.md) may replace the
+generated ones: ``--instances DIR`` (every ``*.json``, grouped by shape).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from comparisons.benchmarks.bench_nmpc import start_instance, table
+from comparisons.peers.result import EVAL_ENTRIES, PeerResult
+from covert_nmpc.model import PlanningInstance, score_plan
+from covert_nmpc.nmpc import NmpcOptions
+from covert_nmpc.nmpc.constraints import constraint_bounds
+from covert_nmpc.nmpc.options import NlpSolver, ProblemShape
+from covert_nmpc.nmpc.parameters import instance_values
+from covert_nmpc.nmpc.solver import BuiltSolver
+from covert_nmpc.nmpc.warm_start import fallback_start, initial_vector
+
+FULL_FAMILIES = ((3, 2, 3), (3, 2, 10), (8, 4, 10))
+QUICK_FAMILIES = ((3, 2, 3), (3, 2, 10))
+#: relative tolerance of "same exact J"
+SAME_J = 1e-6
+
+
+@dataclass
+class Tally:
+    """Everything one solver measured on one family."""
+
+    build_s: float = 0.0
+    times: dict[int, list[float]] = field(default_factory=dict)  #: instance -> wall per repeat
+    cpu: dict[int, list[float]] = field(default_factory=dict)  #: instance -> CPU time of the process per repeat
+    solver_s: dict[int, list[float]] = field(default_factory=dict)
+    eval_s: dict[int, list[float]] = field(default_factory=dict)
+    iterations: dict[int, int] = field(default_factory=dict)
+    objective: dict[int, float] = field(default_factory=dict)
+    feasible: dict[int, bool] = field(default_factory=dict)
+    converged: dict[int, bool] = field(default_factory=dict)
+
+
+class OursSolver:
+    """Our backend's solver of one shape: one nlpsol call per solve (no candidates, no
+    re-scoring: the same work a peer's solve does)."""
+
+    def __init__(self, instance: PlanningInstance, options: NmpcOptions) -> None:
+        started = time.perf_counter()
+        self.options = options
+        self.built = BuiltSolver(ProblemShape.of(instance), options, None)
+        self.build_time_s = time.perf_counter() - started
+        if options.jit and self.built.library is None:
+            raise RuntimeError(f"jit asked for and not used: {self.built.jit_note}")
+
+    def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
+        pr, o = self.built.problem, self.options
+        w0 = initial_vector(pr.variables, instance, start_controls)
+        p = pr.parameters.pack(instance_values(instance, False))
+        lbx, ubx = pr.variables.bounds(instance, o.backoff)
+        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.backoff)
+        out = self.built.solve(w0, p, lbx, ubx, lbg, ubg)
+        stats = self.built.function.stats()
+        evals = sum(float(stats.get(f"t_wall_{name}", 0.0)) for name in EVAL_ENTRIES)
+        controls = pr.variables.controls(out.w) if out.w is not None else start_controls
+        return PeerResult(controls, out.status, out.converged, out.iterations, out.time_s, evals, out.time_s)
+
+
+def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> dict[str, Callable[[], object]]:
+    """Constructors of every solver of the table for the shape of ``instance``; all get
+    ``options`` (IPOPT's settings, ``backoff``, the surrogate's smoothing)."""
+    from comparisons.peers.dompc_peer import DoMpcPeer
+    from comparisons.peers.rockit_peer import RockitPeer
+
+    out = {
+        "ours": lambda: OursSolver(instance, options),
+        "ours + jit": lambda: OursSolver(instance, replace(options, jit=True)),
+        "do-mpc": lambda: DoMpcPeer(instance, options),
+        "rockit": lambda: RockitPeer(instance, options),
+        "rockit + expand, to_function": lambda: _RockitFunction(RockitPeer(instance, options, expand=True), instance),
+    }
+    if fatrop:
+        out["ours, fatrop + jit (not IPOPT)"] = lambda: OursSolver(instance, replace(options, jit=True, solver=NlpSolver.FATROP))
+    return out
+
+
+class _RockitFunction:
+    """rockit's ``to_function`` path; iterations and evaluation split from ``ocp.solve()``
+    of the same Ocp (same NLP, same start), the time from the Function call."""
+
+    def __init__(self, peer, instance: PlanningInstance) -> None:
+        started = time.perf_counter()
+        self.peer = peer
+        peer.function(instance)
+        self.build_time_s = peer.build_time_s + time.perf_counter() - started
+        self._detail: dict[int, PeerResult] = {}
+
+    def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
+        key = id(instance)
+        if key not in self._detail:
+            self._detail[key] = self.peer.solve(instance, start_controls)
+        d = self._detail[key]
+        controls, wall = self.peer.solve_function(instance, start_controls)
+        return PeerResult(controls, d.status, d.converged, d.iterations, wall, d.eval_s, wall)
+
+
+def run_family(instances: list[PlanningInstance], repeats: int, options: NmpcOptions, fatrop: bool) -> dict[str, Tally]:
+    """Every solver on every instance ``repeats`` times, from the same starts. Each solver
+    solves the first instance once before the clock runs (rockit transcribes its Ocp on
+    its first solve, a compiled library is loaded on its first call)."""
+    makers = solvers(instances[0], options, fatrop)
+    starts = [fallback_start(inst).controls for inst in instances]
+    built, tallies = {}, {}
+    for name, make in makers.items():
+        built[name] = make()
+        tallies[name] = Tally(build_s=built[name].build_time_s)
+        built[name].solve(instances[0], starts[0])
+    names = list(built)
+    for r in range(repeats):
+        for i, (inst, start) in enumerate(zip(instances, starts)):
+            order = names[r % len(names):] + names[: r % len(names)]  # take turns
+            for name in order:
+                cpu = time.process_time()
+                res = built[name].solve(inst, start)
+                cpu = time.process_time() - cpu
+                t = tallies[name]
+                t.cpu.setdefault(i, []).append(cpu)
+                t.times.setdefault(i, []).append(res.wall_s)
+                t.solver_s.setdefault(i, []).append(res.solver_s)
+                t.eval_s.setdefault(i, []).append(res.eval_s)
+                if r == 0:
+                    score = score_plan(inst, res.controls)
+                    t.iterations[i], t.objective[i], t.feasible[i], t.converged[i] = res.iterations, score.objective, score.feasible, res.converged
+    return tallies
+
+
+def _med(per_instance: dict[int, list[float]]) -> dict[int, float]:
+    return {i: statistics.median(v) for i, v in per_instance.items()}
+
+
+def family_rows(label: str, tallies: dict[str, Tally]) -> list[list[str]]:
+    ref = tallies["ours"]
+    ref_t, ref_cpu = _med(ref.times), _med(ref.cpu)
+    rows = []
+    for name, t in tallies.items():
+        times, cpu, solver, evals = _med(t.times), _med(t.cpu), _med(t.solver_s), _med(t.eval_s)
+        idx = sorted(times)
+        ratio = statistics.median(times[i] / ref_t[i] for i in idx)
+        cpu_ratio = statistics.median(cpu[i] / ref_cpu[i] for i in idx)
+        rel = [(t.objective[i] - ref.objective[i]) / max(abs(ref.objective[i]), 1e-12) for i in idx]
+        same = sum(abs(x) <= SAME_J for x in rel)
+        better = sum(x > SAME_J for x in rel)
+        worse = len(rel) - same - better
+        own = [solver[i] - evals[i] for i in idx]
+        layer = [times[i] - solver[i] for i in idx]
+        rows.append([
+            label, name, str(len(idx)), f"{t.build_s:.2f}",
+            f"{statistics.median(t.iterations[i] for i in idx):g}",
+            f"{statistics.median(times.values()) * 1e3:.1f}",
+            f"{statistics.median(cpu.values()) * 1e3:.1f}",
+            f"{statistics.median(evals.values()) * 1e3:.1f}",
+            f"{statistics.median(own) * 1e3:.1f}",
+            f"{statistics.median(layer) * 1e3:.1f}",
+            f"{ratio:.2f} / {cpu_ratio:.2f}",
+            f"{np.mean([t.objective[i] for i in idx]):.4f}",
+            f"{same} / {better} / {worse}, worst {min(rel) * 100:+.3f} %",
+            f"{sum(t.feasible.values())} / {len(idx)}",
+            f"{sum(t.converged.values())} / {len(idx)}",
+        ])
+    return rows
+
+
+HEADER = [
+    "instances", "solver", "n", "build s", "iterations (median)", "wall ms per solve (median)", "CPU ms",
+    "function evaluations ms", "IPOPT + MUMPS own ms", "modelling layer ms", "wall / CPU time vs ours (median)", "mean exact J",
+    "exact J same / better / worse than ours (rel. 1e-6)", "passes our checker", "IPOPT converged",
+]
+
+
+def generated(families, n_instances: int) -> dict[str, list[PlanningInstance]]:
+    return {f"{n}x{m} L={L}": [start_instance(n, m, L, seed) for seed in range(n_instances)] for n, m, L in families}
+
+
+def saved(directory: Path) -> dict[str, list[PlanningInstance]]:
+    groups: dict[str, list[PlanningInstance]] = {}
+    for path in sorted(directory.glob("*.json")):
+        inst = PlanningInstance.load(path)
+        groups.setdefault(f"{inst.n_uavs}x{inst.n_nodes} L={inst.L}", []).append(inst)
+    return groups
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N = 3, M = 2 at L = 3 and 10 only, fewer instances and repeats")
+    parser.add_argument("--instances", type=Path, help="a directory of saved instances (*.json) instead of the generated ones")
+    parser.add_argument("--n", type=int, help="instances per family (default 10, quick 5)")
+    parser.add_argument("--repeats", type=int, help="solves per instance and solver (default 5, quick 3)")
+    parser.add_argument("--jit-cache", default="", help="directory of the compiled NLPs (default: the NMPC's)")
+    parser.add_argument("--tol", type=float, help="IPOPT tol of every solver (default: the NMPC's, 1e-4)")
+    parser.add_argument("--fatrop", action="store_true", help="also ours with fatrop + jit (compiles for minutes at 8x4 L=10)")
+    args = parser.parse_args(argv)
+    n = args.n or (5 if args.quick else 10)
+    repeats = args.repeats or (3 if args.quick else 5)
+    options = NmpcOptions(jit_cache_dir=args.jit_cache)
+    if args.tol is not None:
+        options = replace(options, tol=args.tol)
+    families = saved(args.instances) if args.instances else generated(QUICK_FAMILIES if args.quick else FULL_FAMILIES, n)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"# Peers: the NMPC's NLP in do-mpc and rockit (load average {load:.2f}; {repeats} repeats; IPOPT tol {options.tol:g})\n")
+    rows = []
+    for label, instances in families.items():
+        rows += family_rows(label, run_family(instances, repeats, options, args.fatrop))
+        print(f"{label}: done", flush=True)
+    print()
+    print(table(HEADER, rows))
+
+
+if __name__ == "__main__":
+    main()
