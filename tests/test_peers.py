@@ -1,4 +1,4 @@
-"""The NMPC's NLP in do-mpc and rockit (comparisons.peers, optional extra ``peers``).
+"""The NMPC's NLP in do-mpc and rockit (comparisons.experiments.peers, optional extra ``peers``).
 
 The one-slot cut of the NLP is tested without the extra (it is our own code); the peers
 themselves only where do-mpc and rockit are installed (skipped otherwise, saying so).
@@ -10,10 +10,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from comparisons.benchmarks.bench_nmpc import start_instance
-from comparisons.benchmarks.bench_peers import OursSolver
-from comparisons.peers.stages import StageFunctions
-from covert_nmpc.model import ControlGrid, score_plan
+from comparisons.experiments.paper_like import paper_like_instance
+from comparisons.experiments.peers.dompc_peer import DoMpcPeer
+from comparisons.experiments.peers.ours import OursSolver
+from comparisons.experiments.peers.rockit_peer import RockitPeer
+from comparisons.experiments.peers.stages import StageFunctions
+from covert_nmpc.model import ControlGrid, ModelParams, score_plan
 from covert_nmpc.nmpc import NmpcOptions
 from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
 from covert_nmpc.nmpc.nlp import build_problem
@@ -22,6 +24,11 @@ from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import fallback_start, initial_vector
 
 SKIP_REASON = "the optional extra 'peers' is not installed (pip install '.[peers]')"
+
+
+def start_instance(n: int, m: int, L: int, seed: int):
+    """A paper-like planning step (the NMPC benchmark's instances)."""
+    return paper_like_instance(np.random.default_rng([n, m, L, seed]), n, m, ModelParams(L=L))
 
 
 def _silent(instance):
@@ -77,12 +84,8 @@ def test_first_step_safety_refused():
 def _peer(kind, instance, options):
     if kind == "do-mpc":
         pytest.importorskip("do_mpc", reason=SKIP_REASON)
-        from comparisons.peers.dompc_peer import DoMpcPeer
-
         return DoMpcPeer(instance, options)
     pytest.importorskip("rockit", reason=SKIP_REASON)
-    from comparisons.peers.rockit_peer import RockitPeer
-
     return RockitPeer(instance, options, expand=kind == "rockit + expand")
 
 
@@ -122,8 +125,6 @@ def test_peer_reuses_its_problem_across_instances(kind):
 
 def test_rockit_function_gives_the_solve_plan():
     pytest.importorskip("rockit", reason=SKIP_REASON)
-    from comparisons.peers.rockit_peer import RockitPeer
-
     instance = start_instance(3, 2, 3, 0)
     peer = RockitPeer(instance, NmpcOptions(), expand=True)
     start = fallback_start(instance).controls

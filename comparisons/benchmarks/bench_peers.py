@@ -1,7 +1,7 @@
 """Peers benchmark (issue 12, item 5): ``python -m comparisons.benchmarks.bench_peers [--quick]``.
 
 The NMPC's per-slot NLP solved by our backend's solver and by the same NLP written in
-do-mpc and in rockit (:mod:`comparisons.peers`; optional extra ``peers``), all with IPOPT
+do-mpc and in rockit (:mod:`comparisons.experiments.peers`; optional extra ``peers``), all with IPOPT
 and MUMPS and the NMPC's IPOPT options, on the same instances, from the same start (the
 NMPC's cold start: the shared fallback rule's grid plan), one process. Prints a Markdown
 table per instance family: median wall time per solve, iterations, where the time goes
@@ -40,14 +40,14 @@ from typing import Callable
 import numpy as np
 
 from comparisons.benchmarks.bench_nmpc import start_instance, table
-from comparisons.peers.result import EVAL_ENTRIES, PeerResult
+from comparisons.experiments.peers.dompc_peer import DoMpcPeer
+from comparisons.experiments.peers.ours import OursSolver
+from comparisons.experiments.peers.result import PeerResult
+from comparisons.experiments.peers.rockit_peer import RockitPeer
 from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.nmpc import NmpcOptions
-from covert_nmpc.nmpc.constraints import constraint_bounds
-from covert_nmpc.nmpc.options import NlpSolver, ProblemShape
-from covert_nmpc.nmpc.parameters import instance_values
-from covert_nmpc.nmpc.solver import BuiltSolver
-from covert_nmpc.nmpc.warm_start import fallback_start, initial_vector
+from covert_nmpc.nmpc.options import NlpSolver
+from covert_nmpc.nmpc.warm_start import fallback_start
 
 FULL_FAMILIES = ((3, 2, 3), (3, 2, 10), (8, 4, 10))
 QUICK_FAMILIES = ((3, 2, 3), (3, 2, 10))
@@ -70,37 +70,9 @@ class Tally:
     converged: dict[int, bool] = field(default_factory=dict)
 
 
-class OursSolver:
-    """Our backend's solver of one shape: one nlpsol call per solve (no candidates, no
-    re-scoring: the same work a peer's solve does)."""
-
-    def __init__(self, instance: PlanningInstance, options: NmpcOptions) -> None:
-        started = time.perf_counter()
-        self.options = options
-        self.built = BuiltSolver(ProblemShape.of(instance), options, None)
-        self.build_time_s = time.perf_counter() - started
-        if options.jit and self.built.library is None:
-            raise RuntimeError(f"jit asked for and not used: {self.built.jit_note}")
-
-    def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
-        pr, o = self.built.problem, self.options
-        w0 = initial_vector(pr.variables, instance, start_controls)
-        p = pr.parameters.pack(instance_values(instance, False))
-        lbx, ubx = pr.variables.bounds(instance, o.backoff)
-        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.backoff)
-        out = self.built.solve(w0, p, lbx, ubx, lbg, ubg)
-        stats = self.built.function.stats()
-        evals = sum(float(stats.get(f"t_wall_{name}", 0.0)) for name in EVAL_ENTRIES)
-        controls = pr.variables.controls(out.w) if out.w is not None else start_controls
-        return PeerResult(controls, out.status, out.converged, out.iterations, out.time_s, evals, out.time_s)
-
-
 def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> dict[str, Callable[[], object]]:
     """Constructors of every solver of the table for the shape of ``instance``; all get
     ``options`` (IPOPT's settings, ``backoff``, the surrogate's smoothing)."""
-    from comparisons.peers.dompc_peer import DoMpcPeer
-    from comparisons.peers.rockit_peer import RockitPeer
-
     out = {
         "ours": lambda: OursSolver(instance, options),
         "ours + jit": lambda: OursSolver(instance, replace(options, jit=True)),

@@ -1,6 +1,6 @@
 """The NMPC's per-slot NLP in rockit (PyPI ``rockit-meco``, optional extra ``peers``).
 
-How it is stated (:mod:`comparisons.peers.stages` gives the pieces):
+How it is stated (:mod:`comparisons.experiments.peers.stages` gives the pieces):
 
 - an ``Ocp`` over L control intervals of length tau, transcribed by
   ``MultipleShooting(N=L)``; the states x (N UAV states) are **discrete**,
@@ -32,8 +32,8 @@ import time
 import casadi as ca
 import numpy as np
 
-from comparisons.peers.result import PeerResult, ipopt_stats
-from comparisons.peers.stages import StageFunctions, ipopt_options
+from comparisons.experiments.peers.result import PeerResult, ipopt_stats
+from comparisons.experiments.peers.stages import StageFunctions, ipopt_options
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.options import NmpcOptions
 

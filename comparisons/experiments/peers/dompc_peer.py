@@ -1,6 +1,6 @@
 """The NMPC's per-slot NLP in do-mpc (PyPI ``do-mpc``, optional extra ``peers``).
 
-How it is stated (:mod:`comparisons.peers.stages` gives the pieces):
+How it is stated (:mod:`comparisons.experiments.peers.stages` gives the pieces):
 
 - a **discrete-time** do-mpc model: state x = the N UAV states, input u = the N commands,
   ``x+ = F(x, u)`` the shared exact slot map (no integrator: the same dynamics as ours);
@@ -35,8 +35,8 @@ from contextlib import contextmanager
 import casadi as ca
 import numpy as np
 
-from comparisons.peers.result import PeerResult, ipopt_stats
-from comparisons.peers.stages import StageFunctions, ipopt_options
+from comparisons.experiments.peers.result import PeerResult, ipopt_stats
+from comparisons.experiments.peers.stages import StageFunctions, ipopt_options
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.options import NmpcOptions
 
