@@ -13,7 +13,7 @@ import pytest
 from comparisons.experiments.paper_like import paper_like_instance
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
-from comparisons.experiments.peers.rockit_peer import RockitPeer
+from comparisons.experiments.peers.rockit_peer import Dynamics, RockitPeer
 from comparisons.experiments.peers.stages import StageFunctions
 from covert_nmpc.model import ControlGrid, ModelParams, score_plan
 from covert_nmpc.nmpc import NmpcOptions
@@ -132,3 +132,19 @@ def test_rockit_function_gives_the_solve_plan():
     controls, wall = peer.solve_function(instance, start)
     np.testing.assert_allclose(controls, solved, rtol=1e-9, atol=1e-9)
     assert wall > 0
+
+
+def test_rockit_rk4_is_an_approximation_of_the_slot_map():
+    """rockit's RK4 on (1) instead of the exact slot map: a plan close to ours, not ours;
+    more steps per slot bring it closer."""
+    pytest.importorskip("rockit", reason=SKIP_REASON)
+    instance = start_instance(3, 2, 3, 0)
+    options = NmpcOptions(tol=1e-8)
+    start = fallback_start(instance).controls
+    ours = score_plan(instance, OursSolver(instance, options).solve(instance, start).controls).objective
+    gaps = []
+    for steps in (1, 4):
+        plan = RockitPeer(instance, options, expand=True, dynamics=Dynamics.RK4, steps=steps).solve(instance, start).controls
+        gaps.append(abs(score_plan(instance, plan).objective - ours) / ours)
+    assert 1e-9 < gaps[0] < 1e-3
+    assert gaps[1] < gaps[0]

@@ -18,7 +18,10 @@ Solvers (rows):
 - ``do-mpc``: ``make_step`` of a discrete-time do-mpc MPC;
 - ``rockit``: ``ocp.solve()`` (rockit's default, through Opti; MX graph);
 - ``rockit + expand, to_function``: rockit's fastest documented way for repeated
-  solves, with the MX graph expanded to SX.
+  solves, with the MX graph expanded to SX;
+- ``rockit + expand, RK4 on (1)``: not our NLP: the dynamics as rockit users usually
+  write them (``set_der`` with the right-hand side of (1), one RK4 step per slot) instead
+  of the exact slot map; the exact J and the checker measure what the approximation costs.
 
 Each instance is solved ``--repeats`` times by every solver, the solvers taking turns
 (so the machine's load falls on all alike); a solver's time on an instance is the median
@@ -43,7 +46,7 @@ from comparisons.benchmarks.bench_nmpc import start_instance, table
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
 from comparisons.experiments.peers.result import PeerResult
-from comparisons.experiments.peers.rockit_peer import RockitPeer
+from comparisons.experiments.peers.rockit_peer import Dynamics, RockitPeer
 from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.nmpc import NmpcOptions
 from covert_nmpc.nmpc.options import NlpSolver
@@ -79,6 +82,7 @@ def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> d
         "do-mpc": lambda: DoMpcPeer(instance, options),
         "rockit": lambda: RockitPeer(instance, options),
         "rockit + expand, to_function": lambda: _RockitFunction(RockitPeer(instance, options, expand=True), instance),
+        "rockit + expand, RK4 on (1) (approximate dynamics)": lambda: RockitPeer(instance, options, expand=True, dynamics=Dynamics.RK4),
     }
     if fatrop:
         out["ours, fatrop + jit (not IPOPT)"] = lambda: OursSolver(instance, replace(options, jit=True, solver=NlpSolver.FATROP))

@@ -5,7 +5,10 @@ How it is stated (:mod:`comparisons.experiments.peers.stages` gives the pieces):
 - an ``Ocp`` over L control intervals of length tau, transcribed by
   ``MultipleShooting(N=L)``; the states x (N UAV states) are **discrete**,
   ``set_next(x, F(x, u))`` with the shared exact slot map, so rockit integrates nothing
-  and the dynamics are exactly ours;
+  and the dynamics are exactly ours (:attr:`Dynamics.EXACT`). The way most rockit users
+  would write it, ``set_der(x, f(x, u))`` with the right-hand side of (1) and rockit's
+  integrator (``intg='rk'``: RK4, ``steps`` steps per slot), is :attr:`Dynamics.RK4`: not our
+  NLP, its plans are re-scored by the exact map to measure what that costs;
 - parameters: ``stage`` (grid ``control``: the one-slot vector of slot k + 1 on interval
   k) for the slot map and the objective, ``at`` (grid ``control`` with the last point:
   the vector of slot k at point k) for the constraint rows on X[k], the rows' bounds
@@ -27,6 +30,7 @@ from parameters and start to plan: rockit's advice for repeated solves). ``expan
 
 from __future__ import annotations
 
+import enum
 import time
 
 import casadi as ca
@@ -48,12 +52,27 @@ except ImportError:  # pragma: no cover - exercised where the extra is missing
 IPOPT_INF = 1e20
 
 
+class Dynamics(enum.Enum):
+    """How the rockit Ocp states the motion of a slot."""
+
+    EXACT = "exact slot map"  #: ``set_next`` with the shared exact step (our NLP)
+    RK4 = "rk4"  #: ``set_der`` with (1) and rockit's RK4 integrator (an approximation)
+
+
 class RockitPeer:
-    """One rockit Ocp of one problem shape; ``expand``: CasADi's ``expand`` option."""
+    """One rockit Ocp of one problem shape; ``expand``: CasADi's ``expand`` option;
+    ``dynamics``/``steps``: the slot map or RK4 with ``steps`` steps per slot."""
 
     name = "rockit"
 
-    def __init__(self, instance: PlanningInstance, options: NmpcOptions = NmpcOptions(), expand: bool = False) -> None:
+    def __init__(
+        self,
+        instance: PlanningInstance,
+        options: NmpcOptions = NmpcOptions(),
+        expand: bool = False,
+        dynamics: Dynamics = Dynamics.EXACT,
+        steps: int = 1,
+    ) -> None:
         if rockit is None:
             raise ImportError("rockit is not installed: pip install '.[peers]'")
         started = time.perf_counter()
@@ -74,7 +93,10 @@ class RockitPeer:
         x_lb, x_ub = ocp.parameter(len(self.bounded)), ocp.parameter(len(self.bounded))
         u_lb, u_ub = ocp.parameter(N * 3), ocp.parameter(N * 3)
         x0 = ocp.parameter(N * 5)
-        ocp.set_next(x, sf.step(x, u, stage))
+        if dynamics is Dynamics.EXACT:
+            ocp.set_next(x, sf.step(x, u, stage))
+        else:
+            ocp.set_der(x, sf.ode(x, u, stage))
         ocp.add_objective(ocp.sum(-sf.objective(x, ocp.next(x), stage)))
         ocp.subject_to(ocp.at_t0(x) == x0)
         ocp.subject_to(u_lb <= (u <= u_ub))
@@ -84,7 +106,7 @@ class RockitPeer:
         sums = ocp.sum(dist, include_last=True) - ocp.at_t0(dist)
         ocp.subject_to(h_lb <= (sf.horizon(sums, last) <= h_ub))
         ocp.solver("ipopt", {**ipopt_options(options), "expand": expand})
-        ocp.method(rockit.MultipleShooting(N=L))
+        ocp.method(rockit.MultipleShooting(N=L) if dynamics is Dynamics.EXACT else rockit.MultipleShooting(N=L, M=steps, intg="rk"))
         self.ocp, self.x, self.u = ocp, x, u
         self._pars = dict(stage=stage, at=at, row_lb=row_lb, row_ub=row_ub, last=last, h_lb=h_lb, h_ub=h_ub, x_lb=x_lb, x_ub=x_ub, u_lb=u_lb, u_ub=u_ub, x0=x0)
         self._function: ca.Function | None = None

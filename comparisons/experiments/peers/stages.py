@@ -8,7 +8,8 @@ weights of slot l and every block that does not depend on l (the margins, the li
 gain, tau, g, ...). With it
 
 - ``step(x, u, s)``: F(X[l-1], U[l-1]), the shared exact step of (1) for all UAVs
-  (:func:`covert_nmpc.model.step_casadi`);
+  (:func:`covert_nmpc.model.step_casadi`); ``ode(x, u, s)`` the right-hand side of (1)
+  itself (:func:`covert_nmpc.model.kinematics.derivative`), for a peer that integrates;
 - ``objective(x_prev, x_next, s)``: slot l's share of the NLP's surrogate of J (13)
   (:func:`covert_nmpc.nmpc.cost.stage_objective`, every registered objective term);
 - ``rows(x, s)``: the path rows of every registered constraint spec on X[l]
@@ -35,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance, plan_tracks, step_casadi
+from covert_nmpc.model.kinematics import derivative
 from covert_nmpc.model.specs.base import NlpHorizon, NlpStage
 from covert_nmpc.nmpc.constraints import flat_distances, horizon_rows, path_rows, positions_of, uav_node_distances
 from covert_nmpc.nmpc.cost import stage_objective
@@ -76,6 +78,7 @@ class StageFunctions:
     options: NmpcOptions
     one_slot: ParamLayout
     step: ca.Function
+    ode: ca.Function
     objective: ca.Function
     rows: ca.Function
     distances: ca.Function
@@ -96,6 +99,8 @@ class StageFunctions:
         xs, xn = _split(x, N), _split(x_next, N)
         nxt = ca.vertcat(*[step_casadi(xs[h], u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM], tau, g) for h in range(N)])
         step = ca.Function("peer_step", [x, u, P1.vector], [ca.cse(nxt)])
+        rates = [derivative(ca.vertsplit(xs[h]), ca.vertsplit(u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM]), g).tolist() for h in range(N)]
+        ode = ca.Function("peer_ode", [x, u, P1.vector], [ca.vertcat(*[r for rate in rates for r in rate])])
         d_prev, d_next = uav_node_distances(positions_of(xs), P1, 0), uav_node_distances(positions_of(xn), P1, 1)
         obj = stage_objective(positions_of(xs), positions_of(xn), d_prev, d_next, P1, 1, options)
         objective = ca.Function("peer_objective", [x, x_next, P1.vector], [ca.cse(obj)])
@@ -106,7 +111,7 @@ class StageFunctions:
         dist_fn = ca.Function("peer_distances", [x, P1.vector], [flat_distances(d_at)])
         horizon_fn, h_groups = _horizon(shape, specs, one, P1)
         return cls(
-            shape, options, one, step, objective, row_fn, dist_fn, horizon_fn,
+            shape, options, one, step, ode, objective, row_fn, dist_fn, horizon_fn,
             tuple((grp.kind, grp.size) for grp in groups), h_groups,
         )
 
