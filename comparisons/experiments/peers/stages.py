@@ -30,6 +30,7 @@ refused.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -99,7 +100,9 @@ class StageFunctions:
         xs, xn = _split(x, N), _split(x_next, N)
         nxt = ca.vertcat(*[step_casadi(xs[h], u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM], tau, g) for h in range(N)])
         step = ca.Function("peer_step", [x, u, P1.vector], [ca.cse(nxt)])
-        rates = [derivative(ca.vertsplit(xs[h]), ca.vertsplit(u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM]), g).tolist() for h in range(N)]
+        with warnings.catch_warnings():  # numpy's cos on CasADi symbols: CasADi's, with a notice
+            warnings.simplefilter("ignore", FutureWarning)
+            rates = [derivative(ca.vertsplit(xs[h]), ca.vertsplit(u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM]), g).tolist() for h in range(N)]
         ode = ca.Function("peer_ode", [x, u, P1.vector], [ca.vertcat(*[r for rate in rates for r in rate])])
         d_prev, d_next = uav_node_distances(positions_of(xs), P1, 0), uav_node_distances(positions_of(xn), P1, 1)
         obj = stage_objective(positions_of(xs), positions_of(xn), d_prev, d_next, P1, 1, options)
