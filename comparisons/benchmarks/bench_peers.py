@@ -63,6 +63,7 @@ class Tally:
     """Everything one solver measured on one family."""
 
     build_s: float = 0.0
+    size: list[str] = field(default_factory=list)  #: variables, rows, instructions of the NLP's functions
     times: dict[int, list[float]] = field(default_factory=dict)  #: instance -> wall per repeat
     cpu: dict[int, list[float]] = field(default_factory=dict)  #: instance -> CPU time of the process per repeat
     solver_s: dict[int, list[float]] = field(default_factory=dict)
@@ -100,6 +101,9 @@ class _RockitFunction:
         self.build_time_s = peer.build_time_s + time.perf_counter() - started
         self._detail: dict[int, PeerResult] = {}
 
+    def nlpsol(self):
+        return self.peer.nlpsol()
+
     def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
         key = id(instance)
         if key not in self._detail:
@@ -120,6 +124,7 @@ def run_family(instances: list[PlanningInstance], repeats: int, options: NmpcOpt
         built[name] = make()
         tallies[name] = Tally(build_s=built[name].build_time_s)
         built[name].solve(instances[0], starts[0])
+        tallies[name].size = nlp_size(built[name].nlpsol())
     names = list(built)
     for r in range(repeats):
         for i, (inst, start) in enumerate(zip(instances, starts)):
@@ -175,6 +180,31 @@ def family_rows(label: str, tallies: dict[str, Tally]) -> list[list[str]]:
     return rows
 
 
+SIZE_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+
+
+def nlp_size(solver) -> list[str]:
+    """Variables, rows and the instructions of the functions IPOPT calls (CasADi's
+    ``n_instructions``: SX operations; for an MX graph, MX nodes, marked; a compiled
+    library has none to count)."""
+    out = [str(solver.size1_in("x0")), str(solver.size1_out("g"))]
+    for name in SIZE_FUNCTIONS:
+        try:
+            fn = solver.get_function(name)
+        except RuntimeError:
+            out.append("-")
+            continue
+        if fn.class_name() not in ("SXFunction", "MXFunction"):
+            out.append("compiled")
+            continue
+        mark = "" if fn.class_name() == "SXFunction" else " (MX)"
+        out.append(f"{fn.n_instructions()}{mark}")
+    return out
+
+
+SIZE_HEADER = ["instances", "solver", "variables", "rows", *(f"{name} instructions" for name in SIZE_FUNCTIONS)]
+
+
 HEADER = [
     "instances", "solver", "n", "build s", "iterations (median)", "wall ms per solve (median)", "CPU ms",
     "function evaluations ms", "IPOPT + MUMPS own ms", "modelling layer ms", "wall / CPU time vs ours (median)", "mean exact J",
@@ -227,12 +257,16 @@ def main(argv: list[str] | None = None) -> None:
     families = saved(args.instances) if args.instances else generated(shapes, n)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# Peers: the NMPC's NLP in do-mpc and rockit (load average {load:.2f}; {repeats} repeats; IPOPT tol {options.tol:g})\n")
-    rows = []
+    rows, sizes = [], []
     for label, instances in families.items():
-        rows += family_rows(label, run_family(instances, repeats, options, args.fatrop))
+        tallies = run_family(instances, repeats, options, args.fatrop)
+        rows += family_rows(label, tallies)
+        sizes += [[label, name, *t.size] for name, t in tallies.items()]
         print(f"{label}: done", flush=True)
     print()
     print(table(HEADER, rows))
+    print()
+    print(table(SIZE_HEADER, sizes))
 
 
 if __name__ == "__main__":

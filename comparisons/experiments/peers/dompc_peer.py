@@ -145,3 +145,7 @@ class DoMpcPeer:
         L = self.stages.shape.L
         U = np.stack([self.mpc.opt_x_num["_u", k, 0].full().ravel() for k in range(L)])
         return PeerResult(self.stages.plan(U), *ipopt_stats(stats), wall)
+
+    def nlpsol(self) -> ca.Function:
+        """The CasADi nlpsol Function do-mpc built (``mpc.S``)."""
+        return self.mpc.S

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 
+import casadi as ca
 import numpy as np
 
 from comparisons.experiments.peers.result import EVAL_ENTRIES, PeerResult
@@ -44,3 +45,7 @@ class OursSolver:
         evals = sum(float(stats.get(f"t_wall_{name}", 0.0)) for name in EVAL_ENTRIES)
         controls = pr.variables.controls(out.w) if out.w is not None else start_controls
         return PeerResult(controls, out.status, out.converged, out.iterations, out.time_s, evals, out.time_s)
+
+    def nlpsol(self) -> ca.Function:
+        """The CasADi nlpsol Function solved."""
+        return self.built.function

@@ -167,3 +167,7 @@ class RockitPeer:
         u = f(*args)
         wall = time.perf_counter() - started
         return self.stages.plan(np.asarray(u).T), wall
+
+    def nlpsol(self) -> ca.Function:
+        """The CasADi nlpsol Function rockit's Opti solves (after a first solve)."""
+        return self.ocp._method.opti.debug.casadi_solver
