@@ -86,10 +86,11 @@ def _peer(kind, instance, options):
         pytest.importorskip("do_mpc", reason=SKIP_REASON)
         return DoMpcPeer(instance, options)
     pytest.importorskip("rockit", reason=SKIP_REASON)
-    return RockitPeer(instance, options, expand=kind == "rockit + expand")
+    fast = kind == "rockit + expand + simple bounds"
+    return RockitPeer(instance, options, expand=fast, simple_bounds=fast)
 
 
-PEERS = ["do-mpc", "rockit", "rockit + expand"]
+PEERS = ["do-mpc", "rockit", "rockit + expand + simple bounds"]
 
 
 @pytest.mark.parametrize("kind", PEERS)
@@ -144,7 +145,24 @@ def test_rockit_rk4_is_an_approximation_of_the_slot_map():
     ours = score_plan(instance, OursSolver(instance, options).solve(instance, start).controls).objective
     gaps = []
     for steps in (1, 4):
-        plan = RockitPeer(instance, options, expand=True, dynamics=Dynamics.RK4, steps=steps).solve(instance, start).controls
+        plan = RockitPeer(instance, options, expand=True, simple_bounds=True, dynamics=Dynamics.RK4, steps=steps).solve(instance, start).controls
         gaps.append(abs(score_plan(instance, plan).objective - ours) / ours)
     assert 1e-9 < gaps[0] < 1e-3
     assert gaps[1] < gaps[0]
+
+
+def test_rockit_with_simple_bounds_follows_our_iterates():
+    """With ``detect_simple_bounds`` rockit's IPOPT gets our variable bounds: the same
+    iterations and plan as ours, also where its default (bounds as rows) ends elsewhere
+    (this 3x2 L=10 instance: 19 iterations and J 12.85 against our 58 and 16.52)."""
+    pytest.importorskip("rockit", reason=SKIP_REASON)
+    instance = start_instance(3, 2, 10, 4)
+    options = NmpcOptions()
+    start = fallback_start(instance).controls
+    ours = OursSolver(instance, options).solve(instance, start)
+    rows = RockitPeer(instance, options, expand=True).solve(instance, start)
+    bounds = RockitPeer(instance, options, expand=True, simple_bounds=True).solve(instance, start)
+    assert bounds.iterations == ours.iterations
+    j = [score_plan(instance, r.controls).objective for r in (ours, rows, bounds)]
+    assert j[2] == pytest.approx(j[0], rel=1e-9)
+    assert j[1] < 0.9 * j[0]

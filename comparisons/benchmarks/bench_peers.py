@@ -17,11 +17,14 @@ Solvers (rows):
   (compiled once per shape and cached; the compile is not in the times);
 - ``do-mpc``: ``make_step`` of a discrete-time do-mpc MPC;
 - ``rockit``: ``ocp.solve()`` (rockit's default, through Opti; MX graph);
-- ``rockit + expand, to_function``: rockit's fastest documented way for repeated
-  solves, with the MX graph expanded to SX;
-- ``rockit + expand, RK4 on (1)``: not our NLP: the dynamics as rockit users usually
-  write them (``set_der`` with the right-hand side of (1), one RK4 step per slot) instead
-  of the exact slot map; the exact J and the checker measure what the approximation costs.
+- ``rockit + expand + simple bounds, to_function``: rockit's fastest documented way for
+  repeated solves, the MX graph expanded to SX, and the bounds handed to IPOPT as
+  variable bounds (``detect_simple_bounds``; without it they are constraint rows, see
+  :mod:`comparisons.experiments.peers.rockit_peer`);
+- ``rockit + expand + simple bounds, RK4 on (1)``: not our NLP: the dynamics as rockit
+  users usually write them (``set_der`` with the right-hand side of (1), one RK4 step per
+  slot) instead of the exact slot map; the exact J and the checker measure what the
+  approximation costs.
 
 Each instance is solved ``--repeats`` times by every solver, the solvers taking turns
 (so the machine's load falls on all alike); a solver's time on an instance is the median
@@ -82,8 +85,8 @@ def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> d
         "ours + jit": lambda: OursSolver(instance, replace(options, jit=True)),
         "do-mpc": lambda: DoMpcPeer(instance, options),
         "rockit": lambda: RockitPeer(instance, options),
-        "rockit + expand, to_function": lambda: _RockitFunction(RockitPeer(instance, options, expand=True), instance),
-        "rockit + expand, RK4 on (1) (approximate dynamics)": lambda: RockitPeer(instance, options, expand=True, dynamics=Dynamics.RK4),
+        "rockit + expand + simple bounds, to_function": lambda: _RockitFunction(RockitPeer(instance, options, expand=True, simple_bounds=True), instance),
+        "rockit + expand + simple bounds, RK4 on (1) (approximate dynamics)": lambda: RockitPeer(instance, options, expand=True, simple_bounds=True, dynamics=Dynamics.RK4),
     }
     if fatrop:
         out["ours, fatrop + jit (not IPOPT)"] = lambda: OursSolver(instance, replace(options, jit=True, solver=NlpSolver.FATROP))

@@ -24,8 +24,13 @@ How it is stated (:mod:`comparisons.experiments.peers.stages` gives the pieces):
 
 Solved by IPOPT with the NMPC's options, in two ways a rockit user has: ``ocp.solve()``
 (rockit's default, through CasADi's Opti) and ``ocp.to_function`` (one CasADi Function
-from parameters and start to plan: rockit's advice for repeated solves). ``expand``
-(rockit's MX graph expanded to SX before the solve) is an option.
+from parameters and start to plan: rockit's advice for repeated solves). Options of
+CasADi's nlpsol that rockit passes on: ``expand`` (the MX graph expanded to SX before
+the solve) and ``detect_simple_bounds``. Without the latter, Opti hands IPOPT the
+command box and the state bounds (parametric here) as general constraint rows with
+slacks, not as variable bounds as our NLP and do-mpc do: the same feasible set, but
+IPOPT's iterates differ and may end in another local maximum; with it, IPOPT gets our
+bounds and follows our iterates.
 """
 
 from __future__ import annotations
@@ -61,7 +66,8 @@ class Dynamics(enum.Enum):
 
 class RockitPeer:
     """One rockit Ocp of one problem shape; ``expand``: CasADi's ``expand`` option;
-    ``dynamics``/``steps``: the slot map or RK4 with ``steps`` steps per slot."""
+    ``simple_bounds``: CasADi's ``detect_simple_bounds``; ``dynamics``/``steps``: the
+    slot map or RK4 with ``steps`` steps per slot."""
 
     name = "rockit"
 
@@ -70,6 +76,7 @@ class RockitPeer:
         instance: PlanningInstance,
         options: NmpcOptions = NmpcOptions(),
         expand: bool = False,
+        simple_bounds: bool = False,
         dynamics: Dynamics = Dynamics.EXACT,
         steps: int = 1,
     ) -> None:
@@ -105,7 +112,7 @@ class RockitPeer:
         dist = sf.distances(x, at)
         sums = ocp.sum(dist, include_last=True) - ocp.at_t0(dist)
         ocp.subject_to(h_lb <= (sf.horizon(sums, last) <= h_ub))
-        ocp.solver("ipopt", {**ipopt_options(options), "expand": expand})
+        ocp.solver("ipopt", {**ipopt_options(options), "expand": expand, "detect_simple_bounds": simple_bounds})
         ocp.method(rockit.MultipleShooting(N=L) if dynamics is Dynamics.EXACT else rockit.MultipleShooting(N=L, M=steps, intg="rk"))
         self.ocp, self.x, self.u = ocp, x, u
         self._pars = dict(stage=stage, at=at, row_lb=row_lb, row_ub=row_ub, last=last, h_lb=h_lb, h_ub=h_ub, x_lb=x_lb, x_ub=x_ub, u_lb=u_lb, u_ub=u_ub, x0=x0)
