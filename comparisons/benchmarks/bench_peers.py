@@ -94,26 +94,25 @@ def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> d
 
 
 class _RockitFunction:
-    """rockit's ``to_function`` path; iterations and evaluation split from ``ocp.solve()``
-    of the same Ocp (same NLP, same start), the time from the Function call."""
+    """rockit's ``to_function`` path. The Function hides its solver's statistics, so each
+    solve also runs ``ocp.solve()`` of the same Ocp (same NLP, same start) untimed, for
+    the iterations and the split of IPOPT's time; the time is the Function call's."""
 
     def __init__(self, peer, instance: PlanningInstance) -> None:
         started = time.perf_counter()
         self.peer = peer
         peer.function(instance)
         self.build_time_s = peer.build_time_s + time.perf_counter() - started
-        self._detail: dict[int, PeerResult] = {}
 
     def nlpsol(self):
         return self.peer.nlpsol()
 
     def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
-        key = id(instance)
-        if key not in self._detail:
-            self._detail[key] = self.peer.solve(instance, start_controls)
-        d = self._detail[key]
+        d = self.peer.solve(instance, start_controls)
+        cpu = time.process_time()
         controls, wall = self.peer.solve_function(instance, start_controls)
-        return PeerResult(controls, d.status, d.converged, d.iterations, wall, d.eval_s, wall)
+        cpu = time.process_time() - cpu
+        return PeerResult(controls, d.status, d.converged, d.iterations, d.solver_s, d.eval_s, wall, cpu_s=cpu)
 
 
 def run_family(instances: list[PlanningInstance], repeats: int, options: NmpcOptions, fatrop: bool) -> dict[str, Tally]:
@@ -136,6 +135,8 @@ def run_family(instances: list[PlanningInstance], repeats: int, options: NmpcOpt
                 cpu = time.process_time()
                 res = built[name].solve(inst, start)
                 cpu = time.process_time() - cpu
+                if res.cpu_s is not None:  # the solver timed its own call
+                    cpu = res.cpu_s
                 t = tallies[name]
                 t.cpu.setdefault(i, []).append(cpu)
                 t.times.setdefault(i, []).append(res.wall_s)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,7 +26,7 @@ class PeerResult:
     solver_s: float
     eval_s: float
     wall_s: float
-    evals: dict[str, float] = field(default_factory=dict)
+    cpu_s: float | None = None  #: CPU time of the call, when the solver measured it itself
 
 
 def ipopt_stats(stats: dict) -> tuple[str, bool, int, float, float]:
