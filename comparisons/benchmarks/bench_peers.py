@@ -46,6 +46,7 @@ from typing import Callable
 import numpy as np
 
 from comparisons.benchmarks.bench_nmpc import start_instance, table
+from comparisons.experiments.peers import dompc_peer, rockit_peer
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
 from comparisons.experiments.peers.result import PeerResult
@@ -250,6 +251,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tol", type=float, help="IPOPT tol of every solver (default: the NMPC's, 1e-4)")
     parser.add_argument("--fatrop", action="store_true", help="also ours with fatrop + jit (compiles for minutes at 8x4 L=10)")
     args = parser.parse_args(argv)
+    missing = [name for name, module in (("do-mpc", dompc_peer.do_mpc), ("rockit-meco", rockit_peer.rockit)) if module is None]
+    if missing:
+        parser.exit(2, f"bench_peers: {', '.join(missing)} not installed: pip install '.[peers]'\n")
     n = args.n or (5 if args.quick else 10)
     repeats = args.repeats or (3 if args.quick else 5)
     options = NmpcOptions(jit_cache_dir=args.jit_cache)
