@@ -1,4 +1,4 @@
-"""Memory budgets of the backends (issue 13): estimates before allocation, refusals in
+"""Memory budgets of the backends: estimates before allocation, refusals in
 one line, degradation to a plan, and the boundary of ``solve``.
 
 The CLI tests run in a subprocess under an address-space limit (RLIMIT_AS), so a

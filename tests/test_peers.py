@@ -19,7 +19,7 @@ from covert_nmpc.model import ControlGrid, ModelParams, score_plan
 from covert_nmpc.nmpc import NmpcOptions
 from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
 from covert_nmpc.nmpc.nlp import build_problem
-from covert_nmpc.nmpc.options import ProblemShape
+from covert_nmpc.nmpc.options import NmpcSolverOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import fallback_start, initial_vector
 
@@ -53,7 +53,7 @@ def test_slot_cut_is_our_nlp(instance):
     ours = ca.Function("ours", [problem.w, problem.p], [problem.f, problem.g])
     p = problem.parameters.pack(instance_values(instance, False))
     keep = np.concatenate([[grp.kind is not GAP] * grp.size for grp in problem.groups])
-    lbg, ubg = constraint_bounds(list(problem.groups), instance, options.backoff)
+    lbg, ubg = constraint_bounds(list(problem.groups), instance, options.formulation.backoff)
     sf = StageFunctions.of(instance, options)
     S = sf.slot_values(instance)
     L = instance.L
@@ -99,7 +99,7 @@ def test_peer_plan_feasible_and_as_good_as_ours(kind, tol, rel):
     """From our cold start, each peer's plan passes our checker and its exact J is ours
     within a tolerance that shrinks with IPOPT's tol (the same NLP, the same local maximum)."""
     instance = _silent(start_instance(3, 2, 3, 0))
-    options = NmpcOptions(tol=tol)
+    options = NmpcOptions(solver=NmpcSolverOptions(tol=tol))
     start = fallback_start(instance).controls
     ours = score_plan(instance, OursSolver(instance, options).solve(instance, start).controls)
     result = _peer(kind, instance, options).solve(instance, start)
@@ -114,7 +114,7 @@ def test_peer_plan_feasible_and_as_good_as_ours(kind, tol, rel):
 def test_peer_reuses_its_problem_across_instances(kind):
     """One peer of a shape solves other instances of the shape with their own numbers."""
     first, second = start_instance(3, 2, 3, 0), _silent(start_instance(3, 2, 3, 1))
-    options = NmpcOptions(tol=1e-8)
+    options = NmpcOptions(solver=NmpcSolverOptions(tol=1e-8))
     peer = _peer(kind, first, options)
     peer.solve(first, fallback_start(first).controls)
     start = fallback_start(second).controls
@@ -140,7 +140,7 @@ def test_rockit_rk4_is_an_approximation_of_the_slot_map():
     more steps per slot bring it closer."""
     pytest.importorskip("rockit", reason=SKIP_REASON)
     instance = start_instance(3, 2, 3, 0)
-    options = NmpcOptions(tol=1e-8)
+    options = NmpcOptions(solver=NmpcSolverOptions(tol=1e-8))
     start = fallback_start(instance).controls
     ours = score_plan(instance, OursSolver(instance, options).solve(instance, start).controls).objective
     gaps = []

@@ -1,4 +1,4 @@
-"""Benchmark of the NMPC backend (issue 4): ``python -m comparisons.benchmarks.bench_nmpc [--quick]``.
+"""Benchmark of the NMPC backend: ``python -m comparisons.benchmarks.bench_nmpc [--quick]``.
 
 Prints, as Markdown tables:
 

@@ -1,4 +1,4 @@
-"""Peers benchmark (issue 12, item 5): ``python -m comparisons.benchmarks.bench_peers [--quick]``.
+"""Peers benchmark: ``python -m comparisons.benchmarks.bench_peers [--quick]``.
 
 The NMPC's per-slot NLP solved by our backend's solver and by the same NLP written in
 do-mpc and in rockit (:mod:`comparisons.experiments.peers`; optional extra ``peers``), all with IPOPT
@@ -53,7 +53,7 @@ from comparisons.experiments.peers.result import PeerResult
 from comparisons.experiments.peers.rockit_peer import Dynamics, RockitPeer
 from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.nmpc import NmpcOptions
-from covert_nmpc.nmpc.options import NlpSolver
+from covert_nmpc.nmpc.options import NlpSolver, NmpcBuild
 from covert_nmpc.nmpc.warm_start import fallback_start
 
 FULL_FAMILIES = ((3, 2, 3), (3, 2, 10), (8, 4, 10))
@@ -83,14 +83,14 @@ def solvers(instance: PlanningInstance, options: NmpcOptions, fatrop: bool) -> d
     ``options`` (IPOPT's settings, ``backoff``, the surrogate's smoothing)."""
     out = {
         "ours": lambda: OursSolver(instance, options),
-        "ours + jit": lambda: OursSolver(instance, replace(options, jit=True)),
+        "ours + jit": lambda: OursSolver(instance, replace(options, build=replace(options.build, jit=True))),
         "do-mpc": lambda: DoMpcPeer(instance, options),
         "rockit": lambda: RockitPeer(instance, options),
         "rockit + expand + simple bounds, to_function": lambda: _RockitFunction(RockitPeer(instance, options, expand=True, simple_bounds=True), instance),
         "rockit + expand + simple bounds, RK4 on (1) (approximate dynamics)": lambda: RockitPeer(instance, options, expand=True, simple_bounds=True, dynamics=Dynamics.RK4),
     }
     if fatrop:
-        out["ours, fatrop + jit (not IPOPT)"] = lambda: OursSolver(instance, replace(options, jit=True, solver=NlpSolver.FATROP))
+        out["ours, fatrop + jit (not IPOPT)"] = lambda: OursSolver(instance, replace(options, build=replace(options.build, jit=True), solver=replace(options.solver, name=NlpSolver.FATROP)))
     return out
 
 
@@ -256,15 +256,15 @@ def main(argv: list[str] | None = None) -> None:
         parser.exit(2, f"bench_peers: {', '.join(missing)} not installed: pip install '.[peers]'\n")
     n = args.n or (5 if args.quick else 10)
     repeats = args.repeats or (3 if args.quick else 5)
-    options = NmpcOptions(jit_cache_dir=args.jit_cache)
+    options = NmpcOptions(build=NmpcBuild(jit_cache_dir=args.jit_cache))
     if args.tol is not None:
-        options = replace(options, tol=args.tol)
+        options = replace(options, solver=replace(options.solver, tol=args.tol))
     shapes = QUICK_FAMILIES if args.quick else FULL_FAMILIES
     if args.families:
         shapes = args.families
     families = saved(args.instances) if args.instances else generated(shapes, n)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"# Peers: the NMPC's NLP in do-mpc and rockit (load average {load:.2f}; {repeats} repeats; IPOPT tol {options.tol:g})\n")
+    print(f"# Peers: the NMPC's NLP in do-mpc and rockit (load average {load:.2f}; {repeats} repeats; IPOPT tol {options.solver.tol:g})\n")
     rows, sizes = [], []
     for label, instances in families.items():
         tallies = run_family(instances, repeats, options, args.fatrop)

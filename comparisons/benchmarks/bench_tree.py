@@ -1,4 +1,4 @@
-"""Benchmark of the tree-search backends (issue 3): ``python -m comparisons.benchmarks.bench_tree [--quick]``.
+"""Benchmark of the tree-search backends: ``python -m comparisons.benchmarks.bench_tree [--quick]``.
 
 Prints, as Markdown tables:
 

@@ -31,15 +31,15 @@ class OursSolver:
         self.options = options
         self.built = BuiltSolver(ProblemShape.of(instance), options, None)
         self.build_time_s = time.perf_counter() - started
-        if options.jit and self.built.library is None:
+        if options.build.jit and self.built.library is None:
             raise RuntimeError(f"jit asked for and not used: {self.built.jit_note}")
 
     def solve(self, instance: PlanningInstance, start_controls: np.ndarray) -> PeerResult:
         pr, o = self.built.problem, self.options
         w0 = initial_vector(pr.variables, instance, start_controls)
         p = pr.parameters.pack(instance_values(instance, False))
-        lbx, ubx = pr.variables.bounds(instance, o.backoff)
-        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.backoff)
+        lbx, ubx = pr.variables.bounds(instance, o.formulation.backoff)
+        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.formulation.backoff)
         out = self.built.solve(w0, p, lbx, ubx, lbg, ubg)
         stats = self.built.function.stats()
         evals = sum(float(stats.get(f"t_wall_{name}", 0.0)) for name in EVAL_ENTRIES)
