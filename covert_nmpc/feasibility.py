@@ -6,8 +6,11 @@ that make infeasible steps likely but do not prove them.
 * SNR reachability. UAV h can be no closer to a ground node than its lowest allowed
   altitude, Z_min + D_ih under (17). So the best any team can do for node j, as
   planned by UAV i, is sum_h f(Z_min + 2 D_ih + E_ij) (the robust distance (18) adds
-  D_ih + E_ij once more). Below C there is no feasible plan at all.
-* The altitude band Z_min + D_ih <= Z_max - D_ih must be non-empty.
+  D_ih + E_ij once more). Below C there is no feasible plan at all. In the consistent
+  formulation (docs/model.md section 14) the other UAVs' lowest altitude is Z_min - D_ih,
+  so their best term is f(Z_min + E_ij).
+* The altitude band Z_min + D_ih <= Z_max - D_ih must be non-empty (in the consistent
+  formulation only the planner's own band counts, which is never empty).
 * The initial true state must satisfy every constraint that can be judged on it
   (:meth:`~covert_nmpc.model.specs.ConstraintSpec.start_refusals`: the altitude band
   (2), the separation (8), the no-fly zones).
@@ -31,6 +34,7 @@ from covert_nmpc.config.scenario import MAX_DISTANCE, ConstraintMode, Scenario
 from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InfeasibleScenarioError, InputError
 from covert_nmpc.model import PlanningInstance, range_for_threshold, snr
+from covert_nmpc.model.formulation import signs
 from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.model.params import linear_to_db
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
@@ -127,8 +131,9 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
     else:
         short = []  # per planning UAV i: the nodes it cannot plan and the best SNR among them
         for i in range(n):
+            lowest = p.Z_min + signs(s.planner.formulation, n, i) * D[i]  # the lowest altitude (17) allows UAV h, as i plans
             with np.errstate(over="ignore"):
-                best = np.array([float(np.sum(snr(p.Z_min + 2 * D[i] + E[i, j], p))) for j in range(m)])
+                best = np.array([float(np.sum(snr(lowest + D[i] + E[i, j], p))) for j in range(m)])
             nodes = [int(j) for j in np.flatnonzero(best < p.C)]
             if nodes:
                 short.append(f"UAV {i + 1} for node{'s' if len(nodes) > 1 else ''} {_numbers(nodes)} (at best {linear_to_db(float(np.max(best[nodes]))):.1f} dB)")
@@ -138,7 +143,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
                 + "; ".join(short) + " (model.C_db, estimation.uav_bounds, estimation.node_bounds)"
             )
     for i in range(n):
-        worst = float(np.max(D[i]))
+        worst = float(np.max(signs(s.planner.formulation, n, i) * D[i]))  # the consistent formulation loosens the others' bands
         if p.Z_min + worst > p.Z_max - worst:
             refusals.append(
                 f"UAV {i + 1}: robust altitude band [{p.Z_min + worst:g}, {p.Z_max - worst:g}] m is empty "
@@ -156,7 +161,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
         refusals += spec.start_refusals(start)
     far = []  # per UAV h: the largest average distance it must keep, as planned by any UAV
     for h, u in enumerate(s.uavs):
-        needs = np.array([u.S + float(np.max(D[i, h] + E[i])) for i in range(n)])
+        needs = np.array([u.S + signs(s.planner.formulation, n, i)[h] * float(np.max(D[i, h] + E[i])) for i in range(n)])
         if np.any(needs > dn):
             far.append(f"UAV {h + 1} >= {float(np.max(needs)):.1f} m")
     if far:

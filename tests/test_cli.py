@@ -15,7 +15,7 @@ from covert_nmpc.sim.log import SimLog
 def test_scenarios_lists_and_prints(capsys):
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    for name in ("paper-case1", "paper-case2", "paper-case3", "paper-literal"):
+    for name in ("paper-case1", "paper-case2", "paper-case3", "paper-literal", "fixed-wing-case1", "fixed-wing-case2", "fixed-wing-case3"):
         assert name in out
     assert main(["scenarios", "paper-case2"]) == 0
     assert "[[roads]]" in capsys.readouterr().out
@@ -170,10 +170,17 @@ def test_run_summary_counts_in_the_singular(tmp_path, capsys):
 
 def test_presets_fly_the_papers_method():
     from covert_nmpc.config.scenario import load_scenario, preset_names
+    from covert_nmpc.model.formulation import Formulation
 
-    assert sorted(preset_names()) == ["paper-case1", "paper-case2", "paper-case3", "paper-literal"]
-    for name in preset_names():
-        assert load_scenario(name).planner.backend == "tree-paper", name
+    paper = ["paper-case1", "paper-case2", "paper-case3", "paper-literal"]
+    fixed_wing = ["fixed-wing-case1", "fixed-wing-case2", "fixed-wing-case3"]
+    assert sorted(preset_names()) == fixed_wing + paper
+    for name in paper:
+        planner = load_scenario(name).planner
+        assert (planner.backend, planner.formulation) == ("tree-paper", Formulation.PAPER), name
+    for name in fixed_wing:  # the project's formulation, flown by the exact tree search
+        planner = load_scenario(name).planner
+        assert (planner.backend, planner.formulation) == ("tree-exact", Formulation.CONSISTENT), name
 
 
 def test_default_run_directories_of_different_scenarios_never_collide(tmp_path, monkeypatch, capsys):

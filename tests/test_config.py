@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from covert_nmpc.config.scenario import (
 )
 from covert_nmpc.errors import InputError
 
-PRESETS = ["paper-case1", "paper-case2", "paper-case3", "paper-literal"]
+PRESETS = ["paper-case1", "paper-case2", "paper-case3", "paper-literal", "fixed-wing-case1", "fixed-wing-case2", "fixed-wing-case3"]
 
 
 def test_presets_are_listed_and_load():
@@ -29,6 +30,20 @@ def test_presets_are_listed_and_load():
         assert s.model.L == 3 and s.model.tau == 1.0 and s.run.slots == 90
         assert s.planner.constraints is ConstraintMode.ROBUST
         assert s.estimation.mode is EstimationMode.BOUNDED
+
+
+@pytest.mark.parametrize("case", [1, 2, 3])
+def test_fixed_wing_presets_are_the_paper_worlds_with_the_envelope(case):
+    """Everything but the envelope, the formulation and the backend is the paper preset's."""
+    from covert_nmpc.model.formulation import Formulation
+
+    paper, wing = load_scenario(f"paper-case{case}"), load_scenario(f"fixed-wing-case{case}")
+    m = wing.model
+    assert (m.theta_max, m.U_max, m.V_max, m.n_v) == (0.35, 0.35, 30.0, 2)  # speeds 15 and 30 m/s
+    assert m == replace(paper.model, theta_max=0.35, U_max=0.35, n_v=2)
+    assert (wing.uavs, wing.roads, wing.nodes, wing.estimation) == (paper.uavs, paper.roads, paper.nodes, paper.estimation)
+    assert replace(wing.run, name=paper.run.name, description=paper.run.description) == paper.run
+    assert wing.planner.formulation is Formulation.CONSISTENT and paper.planner.formulation is Formulation.PAPER
 
 
 def test_paper_case_bounds_match_model_md_section_8():

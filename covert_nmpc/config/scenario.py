@@ -24,6 +24,7 @@ from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
+from covert_nmpc.model.formulation import Formulation
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
@@ -159,6 +160,10 @@ class PlannerConfig:
     first_step_safe: bool = option(
         False, "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot"
     )
+    formulation: Formulation = option(
+        Formulation.PAPER,
+        "paper: (17)-(20) tightened for every UAV, no terminal condition; consistent: the other UAVs' own-safety rows loosened by the error bounds, a terminal set at l = L (docs/model.md section 14)",
+    )
 
 
 @dataclass(frozen=True)
@@ -208,6 +213,10 @@ class Scenario:
             constraints=constraints or self.planner.constraints,
         )
         return replace(self, planner=planner)
+
+    def with_formulation(self, formulation: Formulation) -> "Scenario":
+        """The same scenario solved in another formulation (docs/model.md section 14)."""
+        return replace(self, planner=replace(self.planner, formulation=formulation))
 
     def with_run(self, **changes: Any) -> "Scenario":
         return replace(self, run=replace(self.run, **changes))
@@ -303,19 +312,22 @@ def planner_table(table: Any) -> PlannerConfig:
     check_backend_name(backend, "planner.backend")
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
     first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
+    formulation = convert(table.get("formulation", Formulation.PAPER.value), Formulation, "planner.formulation")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe", "formulation"):
             continue
         if not isinstance(value, dict):
-            raise InputError(f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, fallback, or a [planner.<backend>] table)")
+            raise InputError(
+                f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, formulation, fallback, or a [planner.<backend>] table)"
+            )
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, formulation)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -364,6 +376,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "fallback": table_of(s.planner.fallback),
         "first_step_safe": s.planner.first_step_safe,
     }
+    if s.planner.formulation is not Formulation.PAPER:  # written when set: the paper's scenarios keep their hash
+        planner["formulation"] = s.planner.formulation.value
     planner.update(s.planner.other_options)
     return {
         "scenario": table_of(s.run),

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.errors import InputError
+from covert_nmpc.model.formulation import Formulation
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
@@ -48,6 +49,8 @@ class PlanningInstance:
     first_step_safe: also require the planner's own first command to be safe against
         every grid command of the others (:mod:`covert_nmpc.model.first_step`).
     no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
+    formulation: the paper's robust constraints or the consistent tube with a terminal
+        set (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
     """
 
     params: ModelParams
@@ -62,6 +65,7 @@ class PlanningInstance:
     meta: dict[str, Any] = field(default_factory=dict)
     first_step_safe: bool = False
     no_fly: tuple[NoFlyZone, ...] = ()
+    formulation: Formulation = Formulation.PAPER
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -145,6 +149,8 @@ class PlanningInstance:
             if np.any(arr < 0):
                 k = int(np.argmax(arr < 0))
                 raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
+        if not isinstance(self.formulation, Formulation):
+            raise InputError("formulation", f"must be a Formulation, got {self.formulation!r}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -187,6 +193,8 @@ class PlanningInstance:
             out["first_step_safe"] = True
         if self.no_fly:
             out["no_fly"] = [z.to_dict() for z in self.no_fly]
+        if self.formulation is not Formulation.PAPER:
+            out["formulation"] = self.formulation.value
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -195,7 +203,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "formulation"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -228,6 +236,10 @@ class PlanningInstance:
         first_step_safe = data.get("first_step_safe", False)
         if not isinstance(first_step_safe, bool):
             raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
+        formulation = data.get("formulation", Formulation.PAPER.value)
+        known = [f.value for f in Formulation]
+        if formulation not in known:
+            raise InputError("formulation", f"must be one of {', '.join(known)}, got {formulation!r}")
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
@@ -244,6 +256,7 @@ class PlanningInstance:
             meta=meta,
             first_step_safe=first_step_safe,
             no_fly=zones_from_list(data.get("no_fly", [])),
+            formulation=Formulation(formulation),
         )
 
     def save(self, path: str | Path) -> None:

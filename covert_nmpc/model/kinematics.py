@@ -183,6 +183,17 @@ def rollout(state0: np.ndarray, controls: np.ndarray, tau: float, g: float = GRA
     return out
 
 
+def level_off_rise(theta, speed, tau: float, casadi: bool = False):
+    """Altitude change of the slot that levels off from flight-path angle ``theta``
+    (mu = -theta / tau) at ``speed``: the z row of :func:`step`,
+    v tau sinc(mu tau / 2) sin(theta + mu tau / 2) = v tau sinc(theta / 2) sin(theta / 2)
+    (sinc is even). It has the sign of theta and is (1 - cos theta) / theta v tau.
+    Numpy arrays, or CasADi expressions with ``casadi=True``."""
+    ops = _casadi_ops() if casadi else _NUMPY_OPS
+    half = theta / 2
+    return speed * tau * ops.sinc(half) * ops.sin(half)
+
+
 def derivative(state: np.ndarray, control: np.ndarray, g: float = GRAVITY) -> np.ndarray:
     """Right-hand side of (1), for reference integration (``solve_ivp``) and tests."""
     x, y, z, theta, psi = state

@@ -32,6 +32,7 @@ from covert_nmpc.model.specs.registry import (
     registered_terms,
 )
 from covert_nmpc.model.specs.snr import SNR
+from covert_nmpc.model.specs.terminal import TERMINAL_ALTITUDE, TERMINAL_THETA
 
 __all__ = [
     "ALTITUDE",
@@ -43,6 +44,8 @@ __all__ = [
     "FLIGHT_PATH",
     "NO_FLY",
     "SNR",
+    "TERMINAL_ALTITUDE",
+    "TERMINAL_THETA",
     "CONSTRAINTS",
     "OBJECTIVE_TERMS",
     "ObjectiveTerm",

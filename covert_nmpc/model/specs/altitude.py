@@ -1,7 +1,9 @@
 """The altitude band (2), robust (17): Z_min + D_h <= z_h(l) <= Z_max - D_h.
 
 Margin min(z_h - (Z_min + D_h), (Z_max - D_h) - z_h) in metres, per UAV h and instant
-l = 1..L. In the NLP it is a bound on the altitude variables; the tree search removes a
+l = 1..L, with D_h the signed margin of the instance's formulation
+(:func:`~covert_nmpc.model.formulation.own_safety_margins`: the paper tightens every
+UAV's band by D_h, the consistent formulation loosens the other UAVs' bands by D_h). In the NLP it is a bound on the altitude variables; the tree search removes a
 vertex outside the band with its subtree; on the truth (zero margins) an (instant,
 flying UAV) outside [Z_min, Z_max] counts in ``altitude_violations``.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from covert_nmpc.model.formulation import own_safety_margins
 from covert_nmpc.model.specs.base import UavConstraint
 
 
@@ -19,7 +22,7 @@ def altitude_margin(z: np.ndarray, instance, h) -> np.ndarray:
     ``h`` is a UAV index, or an integer array of UAV indices broadcastable with ``z``.
     """
     p = instance.params
-    D = instance.uav_margins[h]
+    D = own_safety_margins(instance)[h]
     return np.minimum(z - (p.Z_min + D), (p.Z_max - D) - z)
 
 
@@ -35,8 +38,9 @@ class Altitude(UavConstraint):
     def nlp_state_bounds(self, instance, backoff):
         p = instance.params
         lb, ub = np.full((instance.n_uavs, 5), -np.inf), np.full((instance.n_uavs, 5), np.inf)
-        lb[:, 2] = p.Z_min + instance.uav_margins + backoff
-        ub[:, 2] = p.Z_max - instance.uav_margins - backoff
+        D = own_safety_margins(instance)
+        lb[:, 2] = p.Z_min + D + backoff
+        ub[:, 2] = p.Z_max - D - backoff
         return lb, ub
 
     def start_refusals(self, start):

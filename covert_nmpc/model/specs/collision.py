@@ -1,7 +1,10 @@
 """Collision avoidance (8), robust (19): delta_hg(l) >= S_0 + D_h + D_g for every pair h < g.
 
-Margin delta_hg - (S_0 + D_h + D_g) in metres, per pair (:func:`pair_list` order) and
-instant l = 1..L (docs/model.md section 5, the pair rule). The tree search tests pairs
+Margin delta_hg - r_hg in metres, per pair (:func:`pair_list` order) and
+instant l = 1..L, with r_hg the pair's distance in the instance's formulation
+(:func:`~covert_nmpc.model.formulation.pair_radius`: S_0 + D_h + D_g in the paper's, the
+pair rule of docs/model.md section 5; S_0 - D_h - D_g for a pair of two other UAVs in
+the consistent one). The tree search tests pairs
 of candidate tracks (a broad phase on boxes, then :func:`collision_clear`); in the NLP
 one row per pair and stage on squared distances; on the truth an instant where two
 flying UAVs are closer than S_0 counts in ``slots_below_S0``.
@@ -11,20 +14,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from covert_nmpc.model.formulation import pair_radius
 from covert_nmpc.model.specs.base import MIN_SCALE, PairConstraint, pair_list
 from covert_nmpc.model.tolerance import FEASIBILITY_TOL
 
 
 def collision_margin(positions_h: np.ndarray, positions_g: np.ndarray, instance, h, g) -> np.ndarray:
-    """Collision margin (8)/(19) of UAVs ``h`` and ``g``: delta_hg - (S_0 + D_h + D_g).
+    """Collision margin (8)/(19) of UAVs ``h`` and ``g``: delta_hg - r_hg.
 
     ``positions_h`` and ``positions_g`` are broadcastable ``(..., 3)`` arrays; returns
     ``(...)``. ``h`` and ``g`` may be index arrays broadcastable against the result.
     """
     delta = np.asarray(positions_h) - np.asarray(positions_g)
     sep = np.sqrt(np.sum(delta * delta, axis=-1))
-    D = instance.uav_margins
-    return sep - (instance.params.S0 + D[h] + D[g])
+    return sep - pair_radius(instance, h, g)
 
 
 def collision_clear(positions_h: np.ndarray, positions_g: np.ndarray, instance, h: int, g: int, tol: float | None = None) -> np.ndarray:
@@ -44,8 +47,7 @@ def collision_clear(positions_h: np.ndarray, positions_g: np.ndarray, instance, 
     if tol is None:
         tol = FEASIBILITY_TOL
     ph, pg = np.asarray(positions_h, dtype=float), np.asarray(positions_g, dtype=float)
-    D = instance.uav_margins
-    limit = instance.params.S0 + float(D[h]) + float(D[g]) - tol  # clear when distance >= limit
+    limit = float(pair_radius(instance, h, g)) - tol  # clear when distance >= limit
     clear = np.ones((ph.shape[0], pg.shape[0]), dtype=bool)
     if limit <= 0 or clear.size == 0:
         return clear
@@ -103,8 +105,8 @@ class Collision(PairConstraint):
 
     @staticmethod
     def _radius(instance) -> np.ndarray:
-        D = instance.uav_margins
-        return np.array([instance.params.S0 + D[h] + D[g] for h, g in pair_list(instance.n_uavs)])
+        pairs = pair_list(instance.n_uavs)
+        return np.array([float(pair_radius(instance, h, g)) for h, g in pairs])
 
     def nlp_path_rows(self, stage, P, shape):
         """One row per pair h < g on squared distances: (|p_h - p_g|^2 - r^2) / max(r, 1 m)^2."""

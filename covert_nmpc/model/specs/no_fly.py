@@ -6,7 +6,9 @@ above which flying over it is allowed. As UAV i plans, UAV h with D_h = Delta^u_
 
     ||p_h(l)_xy - centre|| >= r + D_h     or     z_h(l) >= c + D_h
 
-(robust: every position within D_h of the estimate stays outside). Margin, in metres,
+(robust: every position within D_h of the estimate stays outside; D_h is the signed
+margin of the instance's formulation, :func:`~covert_nmpc.model.formulation.own_safety_margins`,
+-D_h for another UAV in the consistent one: that UAV keeps its own zones). Margin, in metres,
 per UAV h, zone k and instant l: max(||p_xy - centre|| - (r + D_h), z - (c + D_h)),
 the second term left out without a ceiling. Rows of the checker h Z + k, violations
 indexed (h, k, l).
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from covert_nmpc.model.formulation import own_safety_margins
 from covert_nmpc.model.specs.base import MIN_SCALE, UavConstraint
 
 #: Height (m) over which the NLP's row relaxes above a zone's ceiling (see the module text).
@@ -55,7 +58,7 @@ def no_fly_margin(states: np.ndarray, instance, h) -> np.ndarray:
     """Margins ``(..., Z)`` of states ``(..., 5)`` of UAVs ``h`` (index or broadcastable
     array) against every zone: max(||p_xy - centre|| - (r + D_h), z - (c + D_h))."""
     centres, radii, ceilings = _zone_arrays(instance)
-    D = np.asarray(instance.uav_margins[h], dtype=float)[..., None]
+    D = np.asarray(own_safety_margins(instance)[h], dtype=float)[..., None]
     delta = states[..., None, :2] - centres  # (..., Z, 2)
     horizontal = np.sqrt(np.sum(delta * delta, axis=-1)) - (radii + D)
     with np.errstate(invalid="ignore"):
@@ -105,8 +108,8 @@ class NoFly(UavConstraint):
 
     def nlp_values(self, instance, shape):
         centres, radii, ceilings = _zone_arrays(instance)
-        D = instance.uav_margins[:, None]
-        R = radii[None, :] + D
+        D = own_safety_margins(instance)[:, None]
+        R = np.maximum(radii[None, :] + D, 0.0)  # a loosened radius below 0: no row
         floor = np.where(np.isfinite(ceilings)[None, :], ceilings[None, :] + D, _NO_CEILING)
         return {"nf_xy": centres, "nf_r2": R**2, "nf_inv": 1.0 / np.maximum(R, MIN_SCALE) ** 2, "nf_floor": floor}
 

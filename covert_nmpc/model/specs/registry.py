@@ -17,6 +17,7 @@ from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
 from covert_nmpc.model.specs.no_fly import NO_FLY
 from covert_nmpc.model.specs.objective import ObjectiveTerm, combine, raw_share
 from covert_nmpc.model.specs.snr import SNR
+from covert_nmpc.model.specs.terminal import TERMINAL_ALTITUDE, TERMINAL_THETA
 
 #: Every constraint, in the order of the shared checker, its sums and the NLP's rows.
 CONSTRAINTS: tuple[ConstraintSpec, ...] = (
@@ -28,6 +29,8 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
     FIRST_STEP_COLLISION,
     FIRST_STEP_SNR,
     NO_FLY,
+    TERMINAL_THETA,
+    TERMINAL_ALTITUDE,
 )
 
 #: Every objective term, in the order their weighted shares are added.

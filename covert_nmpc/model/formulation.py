@@ -1,0 +1,74 @@
+"""Which formulation of the robust constraints a planning instance is solved in
+(docs/model.md section 14).
+
+- ``paper``: the paper's robust constraints (17)-(20) as docs/model.md section 5 writes
+  them: every row of every UAV h tightened by the planner's error bound D_h on it, and
+  no terminal condition.
+- ``consistent``: a tube that the team keeps as a whole. Each UAV sets its own state
+  exactly and keeps its own altitude band, flight-path bound and no-fly zones (margin
+  D_i = 0), so the truth of every other UAV h lies inside the nominal set and the
+  planner's estimate of it within D_h of that set: the rows that protect another UAV's
+  own state are loosened by D_h, not tightened; a pair of two other UAVs keeps
+  S_0 - D_h - D_g on the estimates. The planner's own track ends in a terminal set
+  from which one braking slot reaches level flight inside the band (the
+  ``terminal_*`` specs), so the own UAV always has a next plan.
+
+The formulation is data of the instance; the constraint specs read it here, in one
+place, and every consumer (shared checker, tree search, NLP, fallback) follows them.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+
+class Formulation(enum.Enum):
+    PAPER = "paper"  #: (17)-(20) tightened for every UAV, no terminal condition
+    CONSISTENT = "consistent"  #: others' own-safety rows loosened, terminal set at l = L
+
+
+def own_safety_margins(instance) -> np.ndarray:
+    """``(N,)`` signed margins of the rows that protect a UAV's own state (altitude band,
+    no-fly zones): the row of UAV h is the nominal one tightened by this much (m).
+
+    ``paper``: D_h (tightened). ``consistent``: -D_h (loosened; 0 for the planner).
+    """
+    D = np.asarray(instance.uav_margins, dtype=float)
+    return D if instance.formulation is Formulation.PAPER else -D
+
+
+def pair_radius(instance, h, g) -> np.ndarray:
+    """The distance the pair(s) (h, g), h != g, must keep (index arrays allowed), in m.
+
+    ``paper``: S_0 + D_h + D_g for every pair (the project's pair rule, docs/model.md
+    section 5). ``consistent``: the same for a pair with the planner (S_0 + D_g, (19)
+    itself), and S_0 - D_h - D_g for a pair of two other UAVs, never below 0: each of
+    them keeps S_0 from the other's true position, so their estimated positions keep
+    S_0 - D_h - D_g.
+    """
+    D = np.asarray(instance.uav_margins, dtype=float)
+    S0 = instance.params.S0
+    h, g = np.asarray(h), np.asarray(g)
+    tightened = S0 + D[h] + D[g]
+    if instance.formulation is Formulation.PAPER:
+        return tightened
+    with_planner = (h == instance.planner) | (g == instance.planner)
+    return np.where(with_planner, tightened, np.maximum(S0 - D[h] - D[g], 0.0))
+
+
+def signs(formulation: Formulation, n_uavs: int, planner: int) -> np.ndarray:
+    """``(N,)`` +1 where UAV h's rows are tightened by the error bounds as UAV ``planner``
+    plans, -1 where they are loosened: all +1 in ``paper``; in ``consistent`` +1 for the
+    planner, -1 for the others (their own-safety and average-distance rows, which each of
+    them keeps itself)."""
+    out = np.ones(n_uavs)
+    if formulation is Formulation.CONSISTENT:
+        out[np.arange(n_uavs) != planner] = -1.0
+    return out
+
+
+def row_signs(instance) -> np.ndarray:
+    """:func:`signs` of an instance's formulation and planner."""
+    return signs(instance.formulation, instance.n_uavs, instance.planner)

@@ -1,0 +1,202 @@
+"""The consistent formulation (docs/model.md section 14) against the paper's: the other
+UAVs' own-safety rows loosened by the error bounds, the pairs of two other UAVs, the
+terminal set and its invariance, the instance and scenario fields, and a closed loop of a
+fixed-wing preset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covert_nmpc.cli import main
+from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, constraint_margins, score_plan
+from covert_nmpc.model.formulation import Formulation
+from covert_nmpc.model.kinematics import rollout
+from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, TERMINAL_ALTITUDE, TERMINAL_THETA
+from covert_nmpc.sim.log import SimLog
+from covert_nmpc.solve import solve_instance
+from tests.support.factories import hand_instance, paper_params, stationary_nodes
+from tree_search.candidates import grow_forest
+
+PAPER, CONSISTENT = Formulation.PAPER, Formulation.CONSISTENT
+FIXED_WING = ModelParams(U_max=0.35, theta_max=0.35, n_v=2)
+OWN_ROWS = (ALTITUDE, FLIGHT_PATH, TERMINAL_THETA, TERMINAL_ALTITUDE)
+
+
+def own_rows_hold(tracks: np.ndarray, instance: PlanningInstance) -> np.ndarray:
+    """Whether the planner's own altitude, flight-path and terminal rows hold, per track
+    of the batch ``tracks (..., N, L+1, 5)``."""
+    margins = constraint_margins(tracks, instance)
+    ok = np.ones(tracks.shape[:-3], dtype=bool)
+    for spec in OWN_ROWS:
+        if spec not in margins:
+            continue
+        arr = margins[spec]
+        rows = spec.row_uavs(instance)
+        arr = arr if rows is None else arr[..., rows == instance.planner, :]
+        ok &= np.all(arr >= -1e-9, axis=(-2, -1))
+    return ok
+
+
+# -- the other UAVs' rows ----------------------------------------------------------------------
+
+def other_below_the_band(formulation: Formulation) -> PlanningInstance:
+    """UAV 1 estimated at z = 65 m with D = 20 m: outside the paper's band [80, 220] m at
+    t_k (one slot climbs at most 13.8 m), inside the consistent [40, 260] m."""
+    p = paper_params()
+    states = [[0.0, -200.0, 150.0, 0.0, 0.0], [0.0, 200.0, 65.0, 0.0, np.pi]]
+    return hand_instance(p, states, stationary_nodes(p, [[0.0, 0.0]]), uav_margins=np.array([0.0, 20.0]),
+                         node_margins=np.array([20.0]), formulation=formulation)
+
+
+def test_altitude_rows_by_hand():
+    tracks = np.zeros((2, 4, 5))
+    tracks[:, :, 2] = [[150.0] * 4, [65.0, 70.0, 75.0, 250.0]]
+    for formulation, band in ((PAPER, (80.0, 220.0)), (CONSISTENT, (40.0, 260.0))):
+        m = constraint_margins(tracks, other_below_the_band(formulation))[ALTITUDE]
+        np.testing.assert_allclose(m[0], [90.0, 90.0, 90.0])  # the planner: its own band [60, 240] in both
+        np.testing.assert_allclose(m[1], np.minimum(tracks[1, 1:, 2] - band[0], band[1] - tracks[1, 1:, 2]))
+
+
+@pytest.mark.parametrize("backend", ["tree-exact", "nmpc"])
+def test_another_uav_outside_the_tightened_band_is_feasible_only_in_the_consistent_formulation(backend):
+    paper = solve_instance(other_below_the_band(PAPER), backend).result
+    consistent = solve_instance(other_below_the_band(CONSISTENT), backend).result
+    assert paper.status.value == "infeasible"
+    assert consistent.status.value in ("optimal", "feasible")
+    assert score_plan(other_below_the_band(CONSISTENT), consistent.controls).feasible
+
+
+def two_others_close(formulation: Formulation) -> PlanningInstance:
+    """UAVs 1 and 2 estimated 80 m apart side by side (D = 15 m each): the paper's pair
+    rule asks 130 m at l = 1, more than one slot can open; S_0 - 30 = 70 m holds."""
+    p = paper_params()
+    states = [[0.0, -300.0, 150.0, 0.0, 0.0], [0.0, 200.0, 150.0, 0.0, 0.0], [0.0, 280.0, 150.0, 0.0, 0.0]]
+    return hand_instance(p, states, stationary_nodes(p, [[0.0, 0.0]]), uav_margins=np.array([0.0, 15.0, 15.0]),
+                         node_margins=np.array([20.0]), formulation=formulation)
+
+
+def test_pairs_of_two_other_uavs():
+    tracks = np.repeat(two_others_close(PAPER).uav_states[:, None, :], 4, axis=1)
+    for formulation, radius in ((PAPER, [115.0, 115.0, 130.0]), (CONSISTENT, [115.0, 115.0, 70.0])):
+        inst = two_others_close(formulation)
+        m = constraint_margins(tracks, inst)[Constraint.COLLISION]  # pairs (0, 1), (0, 2), (1, 2)
+        np.testing.assert_allclose(m[:, 0], np.array([500.0, 580.0, 80.0]) - radius)
+    assert solve_instance(two_others_close(PAPER), "tree-exact").result.status.value == "infeasible"
+    result = solve_instance(two_others_close(CONSISTENT), "tree-exact").result
+    assert result.status.value == "optimal" and score_plan(two_others_close(CONSISTENT), result.controls).feasible
+
+
+# -- the terminal set ------------------------------------------------------------------------
+
+def climbing(z0: float, formulation: Formulation, theta0: float = 0.0) -> PlanningInstance:
+    p = FIXED_WING
+    return hand_instance(p, [[0.0, -100.0, z0, theta0, 0.0]], stationary_nodes(p, [[0.0, 0.0]]), S=np.array([50.0]),
+                         formulation=formulation)
+
+
+def all_grid_tracks(instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
+    grid = ControlGrid(instance.params)
+    controls = grid.controls(grid.sequences())  # (K^L, L, 3)
+    return controls, rollout(instance.uav_states[0], controls, instance.params.tau)[:, None]
+
+
+def test_the_paper_plans_into_a_dead_end_and_the_terminal_set_refuses_it():
+    """Climb at theta_max for three slots to 1 m below Z_max: the paper's rows accept the
+    plan, but from where it ends every command climbs at least 2.6 m (levelling off at
+    15 m/s), so no next plan exists; the terminal row refuses it."""
+    plan = np.array([[[30.0, 0.35, 0.0], [30.0, 0.0, 0.0], [30.0, 0.0, 0.0]]])
+    rise = rollout(np.zeros(5), plan[0], 1.0)[-1, 2]
+    z0 = FIXED_WING.Z_max - 1.0 - rise
+    assert score_plan(climbing(z0, PAPER), plan).feasible
+    end = rollout(climbing(z0, PAPER).uav_states[0], plan[0], 1.0)[-1]
+    np.testing.assert_allclose(end[2:4], [FIXED_WING.Z_max - 1.0, 0.35])
+    dead_end = climbing(end[2], PAPER, theta0=end[3])
+    _, tracks = all_grid_tracks(dead_end)
+    assert not np.any(constraint_margins(tracks, dead_end)[ALTITUDE][..., 0, 0] >= 0)  # no command keeps z(1) <= Z_max
+    refused = score_plan(climbing(z0, CONSISTENT), plan)
+    assert not refused.feasible and {v.constraint for v in refused.violations} == {TERMINAL_ALTITUDE}
+
+
+@pytest.mark.parametrize("formulation", [PAPER, CONSISTENT])
+def test_the_terminal_set_keeps_a_next_plan(formulation):
+    """Every grid plan that keeps the planner's own rows, shifted by one slot with the
+    levelling slot (15 m/s, mu = -theta_L / tau) appended, keeps them at the next step in
+    the consistent formulation; without the terminal set some such plan has no
+    continuation at all (every appended command breaks the band)."""
+    rng = np.random.default_rng(11)
+    p = FIXED_WING
+    broken = 0
+    for _ in range(12):
+        inst = climbing(rng.uniform(p.Z_min, p.Z_max), formulation, rng.choice([-0.35, 0.0, 0.35]))
+        controls, tracks = all_grid_tracks(inst)
+        keep = own_rows_hold(tracks, inst)
+        controls, tracks = controls[keep], tracks[keep, 0]  # (B, L, 3), (B, L+1, 5)
+        if formulation is CONSISTENT:  # the levelling slot
+            appended = np.stack([np.full(len(tracks), p.V_max / p.n_v), -tracks[:, -1, 3] / p.tau, np.zeros(len(tracks))], axis=-1)[:, None]
+        else:  # any grid command
+            appended = np.broadcast_to(ControlGrid(p).commands, (len(tracks),) + ControlGrid(p).commands.shape)
+        A = appended.shape[1]
+        shifted = np.concatenate([np.broadcast_to(controls[:, None, 1:], (len(tracks), A, p.L - 1, 3)), appended[:, :, None]], axis=2)
+        successors = rollout(tracks[:, None, 1], shifted, p.tau)  # (B, A, L+1, 5) from the state after slot 1
+        ok = own_rows_hold(successors[:, :, None], inst)  # the own rows read the tracks only
+        broken += int(np.sum(~ok.any(axis=1)))
+    if formulation is CONSISTENT:
+        assert broken == 0
+    else:
+        assert broken > 0
+
+
+# -- a closed loop ---------------------------------------------------------------------------
+
+def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path):
+    """fixed-wing-case1 with tree-exact: at every step the planner's own rows (band,
+    theta_max, terminal set) have a plan, the truth keeps the band and the envelope, and
+    at most 5 % of the UAV-slots are infeasible (the paper's formulation: 70 of 180)."""
+    out = tmp_path / "run"
+    assert main(["run", "fixed-wing-case1", "--no-plots", "--dump-instances", "--quiet", "--out", str(out)]) == 0
+    scenario = load_scenario("fixed-wing-case1")
+    log = SimLog.load(out / "log.npz")
+    grid = ControlGrid(scenario.model)
+    files = sorted((out / "instances").glob("slot*_uav*.json"))
+    assert len(files) == log.slots_done * scenario.n_uavs == 180
+    for path in files:
+        inst = PlanningInstance.load(path)
+        assert inst.formulation is CONSISTENT
+        forest = grow_forest(inst, grid, specs=tuple(s for s in OWN_ROWS if s.active(inst)))
+        assert forest.leaves(inst.planner).codes.size > 0, path.name
+    status = np.array(log.meta["status_names"])[log.status]
+    assert np.sum(status == "infeasible") <= 0.05 * status.size
+    z, theta = log.uav_states[..., 2], log.uav_states[..., 3]
+    assert np.all((z >= scenario.model.Z_min) & (z <= scenario.model.Z_max))
+    assert np.all(np.abs(theta) <= scenario.model.theta_max + 1e-9)
+
+
+# -- instance files, scenarios, the command line ---------------------------------------------
+
+def test_instance_files_carry_the_formulation_and_old_files_load(tmp_path):
+    consistent = other_below_the_band(CONSISTENT)
+    data = consistent.to_dict()
+    assert data["formulation"] == "consistent"
+    assert PlanningInstance.from_dict(data).formulation is CONSISTENT
+    old = other_below_the_band(PAPER).to_dict()
+    assert "formulation" not in old  # written only when not the paper's: files as before
+    assert PlanningInstance.from_dict(old).formulation is PAPER
+    with pytest.raises(InputError) as err:
+        PlanningInstance.from_dict({**data, "formulation": "tube"})
+    assert err.value.field == "formulation" and "'tube'" in str(err.value)
+
+
+def test_scenario_key_and_command_line_override(tmp_path, capsys):
+    text = preset_text("paper-case1")
+    assert parse_scenario(text).planner.formulation is PAPER
+    assert parse_scenario(text + '\nformulation = "consistent"\n').planner.formulation is CONSISTENT
+    with pytest.raises(InputError) as err:
+        parse_scenario(text + '\nformulation = "loose"\n')
+    assert err.value.field == "planner.formulation"
+    out = tmp_path / "r"
+    assert main(["run", "paper-case1", "--formulation", "consistent", "--slots", "1", "--no-plots", "--dump-instances", "--out", str(out)]) == 0
+    assert "robust constraints, consistent formulation, 1 slot" in capsys.readouterr().out
+    assert PlanningInstance.load(out / "instances" / "slot0000_uav0.json").formulation is CONSISTENT
