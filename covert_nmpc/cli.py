@@ -36,6 +36,12 @@ def _formulation_choices() -> list[str]:
     return [f.value for f in Formulation]
 
 
+def _terminal_choices() -> list[str]:
+    from covert_nmpc.model.formulation import TerminalSet
+
+    return [t.value for t in TerminalSet]
+
+
 def build_parser() -> argparse.ArgumentParser:
     from covert_nmpc.planners.registry import backend_names
 
@@ -48,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--backend", choices=backend_names(), help="override [planner] backend")
     run.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
     run.add_argument("--formulation", choices=_formulation_choices(), help="override [planner] formulation")
+    run.add_argument("--terminal", choices=_terminal_choices(), help="override [planner] terminal")
     run.add_argument("--slots", type=int, help="override [scenario] slots")
     run.add_argument("--seed", type=int, help="override [scenario] seed")
     run.add_argument(
@@ -144,12 +151,14 @@ def _load(name: str, backend: str | None = None, constraints: str | None = None)
 def cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from covert_nmpc.model.formulation import Formulation
+    from covert_nmpc.model.formulation import Formulation, TerminalSet
     from covert_nmpc.runs import default_run_dir, run_scenario
 
     scenario = _load(args.scenario, args.backend, args.constraints)
-    if args.formulation:
-        scenario = scenario.with_formulation(Formulation(args.formulation))
+    if args.formulation or args.terminal:
+        scenario = scenario.with_formulation(
+            Formulation(args.formulation) if args.formulation else None, TerminalSet(args.terminal) if args.terminal else None
+        )
     changes = {}
     if args.slots is not None:
         changes["slots"] = args.slots
@@ -160,6 +169,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
     formulation = "" if p.formulation is Formulation.PAPER else f", {p.formulation.value} formulation"
+    formulation += "" if p.terminal is TerminalSet.NONE else f", {p.terminal.value} terminal set"
     flies = f"{r.name}: backend {p.backend}, {p.constraints.value} constraints{formulation}, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:

@@ -170,17 +170,17 @@ def test_run_summary_counts_in_the_singular(tmp_path, capsys):
 
 def test_presets_fly_the_papers_method():
     from covert_nmpc.config.scenario import load_scenario, preset_names
-    from covert_nmpc.model.formulation import Formulation
+    from covert_nmpc.model.formulation import Formulation, TerminalSet
 
     paper = ["paper-case1", "paper-case2", "paper-case3", "paper-literal"]
     fixed_wing = ["fixed-wing-case1", "fixed-wing-case2", "fixed-wing-case3"]
     assert sorted(preset_names()) == fixed_wing + paper
     for name in paper:
         planner = load_scenario(name).planner
-        assert (planner.backend, planner.formulation) == ("tree-paper", Formulation.PAPER), name
+        assert (planner.backend, planner.formulation, planner.terminal) == ("tree-paper", Formulation.PAPER, TerminalSet.NONE), name
     for name in fixed_wing:  # the project's formulation, flown by the exact tree search
         planner = load_scenario(name).planner
-        assert (planner.backend, planner.formulation) == ("tree-exact", Formulation.CONSISTENT), name
+        assert (planner.backend, planner.formulation, planner.terminal) == ("tree-exact", Formulation.CONSISTENT, TerminalSet.LEVEL_OFF), name
 
 
 def test_default_run_directories_of_different_scenarios_never_collide(tmp_path, monkeypatch, capsys):

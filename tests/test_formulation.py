@@ -1,19 +1,21 @@
-"""The consistent formulation (docs/model.md section 14) against the paper's: the other
-UAVs' own-safety rows loosened by the error bounds, the pairs of two other UAVs, the
-terminal set and its invariance, the instance and scenario fields, and a closed loop of a
-fixed-wing preset."""
+"""The consistent formulation and the level-off terminal set (docs/model.md section 14)
+against the paper's: the other UAVs' own-safety rows loosened by the error bounds, the
+pairs of two other UAVs, the terminal set and its invariance, the instance and scenario
+fields, a closed loop of a fixed-wing preset, and the classifier of infeasible steps."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from comparisons.experiments.infeasible_causes import run_causes, step_causes
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, constraint_margins, score_plan
-from covert_nmpc.model.formulation import Formulation
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.kinematics import rollout
+from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, TERMINAL_ALTITUDE, TERMINAL_THETA
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.solve import solve_instance
@@ -21,6 +23,7 @@ from tests.support.factories import hand_instance, paper_params, stationary_node
 from tree_search.candidates import grow_forest
 
 PAPER, CONSISTENT = Formulation.PAPER, Formulation.CONSISTENT
+NONE, LEVEL_OFF = TerminalSet.NONE, TerminalSet.LEVEL_OFF
 FIXED_WING = ModelParams(U_max=0.35, theta_max=0.35, n_v=2)
 OWN_ROWS = (ALTITUDE, FLIGHT_PATH, TERMINAL_THETA, TERMINAL_ALTITUDE)
 
@@ -91,10 +94,10 @@ def test_pairs_of_two_other_uavs():
 
 # -- the terminal set ------------------------------------------------------------------------
 
-def climbing(z0: float, formulation: Formulation, theta0: float = 0.0) -> PlanningInstance:
+def climbing(z0: float, terminal: TerminalSet, theta0: float = 0.0) -> PlanningInstance:
     p = FIXED_WING
     return hand_instance(p, [[0.0, -100.0, z0, theta0, 0.0]], stationary_nodes(p, [[0.0, 0.0]]), S=np.array([50.0]),
-                         formulation=formulation)
+                         terminal=terminal)
 
 
 def all_grid_tracks(instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
@@ -110,31 +113,45 @@ def test_the_paper_plans_into_a_dead_end_and_the_terminal_set_refuses_it():
     plan = np.array([[[30.0, 0.35, 0.0], [30.0, 0.0, 0.0], [30.0, 0.0, 0.0]]])
     rise = rollout(np.zeros(5), plan[0], 1.0)[-1, 2]
     z0 = FIXED_WING.Z_max - 1.0 - rise
-    assert score_plan(climbing(z0, PAPER), plan).feasible
-    end = rollout(climbing(z0, PAPER).uav_states[0], plan[0], 1.0)[-1]
+    assert score_plan(climbing(z0, NONE), plan).feasible
+    end = rollout(climbing(z0, NONE).uav_states[0], plan[0], 1.0)[-1]
     np.testing.assert_allclose(end[2:4], [FIXED_WING.Z_max - 1.0, 0.35])
-    dead_end = climbing(end[2], PAPER, theta0=end[3])
+    dead_end = climbing(end[2], NONE, theta0=end[3])
     _, tracks = all_grid_tracks(dead_end)
     assert not np.any(constraint_margins(tracks, dead_end)[ALTITUDE][..., 0, 0] >= 0)  # no command keeps z(1) <= Z_max
-    refused = score_plan(climbing(z0, CONSISTENT), plan)
+    refused = score_plan(climbing(z0, LEVEL_OFF), plan)
     assert not refused.feasible and {v.constraint for v in refused.violations} == {TERMINAL_ALTITUDE}
 
 
-@pytest.mark.parametrize("formulation", [PAPER, CONSISTENT])
-def test_the_terminal_set_keeps_a_next_plan(formulation):
+def test_the_nmpc_ends_where_it_can_level_off():
+    """Climbing at theta_max 25 m below Z_max, the NMPC without a terminal set ends
+    its plan just below Z_max still climbing (a dead end); with the terminal rows it ends
+    inside the terminal set (its NLP rows at stage L)."""
+    judge = climbing(215.0, LEVEL_OFF, theta0=0.35)
+    ends = {}
+    for terminal in (NONE, LEVEL_OFF):
+        result = solve_instance(climbing(215.0, terminal, theta0=0.35), "nmpc").result
+        assert result.status.value == "feasible"
+        ends[terminal] = constraint_margins(plan_tracks(judge, result.controls), judge)[TERMINAL_ALTITUDE][:, 0]
+    assert ends[NONE][0] < -1.0  # levelling off from there climbs above Z_max by more than a metre
+    assert np.all(ends[LEVEL_OFF] >= 0.0)
+
+
+@pytest.mark.parametrize("terminal", [NONE, LEVEL_OFF])
+def test_the_terminal_set_keeps_a_next_plan(terminal):
     """Every grid plan that keeps the planner's own rows, shifted by one slot with the
-    levelling slot (15 m/s, mu = -theta_L / tau) appended, keeps them at the next step in
-    the consistent formulation; without the terminal set some such plan has no
+    levelling slot (15 m/s, mu = -theta_L / tau) appended, keeps them at the next step
+    with the level-off terminal set; without a terminal set some such plan has no
     continuation at all (every appended command breaks the band)."""
     rng = np.random.default_rng(11)
     p = FIXED_WING
     broken = 0
     for _ in range(12):
-        inst = climbing(rng.uniform(p.Z_min, p.Z_max), formulation, rng.choice([-0.35, 0.0, 0.35]))
+        inst = climbing(rng.uniform(p.Z_min, p.Z_max), terminal, rng.choice([-0.35, 0.0, 0.35]))
         controls, tracks = all_grid_tracks(inst)
         keep = own_rows_hold(tracks, inst)
         controls, tracks = controls[keep], tracks[keep, 0]  # (B, L, 3), (B, L+1, 5)
-        if formulation is CONSISTENT:  # the levelling slot
+        if terminal is LEVEL_OFF:  # the levelling slot
             appended = np.stack([np.full(len(tracks), p.V_max / p.n_v), -tracks[:, -1, 3] / p.tau, np.zeros(len(tracks))], axis=-1)[:, None]
         else:  # any grid command
             appended = np.broadcast_to(ControlGrid(p).commands, (len(tracks),) + ControlGrid(p).commands.shape)
@@ -143,7 +160,7 @@ def test_the_terminal_set_keeps_a_next_plan(formulation):
         successors = rollout(tracks[:, None, 1], shifted, p.tau)  # (B, A, L+1, 5) from the state after slot 1
         ok = own_rows_hold(successors[:, :, None], inst)  # the own rows read the tracks only
         broken += int(np.sum(~ok.any(axis=1)))
-    if formulation is CONSISTENT:
+    if terminal is LEVEL_OFF:
         assert broken == 0
     else:
         assert broken > 0
@@ -164,7 +181,7 @@ def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path):
     assert len(files) == log.slots_done * scenario.n_uavs == 180
     for path in files:
         inst = PlanningInstance.load(path)
-        assert inst.formulation is CONSISTENT
+        assert (inst.formulation, inst.terminal) == (CONSISTENT, LEVEL_OFF)
         forest = grow_forest(inst, grid, specs=tuple(s for s in OWN_ROWS if s.active(inst)))
         assert forest.leaves(inst.planner).codes.size > 0, path.name
     status = np.array(log.meta["status_names"])[log.status]
@@ -187,6 +204,12 @@ def test_instance_files_carry_the_formulation_and_old_files_load(tmp_path):
     with pytest.raises(InputError) as err:
         PlanningInstance.from_dict({**data, "formulation": "tube"})
     assert err.value.field == "formulation" and "'tube'" in str(err.value)
+    level_off = climbing(150.0, LEVEL_OFF).to_dict()
+    assert level_off["terminal"] == "level-off" and "terminal" not in climbing(150.0, NONE).to_dict()
+    assert PlanningInstance.from_dict(level_off).terminal is LEVEL_OFF
+    with pytest.raises(InputError) as err:
+        PlanningInstance.from_dict({**level_off, "terminal": "loiter"})
+    assert err.value.field == "terminal"
 
 
 def test_scenario_key_and_command_line_override(tmp_path, capsys):
@@ -197,6 +220,41 @@ def test_scenario_key_and_command_line_override(tmp_path, capsys):
         parse_scenario(text + '\nformulation = "loose"\n')
     assert err.value.field == "planner.formulation"
     out = tmp_path / "r"
-    assert main(["run", "paper-case1", "--formulation", "consistent", "--slots", "1", "--no-plots", "--dump-instances", "--out", str(out)]) == 0
+    assert parse_scenario(text + '\nterminal = "level-off"\n').planner.terminal is LEVEL_OFF
+    with pytest.raises(InputError) as err:
+        parse_scenario(text + '\nterminal = "loiter"\n')
+    assert err.value.field == "planner.terminal"
+    args = ["--slots", "1", "--no-plots", "--dump-instances", "--force", "--out", str(out)]
+    assert main(["run", "paper-case1", "--formulation", "consistent", *args]) == 0
     assert "robust constraints, consistent formulation, 1 slot" in capsys.readouterr().out
-    assert PlanningInstance.load(out / "instances" / "slot0000_uav0.json").formulation is CONSISTENT
+    inst = PlanningInstance.load(out / "instances" / "slot0000_uav0.json")
+    assert (inst.formulation, inst.terminal) == (CONSISTENT, NONE)
+    assert main(["run", "fixed-wing-case1", "--formulation", "paper", "--terminal", "none", *args]) == 0
+    assert "robust constraints, 1 slot" in capsys.readouterr().out
+    inst = PlanningInstance.load(out / "instances" / "slot0000_uav0.json")
+    assert (inst.formulation, inst.terminal) == (PAPER, NONE)
+    assert main(["run", "paper-case1", "--terminal", "level-off", *args]) == 0
+    assert "robust constraints, level-off terminal set, 1 slot" in capsys.readouterr().out
+
+
+# -- the classifier of infeasible steps ----------------------------------------------------
+
+def test_step_causes_name_the_row_and_whose_it_is():
+    level = np.array([[[30.0, 0.0, 0.0]] * 3] * 2)  # both UAVs straight and level
+    paper = step_causes(other_below_the_band(PAPER), level)
+    assert {"altitude, other", "start outside its altitude band, other"} <= paper
+    assert not any(tag.endswith(", own") for tag in paper)
+    assert not any(tag.startswith(("altitude", "start outside")) for tag in step_causes(other_below_the_band(CONSISTENT), level))
+    pair = step_causes(two_others_close(PAPER), np.array([[[30.0, 0.0, 0.0]] * 3] * 3))
+    assert "collision, two others" in pair and "collision, with planner" not in pair
+
+
+def test_run_causes_counts_the_dumped_steps(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "paper-case1", "--backend", "tree-exact", "--slots", "6", "--no-plots", "--dump-instances", "--quiet", "--out", str(out)]) == 0
+    causes = run_causes(out, nominal=True)
+    log = SimLog.load(out / "log.npz")
+    infeasible = int(np.sum(np.array(log.meta["status_names"])[log.status] == "infeasible"))
+    assert causes.uav_slots == 12 and causes.infeasible == infeasible > 0
+    assert all(0 < n <= infeasible for n in causes.counts.values())
+    assert causes.lines()[0] == f"run: {infeasible} of 12 UAV-slots infeasible"

@@ -24,7 +24,7 @@ from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
-from covert_nmpc.model.formulation import Formulation
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
@@ -162,7 +162,10 @@ class PlannerConfig:
     )
     formulation: Formulation = option(
         Formulation.PAPER,
-        "paper: (17)-(20) tightened for every UAV, no terminal condition; consistent: the other UAVs' own-safety rows loosened by the error bounds, a terminal set at l = L (docs/model.md section 14)",
+        "paper: (17)-(20) tightened for every UAV; consistent: the other UAVs' own-safety and average-distance rows loosened by the error bounds (docs/model.md section 14)",
+    )
+    terminal: TerminalSet = option(
+        TerminalSet.NONE, "none: no terminal condition (the paper); level-off: each plan ends where one slot levels off inside the altitude band (docs/model.md section 14)"
     )
 
 
@@ -214,9 +217,10 @@ class Scenario:
         )
         return replace(self, planner=planner)
 
-    def with_formulation(self, formulation: Formulation) -> "Scenario":
-        """The same scenario solved in another formulation (docs/model.md section 14)."""
-        return replace(self, planner=replace(self.planner, formulation=formulation))
+    def with_formulation(self, formulation: Formulation | None = None, terminal: TerminalSet | None = None) -> "Scenario":
+        """The same scenario solved in another formulation or terminal set (docs/model.md section 14)."""
+        planner = replace(self.planner, formulation=formulation or self.planner.formulation, terminal=terminal or self.planner.terminal)
+        return replace(self, planner=planner)
 
     def with_run(self, **changes: Any) -> "Scenario":
         return replace(self, run=replace(self.run, **changes))
@@ -313,21 +317,22 @@ def planner_table(table: Any) -> PlannerConfig:
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
     first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
     formulation = convert(table.get("formulation", Formulation.PAPER.value), Formulation, "planner.formulation")
+    terminal = convert(table.get("terminal", TerminalSet.NONE.value), TerminalSet, "planner.terminal")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe", "formulation"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe", "formulation", "terminal"):
             continue
         if not isinstance(value, dict):
             raise InputError(
-                f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, formulation, fallback, or a [planner.<backend>] table)"
+                f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, formulation, terminal, fallback, or a [planner.<backend>] table)"
             )
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, formulation)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, formulation, terminal)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -378,6 +383,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     }
     if s.planner.formulation is not Formulation.PAPER:  # written when set: the paper's scenarios keep their hash
         planner["formulation"] = s.planner.formulation.value
+    if s.planner.terminal is not TerminalSet.NONE:
+        planner["terminal"] = s.planner.terminal.value
     planner.update(s.planner.other_options)
     return {
         "scenario": table_of(s.run),

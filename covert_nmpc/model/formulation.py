@@ -1,20 +1,25 @@
-"""Which formulation of the robust constraints a planning instance is solved in
-(docs/model.md section 14).
+"""How the robust constraints of a planning instance are written (docs/model.md section 14).
+
+:class:`Formulation`, the rows of the other UAVs:
 
 - ``paper``: the paper's robust constraints (17)-(20) as docs/model.md section 5 writes
-  them: every row of every UAV h tightened by the planner's error bound D_h on it, and
-  no terminal condition.
+  them: every row of every UAV h tightened by the planner's error bound D_h on it.
 - ``consistent``: a tube that the team keeps as a whole. Each UAV sets its own state
-  exactly and keeps its own altitude band, flight-path bound and no-fly zones (margin
+  exactly and keeps its own altitude band, no-fly zones and average distance (margin
   D_i = 0), so the truth of every other UAV h lies inside the nominal set and the
   planner's estimate of it within D_h of that set: the rows that protect another UAV's
   own state are loosened by D_h, not tightened; a pair of two other UAVs keeps
-  S_0 - D_h - D_g on the estimates. The planner's own track ends in a terminal set
-  from which one braking slot reaches level flight inside the band (the
-  ``terminal_*`` specs), so the own UAV always has a next plan.
+  S_0 - D_h - D_g on the estimates.
 
-The formulation is data of the instance; the constraint specs read it here, in one
-place, and every consumer (shared checker, tree search, NLP, fallback) follows them.
+:class:`TerminalSet`, the end of the planner's own track:
+
+- ``none``: no terminal condition (the paper).
+- ``level-off``: the planner's state at l = L is one from which one slot levels off
+  inside the altitude band (the ``terminal_*`` specs), so the own aircraft always has a
+  next plan.
+
+Both are data of the instance; the constraint specs read them here, in one place, and
+every consumer (shared checker, tree search, NLP, fallback) follows the specs.
 """
 
 from __future__ import annotations
@@ -25,8 +30,13 @@ import numpy as np
 
 
 class Formulation(enum.Enum):
-    PAPER = "paper"  #: (17)-(20) tightened for every UAV, no terminal condition
-    CONSISTENT = "consistent"  #: others' own-safety rows loosened, terminal set at l = L
+    PAPER = "paper"  #: (17)-(20) tightened for every UAV
+    CONSISTENT = "consistent"  #: the other UAVs' own-safety and average-distance rows loosened
+
+
+class TerminalSet(enum.Enum):
+    NONE = "none"  #: no terminal condition (the paper)
+    LEVEL_OFF = "level-off"  #: one slot from l = L levels off inside the band
 
 
 def own_safety_margins(instance) -> np.ndarray:

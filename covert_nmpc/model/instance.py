@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from covert_nmpc.errors import InputError
-from covert_nmpc.model.formulation import Formulation
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
@@ -49,8 +49,9 @@ class PlanningInstance:
     first_step_safe: also require the planner's own first command to be safe against
         every grid command of the others (:mod:`covert_nmpc.model.first_step`).
     no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
-    formulation: the paper's robust constraints or the consistent tube with a terminal
-        set (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
+    formulation: the paper's robust constraints or the consistent tube
+        (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
+    terminal: the terminal set on the planner's state at l = L (none: the paper's).
     """
 
     params: ModelParams
@@ -66,6 +67,7 @@ class PlanningInstance:
     first_step_safe: bool = False
     no_fly: tuple[NoFlyZone, ...] = ()
     formulation: Formulation = Formulation.PAPER
+    terminal: TerminalSet = TerminalSet.NONE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -151,6 +153,8 @@ class PlanningInstance:
                 raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
         if not isinstance(self.formulation, Formulation):
             raise InputError("formulation", f"must be a Formulation, got {self.formulation!r}")
+        if not isinstance(self.terminal, TerminalSet):
+            raise InputError("terminal", f"must be a TerminalSet, got {self.terminal!r}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -195,6 +199,8 @@ class PlanningInstance:
             out["no_fly"] = [z.to_dict() for z in self.no_fly]
         if self.formulation is not Formulation.PAPER:
             out["formulation"] = self.formulation.value
+        if self.terminal is not TerminalSet.NONE:
+            out["terminal"] = self.terminal.value
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -203,7 +209,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "formulation"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "formulation", "terminal"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -236,10 +242,8 @@ class PlanningInstance:
         first_step_safe = data.get("first_step_safe", False)
         if not isinstance(first_step_safe, bool):
             raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
-        formulation = data.get("formulation", Formulation.PAPER.value)
-        known = [f.value for f in Formulation]
-        if formulation not in known:
-            raise InputError("formulation", f"must be one of {', '.join(known)}, got {formulation!r}")
+        formulation = _choice(data, "formulation", Formulation, Formulation.PAPER)
+        terminal = _choice(data, "terminal", TerminalSet, TerminalSet.NONE)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
@@ -256,7 +260,8 @@ class PlanningInstance:
             meta=meta,
             first_step_safe=first_step_safe,
             no_fly=zones_from_list(data.get("no_fly", [])),
-            formulation=Formulation(formulation),
+            formulation=formulation,
+            terminal=terminal,
         )
 
     def save(self, path: str | Path) -> None:
@@ -279,6 +284,15 @@ class PlanningInstance:
         except json.JSONDecodeError as err:
             raise InputError(str(path), f"not valid JSON: {err}") from None
         return cls.from_dict(data)
+
+
+def _choice(data: dict, key: str, enum_type, default):
+    """The optional enum field ``key`` of an instance object (``default`` when absent)."""
+    value = data.get(key, default.value)
+    known = [member.value for member in enum_type]
+    if value not in known:
+        raise InputError(key, f"must be one of {', '.join(known)}, got {value!r}")
+    return enum_type(value)
 
 
 def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:

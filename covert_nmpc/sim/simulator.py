@@ -115,6 +115,7 @@ class Simulation:
             first_step_safe=s.planner.first_step_safe,
             no_fly=s.no_fly,
             formulation=s.planner.formulation,
+            terminal=s.planner.terminal,
         )
 
     def new_log(self) -> SimLog:

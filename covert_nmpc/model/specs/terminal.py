@@ -1,6 +1,6 @@
-"""The terminal set of the consistent formulation (docs/model.md section 14): the
-planner's own state at the end of the horizon, l = L, must be one from which a single
-slot levels off (theta = 0) inside the altitude band.
+"""The level-off terminal set (``[planner] terminal = "level-off"``, docs/model.md
+section 14): the planner's own state at the end of the horizon, l = L, must be one from
+which a single slot levels off (theta = 0) inside the altitude band.
 
     terminal_theta     |theta_i(L)| <= U_max tau                                   rad
     terminal_altitude  Z_min <= z_i(L) + V_max tau sinc(theta_i(L)/2) sin(theta_i(L)/2) <= Z_max   m
@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.formulation import Formulation
+from covert_nmpc.model.formulation import TerminalSet
 from covert_nmpc.model.kinematics import level_off_rise
 from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Scope
 
 
 class TerminalConstraint(ConstraintSpec):
-    """A rule on the planner's own state at l = L, active in the consistent formulation:
+    """A rule on the planner's own state at l = L, active with the level-off terminal set:
     R margins from :meth:`terminal_margins`. Checker margins ``(..., R, 1)``, indices (r,)."""
 
     scope = Scope.PLANNER
@@ -44,7 +44,7 @@ class TerminalConstraint(ConstraintSpec):
         raise NotImplementedError
 
     def active(self, instance):
-        return instance.formulation is Formulation.CONSISTENT
+        return instance.terminal is TerminalSet.LEVEL_OFF
 
     def margins(self, view):
         inst = view.instance
