@@ -123,6 +123,25 @@ def test_the_paper_plans_into_a_dead_end_and_the_terminal_set_refuses_it():
     assert not refused.feasible and {v.constraint for v in refused.violations} == {TERMINAL_ALTITUDE}
 
 
+def test_terminal_margins_by_hand_and_theta_row_when_theta_is_free():
+    """Paper parameters (theta free, U_max tau = 1 rad): theta_L = 1.5 breaks
+    terminal_theta by 0.5 rad; z_L = 200 m at theta_L = 0.5 levels off at
+    200 + 30 sinc(0.25) sin(0.25) = 207.35 m: margins 32.65 and 147.35 m."""
+    p = paper_params()
+    inst = hand_instance(p, [[0.0, -100.0, 150.0, 0.0, 0.0]], stationary_nodes(p, [[0.0, 0.0]]), S=np.array([50.0]), terminal=LEVEL_OFF)
+    tracks = np.zeros((2, 1, 4, 5))
+    tracks[..., 2] = 200.0
+    tracks[0, 0, -1, 3], tracks[1, 0, -1, 3] = 1.5, 0.5
+    m = constraint_margins(tracks, inst)
+    np.testing.assert_allclose(m[TERMINAL_THETA][:, 0, 0], [-0.5, 0.5])
+    rise = 30.0 * np.sin(0.25) / 0.25 * np.sin(0.25)
+    np.testing.assert_allclose(m[TERMINAL_ALTITUDE][1, :, 0], [40.0 - rise, 140.0 + rise])
+    assert TERMINAL_THETA not in constraint_margins(tracks, climbing(150.0, LEVEL_OFF))  # implied by theta_max = U_max tau
+    assert TERMINAL_THETA not in constraint_margins(tracks, inst.replace(terminal=NONE))
+    result = solve_instance(inst.replace(uav_states=np.array([[0.0, -100.0, 150.0, 0.9, 0.0]])), "nmpc").result
+    assert result.status.value == "feasible"  # the shared checker passed it, terminal rows included
+
+
 def test_the_nmpc_ends_where_it_can_level_off():
     """Climbing at theta_max 25 m below Z_max, the NMPC without a terminal set ends
     its plan just below Z_max still climbing (a dead end); with the terminal rows it ends
