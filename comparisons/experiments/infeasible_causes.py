@@ -26,6 +26,7 @@ from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.model.formulation import own_safety_margins
 from covert_nmpc.model.specs import Scope
 from covert_nmpc.sim.log import SimLog
+from covert_nmpc.solve import solve_instance
 
 #: The tag of a start outside the band (no plan can exist), per whose row it is.
 START_OUTSIDE = "start outside its altitude band"
@@ -85,8 +86,6 @@ def run_causes(run_dir: Path, nominal: bool = False) -> RunCauses:
             ids = list(instance.meta.get("uav_ids", range(instance.n_uavs)))
             tags = set(step_causes(instance, log.plans[k, i, ids]))
             if nominal:
-                from covert_nmpc.solve import solve_instance
-
                 if solve_instance(instance.nominal(), "tree-exact").result.status.value != "infeasible":
                     tags.add(NOMINAL_FEASIBLE)
             counts.update(tags)
