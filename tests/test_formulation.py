@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from comparisons.experiments.infeasible_causes import run_causes, step_causes
+from comparisons.experiments.infeasible_causes import run_causes, shifted_snr, step_causes
 from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.errors import InputError
@@ -277,3 +277,12 @@ def test_run_causes_counts_the_dumped_steps(tmp_path):
     assert causes.uav_slots == 12 and causes.infeasible == infeasible > 0
     assert all(0 < n <= infeasible for n in causes.counts.values())
     assert causes.lines()[0] == f"run: {infeasible} of 12 UAV-slots infeasible"
+    rows = shifted_snr(out)
+    assert rows and all(names_at(log, r.slot, r.uav) == ("infeasible", "optimal") for r in rows)
+    for r in rows:  # with the previous estimates, the shifted plan's t_k+1 is the planned one
+        assert abs(r.old_estimates - r.planned) < 1e-6 and r.miss_m >= 0
+
+
+def names_at(log, k, i):
+    names = log.meta["status_names"]
+    return names[log.status[k, i]], names[log.status[k - 1, i]]
