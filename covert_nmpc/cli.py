@@ -30,6 +30,18 @@ def _constraints_choices() -> list[str]:
     return [m.value for m in ConstraintMode]
 
 
+def _formulation_choices() -> list[str]:
+    from covert_nmpc.model.formulation import Formulation
+
+    return [f.value for f in Formulation]
+
+
+def _terminal_choices() -> list[str]:
+    from covert_nmpc.model.formulation import TerminalSet
+
+    return [t.value for t in TerminalSet]
+
+
 def build_parser() -> argparse.ArgumentParser:
     from covert_nmpc.planners.registry import backend_names
 
@@ -41,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="preset name (see 'scenarios') or a scenario .toml file")
     run.add_argument("--backend", choices=backend_names(), help="override [planner] backend")
     run.add_argument("--constraints", choices=_constraints_choices(), help="override [planner] constraints")
+    run.add_argument("--formulation", choices=_formulation_choices(), help="override [planner] formulation")
+    run.add_argument("--terminal", choices=_terminal_choices(), help="override [planner] terminal")
     run.add_argument("--slots", type=int, help="override [scenario] slots")
     run.add_argument("--seed", type=int, help="override [scenario] seed")
     run.add_argument("--horizon", help="slots per planning horizon of the backend flown (override [planner.<backend>] horizon, default [model] L)")
@@ -156,11 +170,15 @@ def _one_horizon(text: str | None) -> int | None:
 def cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from covert_nmpc.model.formulation import Formulation, TerminalSet
     from covert_nmpc.model.history import AvgConstraint
-
     from covert_nmpc.runs import default_run_dir, run_scenario
 
     scenario = _load(args.scenario, args.backend, args.constraints, args.horizon)
+    if args.formulation or args.terminal:
+        scenario = scenario.with_formulation(
+            Formulation(args.formulation) if args.formulation else None, TerminalSet(args.terminal) if args.terminal else None
+        )
     changes = {}
     if args.slots is not None:
         changes["slots"] = args.slots
@@ -171,7 +189,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
     windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if p.avg_constraint is AvgConstraint.ROLLING else ""
-    flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
+    formulation = "" if p.formulation is Formulation.PAPER else f", {p.formulation.value} formulation"
+    formulation += "" if p.terminal is TerminalSet.NONE else f", {p.terminal.value} terminal set"
+    flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints{formulation}{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(

@@ -25,6 +25,7 @@ from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.horizon import horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
@@ -166,6 +167,13 @@ class PlannerConfig:
         "average distance (12)/(20): horizon (the paper's: the mean over each plan's horizon) or rolling "
         "(every window of [model] avg_window slots ending in the horizon, flown slots from the UAV's memory)",
     )
+    formulation: Formulation = option(
+        Formulation.PAPER,
+        "paper: (17)-(20) tightened for every UAV; consistent: the other UAVs' own-safety and average-distance rows loosened by the error bounds (docs/model.md section 14)",
+    )
+    terminal: TerminalSet = option(
+        TerminalSet.NONE, "none: no terminal condition (the paper); level-off: each plan ends where one slot levels off inside the altitude band (docs/model.md section 14)"
+    )
 
 
 @dataclass(frozen=True)
@@ -236,6 +244,10 @@ class Scenario:
         options = with_horizon(self.planner.options, horizon, field)
         others = {**self.planner.other_options, self.planner.backend: table_of(options)}
         return replace(self, planner=replace(self.planner, options=options, other_options=others))
+    def with_formulation(self, formulation: Formulation | None = None, terminal: TerminalSet | None = None) -> "Scenario":
+        """The same scenario solved in another formulation or terminal set (docs/model.md section 14)."""
+        planner = replace(self.planner, formulation=formulation or self.planner.formulation, terminal=terminal or self.planner.terminal)
+        return replace(self, planner=planner)
 
     def with_run(self, **changes: Any) -> "Scenario":
         return replace(self, run=replace(self.run, **changes))
@@ -332,21 +344,24 @@ def planner_table(table: Any) -> PlannerConfig:
     constraints = convert(table.get("constraints", "robust"), ConstraintMode, "planner.constraints")
     first_step_safe = convert(table.get("first_step_safe", False), bool, "planner.first_step_safe")
     avg_constraint = convert(table.get("avg_constraint", AvgConstraint.HORIZON.value), AvgConstraint, "planner.avg_constraint")
+    formulation = convert(table.get("formulation", Formulation.PAPER.value), Formulation, "planner.formulation")
+    terminal = convert(table.get("terminal", TerminalSet.NONE.value), TerminalSet, "planner.terminal")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint", "formulation", "terminal"):
             continue
         if not isinstance(value, dict):
             raise InputError(
-                f"planner.{key}", "unknown key (known: backend, constraints, first_step_safe, avg_constraint, fallback, or a [planner.<backend>] table)"
+                f"planner.{key}",
+                "unknown key (known: backend, constraints, first_step_safe, avg_constraint, formulation, terminal, fallback, or a [planner.<backend>] table)",
             )
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, avg_constraint)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, avg_constraint, formulation, terminal)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -396,6 +411,10 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "first_step_safe": s.planner.first_step_safe,
         "avg_constraint": s.planner.avg_constraint.value,
     }
+    if s.planner.formulation is not Formulation.PAPER:  # written when set: the paper's scenarios keep their hash
+        planner["formulation"] = s.planner.formulation.value
+    if s.planner.terminal is not TerminalSet.NONE:
+        planner["terminal"] = s.planner.terminal.value
     planner.update(s.planner.other_options)
     return {
         "scenario": table_of(s.run),

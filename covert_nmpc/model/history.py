@@ -71,12 +71,15 @@ class AvgHistory:
         """H, the number of flown instants."""
         return self.uav_positions.shape[0]
 
-    def lower_bounds(self) -> np.ndarray:
+    def lower_bounds(self, signs: np.ndarray | None = None) -> np.ndarray:
         """``(N, M, H)``: the smallest true distance of UAV h to node j at each flown
         instant that the estimates allow, |p_h - q_j| - D_h - E_j (the robust form (20)
-        written per instant, with the margins of that instant)."""
+        written per instant, with the margins of that instant). ``signs (N,)``: the
+        formulation's sign of each UAV's margins (-1 loosens: |p_h - q_j| + D_h + E_j;
+        :func:`~covert_nmpc.model.formulation.row_signs`); None: all +1."""
         d = np.linalg.norm(self.uav_positions[:, :, None, :] - self.node_positions[:, None, :, :], axis=-1)  # (H, N, M)
-        lower = d - self.uav_margins[:, :, None] - self.node_margins[:, None, :]
+        s = np.ones(d.shape[1]) if signs is None else np.asarray(signs, dtype=float)
+        lower = d - s[None, :, None] * (self.uav_margins[:, :, None] + self.node_margins[:, None, :])
         return np.transpose(lower, (1, 2, 0))
 
     def validate(self, n_uavs: int, n_nodes: int, planner: int, max_length: int, max_distance: float) -> None:

@@ -17,12 +17,14 @@ import numpy as np
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
 FORMAT = "covert-instance/2"
-#: Formats read: version 1 lacks ``avg_constraint``, ``history`` and ``params.avg_window``
-#: (all optional in version 2), so a version-1 file reads as it always did.
+#: Formats read: version 1 lacks ``avg_constraint``, ``history``, ``formulation``,
+#: ``terminal`` and ``params.avg_window`` (all optional in version 2), so a version-1
+#: file reads as it always did.
 READ_FORMATS = ("covert-instance/1", FORMAT)
 #: Largest coordinate, threshold or margin accepted (m): a sanity bound on input.
 MAX_DISTANCE = 1e7
@@ -57,6 +59,9 @@ class PlanningInstance:
         (:class:`~covert_nmpc.model.history.AvgConstraint`; the paper's ``horizon`` by default).
     history: with ``rolling`` windows, the flown instants they reach back to
         (:class:`~covert_nmpc.model.history.AvgHistory`); None: none flown yet.
+    formulation: the paper's robust constraints or the consistent tube
+        (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
+    terminal: the terminal set on the planner's state at l = L (none: the paper's).
     """
 
     params: ModelParams
@@ -73,6 +78,8 @@ class PlanningInstance:
     no_fly: tuple[NoFlyZone, ...] = ()
     avg_constraint: AvgConstraint = AvgConstraint.HORIZON
     history: AvgHistory | None = None
+    formulation: Formulation = Formulation.PAPER
+    terminal: TerminalSet = TerminalSet.NONE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -183,6 +190,10 @@ class PlanningInstance:
             if np.any(arr < 0):
                 k = int(np.argmax(arr < 0))
                 raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
+        if not isinstance(self.formulation, Formulation):
+            raise InputError("formulation", f"must be a Formulation, got {self.formulation!r}")
+        if not isinstance(self.terminal, TerminalSet):
+            raise InputError("terminal", f"must be a TerminalSet, got {self.terminal!r}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -234,6 +245,10 @@ class PlanningInstance:
             out["avg_constraint"] = self.avg_constraint.value
         if self.history is not None:
             out["history"] = self.history.to_list()
+        if self.formulation is not Formulation.PAPER:
+            out["formulation"] = self.formulation.value
+        if self.terminal is not TerminalSet.NONE:
+            out["terminal"] = self.terminal.value
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -242,7 +257,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -252,7 +267,7 @@ class PlanningInstance:
         if data["format"] not in READ_FORMATS:
             raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            for key in ("avg_constraint", "history"):
+            for key in ("avg_constraint", "history", "formulation", "terminal"):
                 if key in data:
                     raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
@@ -279,6 +294,8 @@ class PlanningInstance:
         first_step_safe = data.get("first_step_safe", False)
         if not isinstance(first_step_safe, bool):
             raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
+        formulation = _choice(data, "formulation", Formulation, Formulation.PAPER)
+        terminal = _choice(data, "terminal", TerminalSet, TerminalSet.NONE)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
@@ -308,6 +325,8 @@ class PlanningInstance:
             no_fly=zones_from_list(data.get("no_fly", [])),
             avg_constraint=avg_constraint,
             history=history,
+            formulation=formulation,
+            terminal=terminal,
         )
 
     def save(self, path: str | Path) -> None:
@@ -330,6 +349,15 @@ class PlanningInstance:
         except json.JSONDecodeError as err:
             raise InputError(str(path), f"not valid JSON: {err}") from None
         return cls.from_dict(data)
+
+
+def _choice(data: dict, key: str, enum_type, default):
+    """The optional enum field ``key`` of an instance object (``default`` when absent)."""
+    value = data.get(key, default.value)
+    known = [member.value for member in enum_type]
+    if value not in known:
+        raise InputError(key, f"must be one of {', '.join(known)}, got {value!r}")
+    return enum_type(value)
 
 
 def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:

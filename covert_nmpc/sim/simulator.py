@@ -133,6 +133,8 @@ class Simulation:
             no_fly=s.no_fly,
             avg_constraint=s.planner.avg_constraint,
             history=history,
+            formulation=s.planner.formulation,
+            terminal=s.planner.terminal,
         )
 
     def new_log(self) -> SimLog:

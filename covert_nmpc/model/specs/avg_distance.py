@@ -14,6 +14,9 @@ In the NLP one row per (h, j) on the horizon's distance sums, or per (h, j) and 
 end l = 1..L (windows not kept get the lower bound -inf). On the truth every window of
 W flown instants is judged, and a window where some UAV is too close on average counts
 in ``avg_distance_windows_violated``.
+In the consistent formulation another UAV's rows are loosened instead (S_h - D_h - E_j,
+and d + D + E per instant in the rolling windows: :func:`~covert_nmpc.model.formulation.row_signs`):
+that UAV keeps (12) itself, so its estimated distances keep the loosened one.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from covert_nmpc.errors import InputError
+from covert_nmpc.model.formulation import row_signs
 from covert_nmpc.model.history import AvgConstraint, rolling_window_ends
 from covert_nmpc.model.specs.base import MIN_SCALE, Judged, Layer, UavHorizonConstraint
 
@@ -33,11 +37,13 @@ def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
 
     ``d_future (..., M, L)`` are its distances to the nodes at l = 1..L; returns
     ``(..., M)``: mean_l d_hj - (S_h + D_h + E_j). ``h`` may be an array of UAV indices
-    ``(N,)`` for distances ``(..., N, M, L)``.
+    ``(N,)`` for distances ``(..., N, M, L)``. The margins' sign is the formulation's
+    (:func:`~covert_nmpc.model.formulation.row_signs`).
     """
     D = np.asarray(instance.uav_margins[h], dtype=float)[..., None]
     S = np.asarray(instance.uav_S[h], dtype=float)[..., None]
-    return np.mean(d_future, axis=-1) - (S + (D + instance.node_margins))
+    sign = np.asarray(row_signs(instance)[h], dtype=float)[..., None]
+    return np.mean(d_future, axis=-1) - (S + sign * (D + instance.node_margins))
 
 
 def window_ends(instance) -> range:
@@ -50,16 +56,18 @@ def rolling_margins(d_future: np.ndarray, instance, h) -> np.ndarray:
     :func:`window_ends` (arguments as :func:`avg_distance_margin`).
 
     The margin of the window ending at l is (1/W) sum_{t=l-W+1..l} b_hj(t) - S_h with the
-    lower bounds b_hj(t) = d_hj(t) - D_h - E_j of the plan (t >= 1, this step's margins)
+    lower bounds b_hj(t) = d_hj(t) - s_h (D_h + E_j) of the plan (s_h the formulation's sign) (t >= 1, this step's margins)
     and those of the history (t <= 0, the margins then).
     """
     W = instance.params.W
     history = instance.avg_history
     H = history.length
+    signs = row_signs(instance)
     D = np.asarray(instance.uav_margins[h], dtype=float)[..., None, None]
     S = np.asarray(instance.uav_S[h], dtype=float)[..., None, None]
-    future = d_future - (D + instance.node_margins[:, None])  # (..., M, L)
-    past = history.lower_bounds()[h]  # (..., M, H)
+    sign = np.asarray(signs[h], dtype=float)[..., None, None]
+    future = d_future - sign * (D + instance.node_margins[:, None])  # (..., M, L)
+    past = history.lower_bounds(signs)[h]  # (..., M, H)
     shape = np.broadcast_shapes(future.shape[:-1], past.shape[:-1])
     lower = np.concatenate([np.broadcast_to(past, shape + (H,)), np.broadcast_to(future, shape + (future.shape[-1],))], axis=-1)
     ends = window_ends(instance)
@@ -109,15 +117,16 @@ class AvgDistance(UavHorizonConstraint):
         return (("avg_const", (N, M, shape.L)), ("avg_inv", (N, M)))
 
     def nlp_values(self, instance, shape):
-        thr = instance.uav_S[:, None] + instance.uav_margins[:, None] + instance.node_margins[None, :]
+        signs = row_signs(instance)
+        DE = signs[:, None] * (instance.uav_margins[:, None] + instance.node_margins[None, :])
+        thr = instance.uav_S[:, None] + DE
         inv = 1.0 / np.maximum(thr, MIN_SCALE)
         if shape.key(self.name) is None:
             return {"avg_thr": thr, "avg_inv": inv}
         W, L = instance.params.W, instance.L
         history = instance.avg_history
         H = history.length
-        past = history.lower_bounds()  # (N, M, H)
-        DE = instance.uav_margins[:, None] + instance.node_margins[None, :]
+        past = history.lower_bounds(signs)  # (N, M, H)
         const = np.zeros((instance.n_uavs, instance.n_nodes, L))
         for l in window_ends(instance):
             planned = min(l, W)  # instants max(1, l-W+1)..l of the plan
