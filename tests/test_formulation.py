@@ -249,7 +249,7 @@ def test_scenario_key_and_command_line_override(tmp_path, capsys):
     inst = PlanningInstance.load(out / "instances" / "slot0000_uav0.json")
     assert (inst.formulation, inst.terminal) == (CONSISTENT, NONE)
     assert main(["run", "fixed-wing-case1", "--formulation", "paper", "--terminal", "none", *args]) == 0
-    assert "robust constraints, 1 slot" in capsys.readouterr().out
+    assert "robust constraints, rolling average-distance windows of 3 slots, 1 slot" in capsys.readouterr().out
     inst = PlanningInstance.load(out / "instances" / "slot0000_uav0.json")
     assert (inst.formulation, inst.terminal) == (PAPER, NONE)
     assert main(["run", "paper-case1", "--terminal", "level-off", *args]) == 0
