@@ -84,3 +84,52 @@ def test_instance_round_trip_keeps_the_flag(tmp_path):
     from covert_nmpc.model import PlanningInstance
 
     assert PlanningInstance.load(tmp_path / "i.json").first_step_safe
+
+
+def brute_margins(instance, own) -> tuple[np.ndarray, np.ndarray]:
+    """The first-step margins of the planner at ``own`` by loops: the collision margin of
+    every other UAV's every grid command, and the SNR margin of each node as the minimum
+    over every combination of the others' commands (enumerated, not split per UAV)."""
+    p = instance.params
+    grid = ControlGrid(p)
+    i = instance.planner
+    others = [h for h in range(instance.n_uavs) if h != i]
+    node = instance.node_trajectories[:, 1, :]
+    D, E = instance.uav_margins, instance.node_margins
+    reach = {h: [step(instance.uav_states[h], grid.commands[k], p.tau, p.g)[:3] for k in range(grid.size)] for h in others}
+    collision = [float(np.linalg.norm(own - reach[h][k])) - (p.S0 + D[h]) for h in others for k in range(grid.size)]
+    snr_db = np.full(instance.n_nodes, np.inf)
+    for combo in itertools.product(range(grid.size), repeat=len(others)):
+        F = snr(np.linalg.norm(own - node, axis=1) + E, p)
+        for h, k in zip(others, combo):
+            F = F + snr(np.linalg.norm(reach[h][k] - node, axis=1) + D[h] + E, p)
+        snr_db = np.minimum(snr_db, 10 * np.log10(F) - p.C_db)
+    return np.array(collision), np.where(instance.transmitting[:, 1] > 0, snr_db, np.inf)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_first_step_margins_match_enumeration(seed):
+    """The margin values (not only their signs, which the mask test checks) against loops."""
+    rng = np.random.default_rng(50 + seed)
+    inst = random_instance(rng, n_uavs=2 + seed % 2, n_nodes=1 + seed % 3, radius=(120.0, 330.0), robust=True)
+    if seed == 0:  # node 0 silent at l = 1: no first-step SNR row for it
+        schedule = np.ones((inst.n_nodes, inst.L + 1))
+        schedule[0, 1] = 0.0
+        inst = inst.replace(schedule=schedule)
+    own = rng.uniform(-200, 200, 3) + [0.0, 0.0, 150.0]
+    collision, snr_db = first_step_margins(inst, own)
+    ref_collision, ref_snr = brute_margins(inst, own)
+    np.testing.assert_allclose(collision, ref_collision, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(snr_db, ref_snr, rtol=0, atol=1e-9)
+
+
+def test_head_on_margin_by_hand():
+    """Both UAVs flying straight on at 30 m/s for one slot end 157 - 60 = 97 m apart:
+    the collision margin of the other's straight command (grid index 4) is 97 - 100 m."""
+    inst = head_on()
+    straight = ControlGrid(inst.params).index(1, 0, 0)
+    assert straight == 4
+    collision, _ = first_step_margins(inst, np.array([30.0, 0.0, 150.0]))
+    assert collision[straight] == pytest.approx(-3.0, abs=1e-9)
+    # the other's hardest climb/turn commands end further away: only the straight one is closest
+    assert int(np.argmin(collision)) == straight
