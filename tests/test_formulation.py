@@ -111,14 +111,18 @@ def test_the_paper_plans_into_a_dead_end_and_the_terminal_set_refuses_it():
     plan, but from where it ends every command climbs at least 2.6 m (levelling off at
     15 m/s), so no next plan exists; the terminal row refuses it."""
     plan = np.array([[[30.0, 0.35, 0.0], [30.0, 0.0, 0.0], [30.0, 0.0, 0.0]]])
-    rise = rollout(np.zeros(5), plan[0], 1.0)[-1, 2]
+    # by hand (mu = 0.35 rad/s then level): an arc of radius v / mu, then two straight slots
+    rise = 30.0 / 0.35 * (1.0 - np.cos(0.35)) + 2 * 30.0 * np.sin(0.35)  # 25.770 m
     z0 = FIXED_WING.Z_max - 1.0 - rise
     assert score_plan(climbing(z0, NONE), plan).feasible
     end = rollout(climbing(z0, NONE).uav_states[0], plan[0], 1.0)[-1]
     np.testing.assert_allclose(end[2:4], [FIXED_WING.Z_max - 1.0, 0.35])
     dead_end = climbing(end[2], NONE, theta0=end[3])
     _, tracks = all_grid_tracks(dead_end)
-    assert not np.any(constraint_margins(tracks, dead_end)[ALTITUDE][..., 0, 0] >= 0)  # no command keeps z(1) <= Z_max
+    # no command keeps z(1) <= Z_max: the smallest climb from theta = 0.35 is levelling off
+    # at 15 m/s (mu = -0.35), (15 / 0.35)(1 - cos 0.35) = 2.598 m, so the best margin is 1 - 2.598 m
+    best = np.max(constraint_margins(tracks, dead_end)[ALTITUDE][..., 0, 0])
+    assert best == pytest.approx(1.0 - 15.0 / 0.35 * (1.0 - np.cos(0.35)), abs=1e-9)
     refused = score_plan(climbing(z0, LEVEL_OFF), plan)
     assert not refused.feasible and {v.constraint for v in refused.violations} == {TERMINAL_ALTITUDE}
 
