@@ -16,7 +16,6 @@ import pytest
 
 from covert_nmpc.model import ControlGrid, score_plan
 from covert_nmpc.model.specs import registry as specs
-from covert_nmpc.model import uav_objective
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs.objective import ObjectiveTerm
 from covert_nmpc.nmpc.nlp import build_problem
@@ -24,6 +23,7 @@ from covert_nmpc.nmpc.options import NmpcFormulation, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
 from tests.support.factories import paper_params, random_instance
+from tests.test_model_disguise import reference_J
 from tree_search import solve_brute, solve_exact
 
 CLIMB_WEIGHT = 2.0
@@ -60,10 +60,12 @@ def with_climb(monkeypatch):
 
 
 def hand_J(instance, controls) -> float:
-    """Disguise shares (the model's own reference, tests/test_model_disguise.py) plus the
-    climb penalty summed by hand from the tracks."""
+    """The disguise J by the plain loops of tests/test_model_disguise.py (written from
+    docs/model.md section 4, not the model's code) plus the climb penalty summed by hand
+    from the tracks."""
     tracks = plan_tracks(instance, controls)
-    disguise = sum(float(uav_objective(tracks[h], instance.node_trajectories, instance.params, float(instance.objective_weights[h]))) for h in range(instance.n_uavs))
+    p = instance.params
+    disguise = reference_J(tracks, instance.node_trajectories, instance.objective_weights, p.kappa, p.fading)
     climb = -CLIMB_WEIGHT * float(np.sum(np.abs(np.diff(tracks[:, :, 2], axis=1))))
     return disguise + climb
 
