@@ -125,14 +125,15 @@ def test_infeasible_instance_gives_the_fallback_without_exception():
 
 def test_brute_refuses_large_problems_with_the_count():
     inst = random_instance(np.random.default_rng(0), 3, 2, paper_params())
+    count = str((9**3) ** 3)  # 9 grid commands, L = 3: 729 sequences per UAV, N = 3 UAVs
     result = solve_brute(inst)
     assert result.status is PlanStatus.FAILED and result.fallback
-    assert "387420489" in result.message
-    with pytest.raises(TooManyCombinations, match="387420489") as err:
+    assert count == "387420489" and count in result.message
+    with pytest.raises(TooManyCombinations, match=count) as err:
         enumerate_all(inst)
     assert isinstance(err.value, ValueError)
     small = solve_brute(case(3), options=TreeBruteOptions(max_combinations=100))
-    assert small.status is PlanStatus.FAILED and "6561" in small.message
+    assert small.status is PlanStatus.FAILED and str((9**2) ** 2) in small.message  # N = 2, L = 2
 
 
 @pytest.mark.parametrize(
