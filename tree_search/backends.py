@@ -104,8 +104,12 @@ def _search_exact(instance: PlanningInstance, incumbent_controls: np.ndarray | N
     built = time.perf_counter()
     outcome = branch_and_bound(problem, Budget(options.max_nodes, options.time_limit_s), codes, options.share_bounds)
     stats: dict[str, float] = {"build_s": built - started, "search_s": time.perf_counter() - built}
+    notes = [note] if note else []
+    if codes is not None:  # an incumbent was given: did its projection onto the grid start the search?
+        stats["incumbent_seeded"] = float(outcome.seeded)
+        notes.append("incumbent: the seed's grid projection" if outcome.seeded else "incumbent ignored: the seed's grid projection is infeasible")
     _stage_stats(problem, stats)
-    return _outcome(problem, outcome, stats, PlanStatus.OPTIMAL, [note] if note else [], incumbent_controls)
+    return _outcome(problem, outcome, stats, PlanStatus.OPTIMAL, notes, incumbent_controls)
 
 
 def solve_paper(

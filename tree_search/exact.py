@@ -73,7 +73,8 @@ class SearchOutcome:
     as the sum of shares in order h = 0..N-1 (-inf if none); ``complete`` is True when
     the search ran to the end, so the answer is proved (optimal, or infeasible when
     ``codes`` is None). ``nodes`` counts fixed prefixes, ``leaves`` complete
-    combinations evaluated.
+    combinations evaluated. ``seeded``: a given incumbent was feasible and started the
+    search as its first incumbent.
     """
 
     codes: np.ndarray | None
@@ -81,6 +82,7 @@ class SearchOutcome:
     complete: bool
     nodes: int
     leaves: int
+    seeded: bool = False
 
 
 class BranchAndBound:
@@ -147,16 +149,18 @@ class BranchAndBound:
         started = time.perf_counter()
         if self.budget.time_limit_s is not None:
             self._deadline = started + self.budget.time_limit_s
+        seeded = False
         if incumbent is not None:
             J = self.evaluate(incumbent)
             if J is not None:
                 self.offer(tuple(int(c) for c in incumbent), J)
+                seeded = True
         if all(u.size > 0 for u in self.uavs):
             allowed = [np.arange(u.size) for u in self.uavs]
             q = self.problem.floor.shape[0]
             self._expand(0, 0.0, np.zeros(q), allowed, self._rest_bounds(allowed, 0), ())
         codes = None if self.best_codes is None else np.array(self.best_codes, dtype=np.int64)
-        return SearchOutcome(codes, self.best_J, not self.exhausted, self.nodes, self.leaves)
+        return SearchOutcome(codes, self.best_J, not self.exhausted, self.nodes, self.leaves, seeded)
 
     def _rest_bounds(self, allowed: list[np.ndarray], start: int) -> list[tuple[float, np.ndarray]]:
         """Best share and largest SNR terms of each UAV from ``start`` on, over ``allowed``."""

@@ -231,8 +231,9 @@ class NmpcPlanner(Planner):
                 starts.append(Start("seed", into_box(instance, seed_controls)))
             else:
                 notes.append("seed ignored (wrong shape, non-finite or speed <= 0)")
-        if not starts and self.options.orchestration.warm_start and valid_plan(instance, self._previous):
-            starts.append(Start("shift", into_box(instance, shifted(self._previous)), self._shifted_duals(built, shape)))
+        warm = None if starts else self.warm_plan(instance)
+        if warm is not None:
+            starts.append(Start("shift", warm, self._shifted_duals(built, shape)))
         if not starts:
             starts.append(fallback_start(instance))
         grid = ControlGrid(instance.params)
@@ -241,6 +242,13 @@ class NmpcPlanner(Planner):
                 break
             starts.append(extra)
         return starts
+
+    def warm_plan(self, instance: PlanningInstance) -> np.ndarray | None:
+        """The previous slot's plan shifted by one slot, in the box: the warm start of an
+        unseeded plan() on ``instance`` (None: no usable previous plan, or ``warm_start`` off)."""
+        if self.options.orchestration.warm_start and valid_plan(instance, self._previous):
+            return into_box(instance, shifted(self._previous))
+        return None
 
     def _shifted_duals(self, built: BuiltSolver, shape: ProblemShape) -> Duals | None:
         """The previous NLP result's multipliers shifted one slot, if usable for this shape."""

@@ -9,6 +9,14 @@
 - ``both``: NMPC, then tree-exact with its incumbent, then the NMPC seeded with the
   grid optimum.
 
+With ``tree_horizon`` shorter than the hybrid's ``horizon`` the tree part plans the
+first ``tree_horizon`` slots of the step only (:mod:`covert_nmpc.nmpc.seeding`): in
+``nmpc-then-tree`` and ``both`` the NMPC's plan cut to those slots is its incumbent;
+its optimum, extended to the full horizon by a tail (the NMPC's plan of the step in
+``both``, else the NMPC part's shifted previous plan, else the last command held), is
+the seed of the NMPC in ``tree-then-nmpc`` and ``both``, and a candidate of the final
+choice. docs/nmpc.md measures both directions.
+
 With ``sign_fix`` the grid optimum also seeds an NMPC with the sign-fixing
 treatment of |dd| (:class:`~covert_nmpc.nmpc.options.AbsMode`; the seed is its only
 start): the two treatments stop at different local maxima on some instances, so the
@@ -38,11 +46,12 @@ from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions
+from covert_nmpc.nmpc.seeding import cut_plan, extend_plan, short_instance
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, ProblemSize, WorkEstimate, check_memory_limit
 from covert_nmpc.planners.capabilities import BackendCapabilities
-from covert_nmpc.planners.horizon import PlannerOptions
+from covert_nmpc.planners.horizon import PlannerOptions, check_horizon
 from covert_nmpc.planners.spec import BackendSpec
 from tree_search.backends import solve_exact
 from tree_search.estimate import exact_estimate
@@ -83,6 +92,10 @@ class HybridOptions(PlannerOptions):
     }
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
+    tree_horizon: int | None = option(
+        None, "horizon of the tree part, at most the hybrid's (unset: the hybrid's horizon); shorter: the tree plans the step's first slots and seeds or is seeded across horizons",
+        "slots", default_text="horizon",
+    )
     sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
     memory_limit_gib: float = option(
         DEFAULT_MEMORY_LIMIT_GIB, "larger problems are refused before anything is allocated (the larger of its two parts' estimates); the limit of both parts", "GiB"
@@ -99,6 +112,10 @@ class HybridOptions(PlannerOptions):
                 raise InputError("mode", f"unknown value {self.mode!r} (known: {', '.join(m.value for m in HybridMode)})") from None
         elif not isinstance(self.mode, HybridMode):
             raise InputError("mode", f"must be one of {[m.value for m in HybridMode]}, got {self.mode!r}")
+        if self.tree_horizon is not None:
+            check_horizon(self.tree_horizon, "tree_horizon")
+            if self.horizon is not None and self.tree_horizon > self.horizon:
+                raise InputError("tree_horizon", f"must be at most the hybrid's horizon {self.horizon} (slots), got {self.tree_horizon}")
         if not isinstance(self.sign_fix, bool):
             raise InputError("sign_fix", f"must be true or false, got {self.sign_fix!r}")
         check_memory_limit(self.memory_limit_gib)
@@ -107,7 +124,8 @@ class HybridOptions(PlannerOptions):
         if not isinstance(self.nmpc, NmpcOptions):
             raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
         # the one limit of both parts (a limit the parts were given is replaced)
-        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.horizon))
+        tree_horizon = self.horizon if self.tree_horizon is None else self.tree_horizon
+        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=tree_horizon))
         object.__setattr__(
             self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib))
         )
@@ -152,45 +170,93 @@ class HybridPlanner(Planner):
         if self.nmpc_sign_fix is not None:
             self.nmpc_sign_fix.remember(result.controls)
 
+    def tree_horizon(self, instance: PlanningInstance) -> int:
+        """The tree part's horizon on ``instance``: ``tree_horizon``, at most the instance's L."""
+        wanted = self.options.tree_horizon
+        return instance.L if wanted is None else min(wanted, instance.L)
+
     def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
         controls = incumbent.controls if incumbent is not None and incumbent.status.ok else None
-        return solve_exact(instance, controls, self.options.tree, self.context.fallback_weights)
+        return solve_exact(instance, cut_plan(controls, instance.L), self.options.tree, self.context.fallback_weights)
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         mode = self.options.mode
-        parts: list[tuple[str, PlanResult]] = []
+        short = short_instance(instance, self.tree_horizon(instance))
+        parts: list[_Part] = []
+        first = None
         if mode in (HybridMode.NMPC_THEN_TREE, HybridMode.BOTH):
-            parts.append(("nmpc", self.nmpc.plan(instance, seed_controls)))
-            parts.append(("tree", self._tree(instance, parts[-1][1])))
-        else:
-            parts.append(("tree", self._tree(instance, None)))
+            first = self.nmpc.plan(instance, seed_controls)
+            parts.append(_Part.full("nmpc", first))
+        tree = self._tree(short, first)
+        if short is instance:
+            parts.append(_Part.full("tree", tree))
+        else:  # its plan extended to the full horizon, judged there
+            tail = first.controls if first is not None and first.status.ok else self.nmpc.warm_plan(instance)
+            parts.append(_Part.extended(f"tree@L={short.L}", tree, extend_plan(tree.controls, instance.L, tail), instance, self.context))
         if mode in (HybridMode.TREE_THEN_NMPC, HybridMode.BOTH):
-            tree = parts[-1][1]
-            seed = tree.controls if tree.status.ok else seed_controls
-            parts.append(("nmpc seeded", self.nmpc.plan(instance, seed)))
+            grid = parts[-1]
+            seed = grid.controls if grid.result.status.ok else seed_controls
+            parts.append(_Part.full("nmpc seeded", self.nmpc.plan(instance, seed)))
             if self.nmpc_sign_fix is not None:
-                parts.append(("nmpc sign-fix seeded", self.nmpc_sign_fix.plan(instance, seed)))
+                parts.append(_Part.full("nmpc sign-fix seeded", self.nmpc_sign_fix.plan(instance, seed)))
         stats: dict[str, float] = {}
-        for label, r in parts:
-            key = label.replace(" ", "_")
-            stats[f"{key}.objective"] = r.objective if r.status.ok else float("nan")
+        for part in parts:
+            r, key = part.result, part.key
+            stats[f"{key}.objective"] = part.objective if part.ok else float("nan")
             stats[f"{key}.time_s"] = r.solve_time_s
-            stats.update({f"{key}.{k}": v for k, v in r.stats.items() if k in ("nodes", "leaves", "nlp_iterations", "nlp_converged")})
-        message = "; ".join(f"{label}: {r.status.value} J={r.objective:.6g}" for label, r in parts)
-        ok = [(label, r) for label, r in parts if r.status.ok]
+            stats.update({f"{key}.{k}": v for k, v in r.stats.items() if k in ("nodes", "leaves", "nlp_iterations", "nlp_converged", "incumbent_seeded")})
+        if short is not instance:
+            stats["tree.horizon"] = float(short.L)
+        message = "; ".join(part.summary() for part in parts)
+        ok = [part for part in parts if part.ok]
         if ok:
-            label, best = max(ok, key=lambda item: item[1].objective)  # first on ties: max keeps the first
-            return SearchOutcome(best.controls, PlanStatus.FEASIBLE, best.sequences, stats, f"{message}; returned {label}")
-        status = PlanStatus.INFEASIBLE if any(r.status is PlanStatus.INFEASIBLE for _, r in parts) else PlanStatus.FAILED
+            best = max(ok, key=lambda part: part.objective)  # first on ties: max keeps the first
+            return SearchOutcome(best.controls, PlanStatus.FEASIBLE, best.sequences, stats, f"{message}; returned {best.label}")
+        status = PlanStatus.INFEASIBLE if any(part.result.status is PlanStatus.INFEASIBLE for part in parts) else PlanStatus.FAILED
         # the parts' fallbacks (the NMPC parts' own, in their box): the best by the fallback rule
-        scored = score_candidates(instance, [Candidate(label, r.controls, False) for label, r in parts], self.context.fallback_weights)
+        scored = score_candidates(instance, [Candidate(part.label, part.controls, False) for part in parts], self.context.fallback_weights)
         own = scored.candidates[scored.least_violation()].controls
-        return SearchOutcome(None, status, stats=stats, message=message, fallback_start=parts[-1][1].controls, fallback_controls=own)
+        return SearchOutcome(None, status, stats=stats, message=message, fallback_start=parts[-1].controls, fallback_controls=own)
+
+
+@dataclass(frozen=True)
+class _Part:
+    """One part's result and its plan over the hybrid's full horizon, with the exact J
+    and feasibility there (those of its result when it planned the full horizon)."""
+
+    label: str
+    result: PlanResult
+    controls: np.ndarray
+    ok: bool
+    objective: float
+    sequences: np.ndarray | None
+
+    @property
+    def key(self) -> str:
+        return self.label.split("@")[0].replace(" ", "_")
+
+    def summary(self) -> str:
+        own = f"{self.label}: {self.result.status.value} J={self.result.objective:.6g}"
+        if self.controls is self.result.controls:
+            return own
+        return own + (f" (extended: J={self.objective:.6g})" if self.ok else " (extended: infeasible)")
+
+    @classmethod
+    def full(cls, label: str, result: PlanResult) -> "_Part":
+        return cls(label, result, result.controls, result.status.ok, result.objective, result.sequences)
+
+    @classmethod
+    def extended(cls, label: str, result: PlanResult, controls: np.ndarray, instance: PlanningInstance, context: PlannerContext) -> "_Part":
+        """A part that planned fewer slots: ``controls`` is its plan extended to ``instance``,
+        scored there by the shared model (a grid plan of its horizon, no longer one of the full)."""
+        scored = score_candidates(instance, [Candidate(label, controls, False)], context.fallback_weights)
+        ok = result.status.ok and bool(scored.feasible[0])
+        return cls(label, result, controls, ok, float(scored.objective[0]), None)
 
 
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
     """The larger of its parts' estimates (they run one after the other)."""
-    tree = exact_estimate(size, options.tree)
+    tree = exact_estimate(size if options.tree_horizon is None else replace(size, L=min(size.L, options.tree_horizon)), options.tree)
     nlp = nmpc_estimate(size, options.nmpc.solver.max_iter, options.nmpc.orchestration.n_starts)
     parts = 2 if options.sign_fix else 1
     big = max(tree, nlp, key=lambda e: e.bytes)
