@@ -109,6 +109,18 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--max-frames", type=int, default=120, help="at most this many frames (default 120)")
     rep.add_argument("--fps", type=float, default=6.0, help="frames per second of the GIF (default 6)")
 
+    ceil = sub.add_parser("ceiling", help="whole-mission ceiling: one clairvoyant NLP over every slot on the true node tracks, many starts")
+    ceil.add_argument("scenario", help="preset name or scenario .toml file")
+    ceil.add_argument("--out", type=Path, help="JSON file to write: the ceiling, the starts tried, the solve times and the best plan")
+    ceil.add_argument("--slots", type=int, help="override [scenario] slots (the mission's length)")
+    ceil.add_argument("--flights", default=None, help="comma-separated backends flown in closed loop as starts (default tree-paper,tree-exact,nmpc; 'none': none)")
+    ceil.add_argument("--constant-starts", type=int, default=None, help="constant grid plans as starts (default 8)")
+    ceil.add_argument("--random-starts", type=int, default=None, help="random grid plans as starts (default 4)")
+    ceil.add_argument("--hold-slots", type=int, default=None, help="slots a random start holds each command (default 10)")
+    ceil.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations per solve (default 3000)")
+    ceil.add_argument("--seed", type=int, default=None, help="seed of the random starts (default 0)")
+    ceil.add_argument("--quiet", action="store_true", help="no line per start")
+
     sh = sub.add_parser("shadow", help="fly one backend and run others on the same planning instances every slot")
     sh.add_argument("scenario", help="preset name or scenario .toml file")
     sh.add_argument("--fly", required=True, choices=backend_names(), help="the backend that flies")
@@ -514,6 +526,28 @@ def _report_run(directory: Path, options) -> int:
     return EXIT_OK
 
 
+def cmd_ceiling(args: argparse.Namespace) -> int:
+    from comparisons.experiments.ceiling import CeilingOptions, solve_ceiling, summary_lines, write_result
+    from covert_nmpc.config.scenario import load_scenario
+
+    given = {
+        "constant_starts": args.constant_starts, "random_starts": args.random_starts, "hold_slots": args.hold_slots,
+        "max_iter": args.max_iter, "seed": args.seed, "slots": args.slots,
+    }
+    options = {k: v for k, v in given.items() if v is not None}
+    if args.flights is not None:
+        options["flights"] = () if args.flights == "none" else _csv(args.flights, "--flights")
+    ceiling_options = CeilingOptions(**options)
+    scenario = load_scenario(args.scenario)
+    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    result = solve_ceiling(scenario, ceiling_options, progress)
+    print("\n".join(summary_lines(result)))
+    if args.out is not None:
+        write_result(result, args.out)
+        print(f"wrote {args.out}")
+    return EXIT_OK
+
+
 def cmd_shadow(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -563,6 +597,7 @@ COMMANDS = {
     "compare": cmd_compare,
     "report": cmd_report,
     "shadow": cmd_shadow,
+    "ceiling": cmd_ceiling,
 }
 
 
