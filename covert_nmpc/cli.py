@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     ceil.add_argument("scenario", help="preset name or scenario .toml file")
     ceil.add_argument("--out", type=Path, help="JSON file to write: the ceiling, the starts tried, the solve times and the best plan")
     ceil.add_argument("--slots", type=int, help="override [scenario] slots (the mission's length)")
-    ceil.add_argument("--flights", default=None, help="comma-separated backends flown in closed loop as starts (default tree-paper,tree-exact,nmpc; 'none': none)")
+    ceil.add_argument("--flights", default=None, help="comma-separated backends flown in closed loop as starts, each maybe at a horizon: nmpc@L=10 (default tree-paper,tree-exact,nmpc; 'none': none)")
     ceil.add_argument("--constant-starts", type=int, default=None, help="constant grid plans as starts (default 8)")
     ceil.add_argument("--random-starts", type=int, default=None, help="random grid plans as starts (default 4)")
     ceil.add_argument("--hold-slots", type=int, default=None, help="slots a random start holds each command (default 10)")

@@ -82,6 +82,9 @@ def test_share_of_the_ceiling():
         ({"hold_slots": 0}, "hold_slots"),
         ({"max_iter": 1.5}, "max_iter"),
         ({"flights": ("nope",)}, "flights"),
+        ({"flights": ("nope@L=4",)}, "flights"),
+        ({"flights": ("nmpc@L=x",)}, "flights"),
+        ({"flights": ("nmpc@L=0",)}, "flights"),
         ({"slots": 0}, "slots"),
         ({"flights": (), "constant_starts": 0, "random_starts": 0}, "constant_starts"),
     ],
@@ -122,3 +125,19 @@ def test_cli_bad_input_is_one_line_and_exit_2(capsys):
     assert main(["ceiling", "paper-case1", "--flights", "nope"]) == 2
     err = capsys.readouterr().err
     assert err.strip().splitlines() == ["covert-nmpc: error: flights: unknown backend 'nope' (known: hybrid, nmpc, random, tree-brute, tree-exact, tree-paper)"]
+
+
+def test_a_flight_at_another_horizon():
+    controls, disguise, horizon, _ = flown_plan(load_scenario("paper-case1"), "tree-exact@L=2", 3)
+    assert horizon == 2 and controls.shape == (2, 3, 3)
+    instance = mission_instance(load_scenario("paper-case1"), 3)
+    assert mission_disguise(instance, controls) == pytest.approx(disguise, rel=1e-12)
+
+
+def test_a_mission_shorter_than_W_keeps_no_window_as_the_truth_judges_none():
+    scenario = load_scenario("paper-case1").with_run(slots=2)
+    instance = mission_instance(scenario)
+    log = Simulation(scenario).run()
+    assert instance.params.W == 3
+    assert score_plan(instance, log.commands.transpose(1, 0, 2)).margins[AVG_DISTANCE].size == 0
+    assert judge_run(log, FEASIBILITY_TOL)[AVG_DISTANCE].bad.size == 0

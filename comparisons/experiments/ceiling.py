@@ -40,12 +40,13 @@ from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.model.disguise import disguise_terms
 from covert_nmpc.model.history import AvgConstraint
-from covert_nmpc.model.plan import score_plan
+from covert_nmpc.model.plan import plan_tracks, score_plan
 from covert_nmpc.nmpc.constraints import constraint_bounds
 from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcBuild, NmpcOptions, NmpcOrchestration, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.solver import BuiltSolver
 from covert_nmpc.nmpc.warm_start import constant_grid_plans, initial_vector, into_box
+from covert_nmpc.planners.horizon import Lane
 from covert_nmpc.planners.registry import backend_names
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation, build_world
@@ -59,8 +60,9 @@ DEFAULT_FLIGHTS = ("tree-paper", "tree-exact", "nmpc")
 class CeilingOptions:
     """What the ceiling search tries.
 
-    ``flights``: backends flown in closed loop (the scenario's seed, constraints and each
-    backend's horizon) whose flown commands are starts; ``constant_starts``: constant grid
+    ``flights``: backends flown in closed loop (the scenario's seed and constraints, each
+    backend at its own horizon, or at N slots written ``nmpc@L=N``) whose flown commands
+    are starts; ``constant_starts``: constant grid
     plans; ``random_starts``: random grid plans whose commands change every
     ``hold_slots`` slots (generator seeded by ``seed``); ``max_iter``: IPOPT's iteration
     limit per solve; ``slots``: the mission's length (None: the scenario's).
@@ -77,9 +79,10 @@ class CeilingOptions:
     def __post_init__(self) -> None:
         object.__setattr__(self, "flights", tuple(self.flights))
         known = backend_names()
-        for name in self.flights:
-            if name not in known:
-                raise InputError("flights", f"unknown backend {name!r} (known: {', '.join(known)})")
+        for text in self.flights:
+            lane = Lane.parse(text, "flights")
+            if lane.backend not in known:
+                raise InputError("flights", f"unknown backend {lane.backend!r} (known: {', '.join(known)})")
         for name, least in (("constant_starts", 0), ("random_starts", 0), ("hold_slots", 1), ("max_iter", 1), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
@@ -111,7 +114,7 @@ class StartRecord:
 class FlightRecord:
     """A closed-loop flight: its metrics' disguise and truth, and its share of the ceiling."""
 
-    backend: str
+    backend: str  #: the lane flown: a backend, or a backend at a horizon (``nmpc@L=10``)
     horizon: int
     disguise: float | None  #: ``disguise_mean_per_uav_per_node_per_slot`` of its metrics
     feasible_on_mission: bool  #: its flown plan passes the checker on the mission instance
@@ -181,7 +184,7 @@ def mission_instance(scenario: Scenario, slots: int | None = None) -> PlanningIn
     if any(u.weight is not None for u in scenario.uavs):
         weights = np.array([u.weight if u.weight is not None else 1.0 / u.S for u in scenario.uavs])
     try:
-        params = replace(model, L=slots, avg_window=min(model.W, slots), fading=1.0)
+        params = replace(model, L=slots, avg_window=model.W, fading=1.0)  # W > slots: no window, as on the truth
     except InputError as err:
         raise InputError("slots", f"a mission of {slots} slots is one NLP of horizon {slots}: {err}") from None
     return PlanningInstance(
@@ -203,15 +206,17 @@ def mission_instance(scenario: Scenario, slots: int | None = None) -> PlanningIn
 def mission_disguise(instance: PlanningInstance, controls: np.ndarray) -> float:
     """Disguise per UAV per node per slot of a mission plan: g_hj (10) without weights on
     its tracks, as metrics.json's ``disguise_mean_per_uav_per_node_per_slot``."""
-    tracks = score_plan(instance, controls).tracks
+    tracks = plan_tracks(instance, np.asarray(controls, dtype=float))
     return float(np.mean(disguise_terms(tracks, instance.node_trajectories, instance.params.kappa)))
 
 
-def flown_plan(scenario: Scenario, backend: str, slots: int) -> tuple[np.ndarray, float | None, int, float]:
-    """Fly ``backend`` in closed loop over ``slots`` slots; returns its flown commands
-    ``(N, slots, 3)``, its metrics' disguise, its horizon and the wall time (s)."""
+def flown_plan(scenario: Scenario, lane: str, slots: int) -> tuple[np.ndarray, float | None, int, float]:
+    """Fly ``lane`` (a backend, or a backend at a horizon: ``nmpc@L=10``) in closed loop
+    over ``slots`` slots; returns its flown commands ``(N, slots, 3)``, its metrics'
+    disguise, its horizon and the wall time (s)."""
     started = time.perf_counter()
-    flying = scenario.with_backend(backend).with_run(slots=slots)
+    parsed = Lane.parse(lane, "flights")
+    flying = scenario.with_backend(parsed.backend).with_horizon(parsed.horizon, "flights").with_run(slots=slots)
     log = Simulation(flying).run()
     metrics = compute_metrics(log)
     return log.commands[:slots].transpose(1, 0, 2).copy(), metrics.disguise_mean_per_uav_per_node_per_slot, flying.horizon, time.perf_counter() - started
