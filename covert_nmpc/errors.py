@@ -7,6 +7,11 @@ turns it into a one-line message and exit code 2, without a traceback.
 
 from __future__ import annotations
 
+import enum
+from typing import TypeVar
+
+E = TypeVar("E", bound=enum.Enum)
+
 
 class InputError(ValueError):
     """A user-supplied value is invalid.
@@ -28,6 +33,20 @@ class InputError(ValueError):
         """Pickled with its two arguments, so that it crosses a process pool (a cell of
         ``compare`` refused in a worker broke the pool before)."""
         return type(self), (self.field, self.message)
+
+
+def enum_value(value: object, enum_type: type[E], field: str) -> E:
+    """``value`` as a member of ``enum_type``: a member as it is, a string by its value;
+    anything else is an InputError naming ``field`` and the known values."""
+    if isinstance(value, enum_type):
+        return value
+    known = ", ".join(str(member.value) for member in enum_type)
+    if isinstance(value, str):
+        try:
+            return enum_type(value)
+        except ValueError:
+            raise InputError(field, f"unknown value {value!r} (known: {known})") from None
+    raise InputError(field, f"must be one of {known}, got {value!r}")
 
 
 class InfeasibleScenarioError(InputError):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 from covert_nmpc.planners.horizon import PlannerOptions
 from tree_search.paper import CollisionTie
@@ -61,12 +61,7 @@ class TreePaperOptions(PlannerOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not isinstance(self.collision_tie, CollisionTie):
-            try:
-                object.__setattr__(self, "collision_tie", CollisionTie(self.collision_tie))
-            except ValueError:
-                known = ", ".join(t.value for t in CollisionTie)
-                raise InputError("collision_tie", f"must be one of {known}, got {self.collision_tie!r}") from None
+        object.__setattr__(self, "collision_tie", enum_value(self.collision_tie, CollisionTie, "collision_tie"))
         _check_budget(self.max_nodes, self.time_limit_s)
         check_memory_limit(self.memory_limit_gib)
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import ModelParams
@@ -83,12 +83,8 @@ class PlanningInstance:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
-        if not isinstance(self.avg_constraint, AvgConstraint):
-            try:
-                object.__setattr__(self, "avg_constraint", AvgConstraint(self.avg_constraint))
-            except ValueError:
-                known = ", ".join(c.value for c in AvgConstraint)
-                raise InputError("avg_constraint", f"must be one of {known}, got {self.avg_constraint!r}") from None
+        for name, enum_type in (("avg_constraint", AvgConstraint), ("formulation", Formulation), ("terminal", TerminalSet)):
+            object.__setattr__(self, name, enum_value(getattr(self, name), enum_type, name))
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         if self.schedule is not None:
@@ -190,10 +186,6 @@ class PlanningInstance:
             if np.any(arr < 0):
                 k = int(np.argmax(arr < 0))
                 raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
-        if not isinstance(self.formulation, Formulation):
-            raise InputError("formulation", f"must be a Formulation, got {self.formulation!r}")
-        if not isinstance(self.terminal, TerminalSet):
-            raise InputError("terminal", f"must be a TerminalSet, got {self.terminal!r}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -294,14 +286,9 @@ class PlanningInstance:
         first_step_safe = data.get("first_step_safe", False)
         if not isinstance(first_step_safe, bool):
             raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
-        formulation = _choice(data, "formulation", Formulation, Formulation.PAPER)
-        terminal = _choice(data, "terminal", TerminalSet, TerminalSet.NONE)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")
-        avg_constraint = data.get("avg_constraint", AvgConstraint.HORIZON.value)
-        if not isinstance(avg_constraint, str):
-            raise InputError("avg_constraint", f"must be a string, got {avg_constraint!r}")
         history = None
         if "history" in data:
             entries = data["history"]
@@ -323,10 +310,11 @@ class PlanningInstance:
             meta=meta,
             first_step_safe=first_step_safe,
             no_fly=zones_from_list(data.get("no_fly", [])),
-            avg_constraint=avg_constraint,
+            # the choices as written; __post_init__ converts them, naming a bad one
+            avg_constraint=data.get("avg_constraint", AvgConstraint.HORIZON.value),
             history=history,
-            formulation=formulation,
-            terminal=terminal,
+            formulation=data.get("formulation", Formulation.PAPER.value),
+            terminal=data.get("terminal", TerminalSet.NONE.value),
         )
 
     def save(self, path: str | Path) -> None:
@@ -349,15 +337,6 @@ class PlanningInstance:
         except json.JSONDecodeError as err:
             raise InputError(str(path), f"not valid JSON: {err}") from None
         return cls.from_dict(data)
-
-
-def _choice(data: dict, key: str, enum_type, default):
-    """The optional enum field ``key`` of an instance object (``default`` when absent)."""
-    value = data.get(key, default.value)
-    known = [member.value for member in enum_type]
-    if value not in known:
-        raise InputError(key, f"must be one of {', '.join(known)}, got {value!r}")
-    return enum_type(value)
 
 
 def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:

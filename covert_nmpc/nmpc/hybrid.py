@@ -41,7 +41,7 @@ from typing import ClassVar
 import numpy as np
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.nmpc.backend import NmpcPlanner
 from covert_nmpc.nmpc.estimate import nmpc_estimate
@@ -105,13 +105,7 @@ class HybridOptions(PlannerOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if isinstance(self.mode, str):
-            try:
-                object.__setattr__(self, "mode", HybridMode(self.mode))
-            except ValueError:
-                raise InputError("mode", f"unknown value {self.mode!r} (known: {', '.join(m.value for m in HybridMode)})") from None
-        elif not isinstance(self.mode, HybridMode):
-            raise InputError("mode", f"must be one of {[m.value for m in HybridMode]}, got {self.mode!r}")
+        object.__setattr__(self, "mode", enum_value(self.mode, HybridMode, "mode"))
         if self.tree_horizon is not None:
             check_horizon(self.tree_horizon, "tree_horizon")
             if self.horizon is not None and self.tree_horizon > self.horizon:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Hashable
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.specs import active_constraints, registered_constraints
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
@@ -247,13 +247,4 @@ def _flags(options: object, *names: str) -> None:
 
 def _enum(options: object, name: str, enum_type: type[enum.Enum]) -> None:
     """Field ``name`` as a member of ``enum_type`` (a string is converted)."""
-    value = getattr(options, name)
-    if isinstance(value, str):
-        try:
-            value = enum_type(value)
-        except ValueError:
-            known = ", ".join(e.value for e in enum_type)
-            raise InputError(name, f"unknown value {value!r} (known: {known})") from None
-        object.__setattr__(options, name, value)
-    elif not isinstance(value, enum_type):
-        raise InputError(name, f"must be one of {[e.value for e in enum_type]}, got {value!r}")
+    object.__setattr__(options, name, enum_value(getattr(options, name), enum_type, name))
