@@ -14,26 +14,15 @@ from tests.support.factories import random_instance
 
 
 def brute_safe(instance) -> np.ndarray:
+    """The planner's safe first commands by enumeration: every margin of
+    :func:`brute_margins` at the position each command reaches is >= 0."""
     p = instance.params
     grid = ControlGrid(p)
-    i = instance.planner
-    others = [h for h in range(instance.n_uavs) if h != i]
-    node = instance.node_trajectories[:, 1, :]
-    D, E = instance.uav_margins, instance.node_margins
     safe = np.ones(grid.size, dtype=bool)
     for k in range(grid.size):
-        own = step(instance.uav_states[i], grid.commands[k], p.tau, p.g)[:3]
-        for combo in itertools.product(range(grid.size), repeat=len(others)):
-            pos = {h: step(instance.uav_states[h], grid.commands[c], p.tau, p.g)[:3] for h, c in zip(others, combo)}
-            if any(np.linalg.norm(own - pos[h]) < p.S0 + D[h] - 1e-9 for h in others):
-                safe[k] = False
-                break
-            F = snr(np.linalg.norm(own - node, axis=1) + E, p)
-            for h in others:
-                F = F + snr(np.linalg.norm(pos[h] - node, axis=1) + D[h] + E, p)
-            if np.any(10 * np.log10(F) < p.C_db - 1e-9):
-                safe[k] = False
-                break
+        own = step(instance.uav_states[instance.planner], grid.commands[k], p.tau, p.g)[:3]
+        collision, snr_db = brute_margins(instance, own)
+        safe[k] = bool(np.all(collision >= -1e-9) and np.all(snr_db >= -1e-9))
     return safe
 
 
