@@ -104,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated horizons (slots): every backend of --backends without its own @L=N is flown at each (default: each backend's own)",
     )
     comp.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 20, --quick 2)")
+    comp.add_argument("--first-seed", type=int, default=0, help="the cells fly seeds FIRST_SEED .. FIRST_SEED + SEEDS - 1 (default 0); other seeds hold out a second sample")
     comp.add_argument("--slots", type=int, default=None, help="slots per run (default the scenario's, --quick 30)")
     comp.add_argument("--quick", action="store_true", help="2 seeds of 30 slots: a few minutes on 2 cores")
     comp.add_argument("--out", type=Path, default=Path("report"), help="report directory (resumed if it exists)")
@@ -200,7 +201,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = scenario.with_run(**changes)
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
-    windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if p.avg_constraint is AvgConstraint.ROLLING else ""
+    windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if scenario.avg_rule is AvgConstraint.ROLLING else ""
+    if windows and p.avg_constraint is AvgConstraint.HORIZON:
+        windows += f" (horizon {scenario.horizon} > W)"
     formulation = "" if p.formulation is Formulation.PAPER else f", {p.formulation.value} formulation"
     formulation += "" if p.terminal is TerminalSet.NONE else f", {p.terminal.value} terminal set"
     flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints{formulation}{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
@@ -427,7 +430,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from comparisons.experiments.sweep import SweepSpec, reported_cells, run_sweep
-    from comparisons.reporting.claims import evaluate_claims
+    from comparisons.reporting.own_claims import all_claims
+    from comparisons.reporting.references_report import load_ceilings, load_peers
     from comparisons.reporting.report import write_report
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.horizon import Lane, parse_horizons
@@ -444,10 +448,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     slots = args.slots if args.slots is not None else (30 if args.quick else None)
     if n_seeds < 1:
         raise InputError("--seeds", f"must be >= 1, got {n_seeds}")
+    if args.first_seed < 0:
+        raise InputError("--first-seed", f"must be >= 0, got {args.first_seed}")
     if slots is not None and slots < 1:
         raise InputError("--slots", f"must be >= 1, got {slots}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    spec = SweepSpec(scenarios, backends, modes, tuple(range(n_seeds)), slots, horizons)
+    spec = SweepSpec(scenarios, backends, modes, tuple(range(args.first_seed, args.first_seed + n_seeds)), slots, horizons)
     plain = tuple(dict.fromkeys(Lane.parse(b, "--backends").backend for b in backends))
     scaling = _scaling_spec(args, plain, known) if args.scaling else None  # bad names fail before any work
     cells = spec.cells()
@@ -458,7 +464,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         bar.close()
     command = "covert-nmpc compare " + " ".join(
         [f"--scenarios {','.join(scenarios)}", f"--backends {','.join(backends)}", f"--constraints {','.join(m.value for m in modes)}",
-         f"--seeds {n_seeds}"] + ([f"--horizon {','.join(map(str, horizons))}"] if horizons else [])
+         f"--seeds {n_seeds}"] + ([f"--first-seed {args.first_seed}"] if args.first_seed else []) + ([f"--horizon {','.join(map(str, horizons))}"] if horizons else [])
         + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
     )
     if scaling is not None:
@@ -470,7 +476,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"report: {path}")
         print("the paper's claims (verdicts computed from the runs; details in the report):")
-        for row in evaluate_claims([m for _, m in reported_cells(args.out)]):
+        for row in all_claims([m for _, m in reported_cells(args.out)], ceilings=load_ceilings(args.out, verify=False), peers=load_peers(args.out)):
             print(f"  {row.line()}")
     return EXIT_OK
 

@@ -68,7 +68,8 @@ def issue_instance() -> PlanningInstance:
 @pytest.mark.parametrize("backend", ["tree-paper", "tree-exact", "tree-brute", "hybrid"])
 def test_run_refuses_the_issue_scenario_in_one_line_under_a_memory_limit(tmp_path, backend):
     path = tmp_path / "edit.toml"
-    path.write_text(issue_scenario_text())
+    # the hybrid's tree part plans min(L, 3) slots unless told otherwise: tell it the full L
+    path.write_text(issue_scenario_text(extra="\n[planner.hybrid]\ntree_horizon = 6\n" if backend == "hybrid" else ""))
     out = tmp_path / "run"
     r = cli("run", str(path), "--slots", "5", "--backend", backend, "--out", str(out), "--quiet", "--no-plots")
     assert r.returncode == 2, r.stderr[-2000:]

@@ -14,6 +14,7 @@ from covert_nmpc.cli import main
 from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
+from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
@@ -37,7 +38,8 @@ def test_nmpc_horizon_option_plans_five_slot_plans(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(scenario), "--backend", "nmpc", "--slots", "2", "--dump-instances", "--no-plots", "--out", str(out)]) == 0
     first = capsys.readouterr().out.splitlines()[0]
-    assert first == "paper-case1: backend nmpc, horizon 5, robust constraints, 2 slots, seed 1"
+    assert first == "paper-case1: backend nmpc, horizon 5, robust constraints, rolling average-distance windows of 3 slots (horizon 5 > W), 2 slots, seed 1"
+    assert PlanningInstance.load(out / "instances" / "slot0001_uav0.json").avg_constraint is AvgConstraint.ROLLING
     instance = PlanningInstance.load(out / "instances" / "slot0001_uav0.json")
     assert instance.L == 5 and instance.node_trajectories.shape[1] == 6
     log = SimLog.load(out / "log.npz")
@@ -121,7 +123,10 @@ def test_bad_horizon_flags_exit_2_naming_the_flag(tmp_path, capsys, args, field)
 def test_hybrid_parts_take_the_hybrids_one_horizon():
     text = _with_table(preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4", backend="hybrid")
     options = parse_scenario(text).planner.options
-    assert options.horizon == options.tree.horizon == options.nmpc.horizon == 4
+    assert options.horizon == options.nmpc.horizon == 4
+    assert options.tree.horizon == 3  # the tree part's default: the hybrid's horizon, at most 3
+    text = _with_table(preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4\ntree_horizon = 4", backend="hybrid")
+    assert parse_scenario(text).planner.options.tree.horizon == 4
     with pytest.raises(InputError) as err:
         parse_scenario(_with_table(preset_text("paper-case1"), "[planner.hybrid.tree]\nhorizon = 4"))
     assert err.value.field == "planner.hybrid.tree.horizon" and "planner.hybrid.horizon" in err.value.message

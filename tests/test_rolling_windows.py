@@ -305,9 +305,15 @@ def test_rolling_windows_hold_on_the_truth_after_every_feasible_step():
     assert not np.any(verdict.bad_uav & own_ok), np.argwhere(verdict.bad_uav & own_ok)
 
 
-def test_the_horizon_rule_breaks_short_windows_after_feasible_steps():
+def test_the_horizon_rule_beyond_W_flies_the_rolling_windows():
+    """The mean over L = 6 slots is no window of W = 3 (it broke flown windows after
+    feasible steps): a plan longer than W keeps the rolling windows under either rule."""
+    s = load_scenario("paper-case2").with_backend("nmpc")
+    s = dataclasses.replace(s, model=dataclasses.replace(s.model, L=6, avg_window=3))
+    assert s.planner.avg_constraint is AvgConstraint.HORIZON and s.avg_rule is ROLLING
+    assert dataclasses.replace(s, model=dataclasses.replace(s.model, avg_window=6)).avg_rule is AvgConstraint.HORIZON  # L = W: the paper's (12)
     verdict, own_ok = _flown(AvgConstraint.HORIZON)
-    assert np.sum(verdict.bad_uav & own_ok) >= 1
+    assert verdict.bad.size == 13 and not np.any(verdict.bad_uav & own_ok)
 
 
 def test_run_says_it_flies_rolling_windows_and_judges_windows_of_W(tmp_path, capsys):

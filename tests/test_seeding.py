@@ -109,7 +109,9 @@ def test_tree_then_nmpc_starts_the_nmpc_from_the_tree_optimum():
 
 def test_tree_horizon_option():
     assert HybridOptions(horizon=10, tree_horizon=3).tree.horizon == 3
-    assert HybridOptions(horizon=10).tree.horizon == 10
+    assert HybridOptions(horizon=10).tree.horizon == 3  # unset: the hybrid's horizon, at most 3
+    assert HybridOptions(horizon=2).tree.horizon == 2
+    assert HybridOptions(horizon=10, tree_horizon=10).tree.horizon == 10
     with pytest.raises(InputError) as err:
         HybridOptions(horizon=3, tree_horizon=4)
     assert err.value.field == "tree_horizon"
@@ -121,9 +123,10 @@ def test_tree_horizon_option():
 
 def test_the_memory_estimate_is_the_tree_part_at_its_own_horizon():
     """At L = 10 the tree part alone would need (K^10)^2 pair tables: refused; with a
-    tree horizon of 3 the hybrid plans."""
+    tree horizon of 3 (the default at long horizons) the hybrid plans."""
     size = ProblemSize(2, 2, 10, 9)
-    planner = HybridPlanner(PlannerContext(), HybridOptions(horizon=10))
+    planner = HybridPlanner(PlannerContext(), HybridOptions(horizon=10, tree_horizon=10))
     assert planner.work_estimate(size).bytes > 1e15
     short = HybridPlanner(PlannerContext(), HybridOptions(horizon=10, tree_horizon=3)).work_estimate(size)
     assert short.bytes < 1e10
+    assert HybridPlanner(PlannerContext(), HybridOptions(horizon=10)).work_estimate(size).bytes == short.bytes

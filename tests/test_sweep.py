@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from comparisons.reporting.claims import evaluate_claims
+from comparisons.reporting.own_claims import all_claims
 from comparisons.reporting.report import write_report
 from comparisons.reporting.stats import mean_ci
 from comparisons.experiments.sweep import (
@@ -290,8 +290,9 @@ def test_compare_prints_the_claims_verdicts(tmp_path, capsys):
     assert main(args) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == f"report: {out / 'report.md'}"
-    rows = evaluate_claims([m for _, m in reported_cells(out)])
-    assert lines[2:] == [f"  {row.line()}" for row in rows] and len(rows) == 7
+    rows = all_claims([m for _, m in reported_cells(out)])
+    assert lines[2:] == [f"  {row.line()}" for row in rows] and len(rows) == 10  # the paper's 7 and our 3
+    assert "  ours vs do-mpc and rockit: not measured (n/a)" in lines  # no peers/peers.json beside the runs
     below = json.loads((out / "runs" / "paper-case2__random__robust__seed0__k3" / "metrics.json").read_text())["slots_below_C"]
     verdict = "held" if below >= 1 else "not held"
     assert f"  random baseline fails (7): {verdict} (slots below C: paper-case2 {below:.1f})" in lines

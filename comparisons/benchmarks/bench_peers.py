@@ -36,8 +36,10 @@ generated ones: ``--instances DIR`` (every ``*.json``, grouped by shape).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -49,8 +51,10 @@ from comparisons.benchmarks.bench_nmpc import start_instance, table
 from comparisons.experiments.peers import dompc_peer, rockit_peer
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
+from comparisons.experiments.peers.record import PEERS_FORMAT, SAME_J
 from comparisons.experiments.peers.result import PeerResult
 from comparisons.experiments.peers.rockit_peer import Dynamics, RockitPeer
+from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.nmpc import NmpcOptions
 from covert_nmpc.nmpc.options import NlpSolver, NmpcBuild
@@ -58,8 +62,6 @@ from covert_nmpc.nmpc.warm_start import fallback_start
 
 FULL_FAMILIES = ((3, 2, 3), (3, 2, 10), (8, 4, 10))
 QUICK_FAMILIES = ((3, 2, 3), (3, 2, 10))
-#: relative tolerance of "same exact J"
-SAME_J = 1e-6
 
 
 @dataclass
@@ -151,6 +153,31 @@ def run_family(instances: list[PlanningInstance], repeats: int, options: NmpcOpt
 
 def _med(per_instance: dict[int, list[float]]) -> dict[int, float]:
     return {i: statistics.median(v) for i, v in per_instance.items()}
+
+
+def family_summary(tallies: dict[str, Tally]) -> dict[str, dict]:
+    """Per solver of one family: the numbers the report and its claims read (``peers.json``):
+    the median wall time per solve (ms), the median over the instances of its time over
+    ours, and its exact J against ours (same within :data:`SAME_J`, better, worse)."""
+    ref = tallies["ours"]
+    ref_t = _med(ref.times)
+    out = {}
+    for name, t in tallies.items():
+        times = _med(t.times)
+        idx = sorted(times)
+        rel = [(t.objective[i] - ref.objective[i]) / max(abs(ref.objective[i]), 1e-12) for i in idx]
+        same = sum(abs(x) <= SAME_J for x in rel)
+        better = sum(x > SAME_J for x in rel)
+        out[name] = {
+            "instances": len(idx), "median_ms": 1e3 * statistics.median(times.values()),
+            "time_vs_ours": statistics.median(times[i] / ref_t[i] for i in idx),
+            "iterations": statistics.median(t.iterations[i] for i in idx),
+            "j_same": same, "j_better": better, "j_worse": len(rel) - same - better,
+            "feasible": sum(t.feasible.values()), "converged": sum(t.converged.values()),
+            "times_ms": {str(i): 1e3 * times[i] for i in idx},
+            "objective": {str(i): t.objective[i] for i in idx},
+        }
+    return out
 
 
 def family_rows(label: str, tallies: dict[str, Tally]) -> list[list[str]]:
@@ -250,6 +277,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jit-cache", default="", help="directory of the compiled NLPs (default: the NMPC's)")
     parser.add_argument("--tol", type=float, help="IPOPT tol of every solver (default: the NMPC's, 1e-4)")
     parser.add_argument("--fatrop", action="store_true", help="also ours with fatrop + jit (compiles for minutes at 8x4 L=10)")
+    parser.add_argument("--out", type=Path, help="also write peers.json and peers.md there (a comparison report's peers/ directory: the report shows them)")
     args = parser.parse_args(argv)
     missing = [name for name, module in (("do-mpc", dompc_peer.do_mpc), ("rockit-meco", rockit_peer.rockit)) if module is None]
     if missing:
@@ -265,16 +293,24 @@ def main(argv: list[str] | None = None) -> None:
     families = saved(args.instances) if args.instances else generated(shapes, n)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# Peers: the NMPC's NLP in do-mpc and rockit (load average {load:.2f}; {repeats} repeats; IPOPT tol {options.solver.tol:g})\n")
-    rows, sizes = [], []
+    rows, sizes, summary = [], [], {}
     for label, instances in families.items():
         tallies = run_family(instances, repeats, options, args.fatrop)
         rows += family_rows(label, tallies)
         sizes += [[label, name, *t.size] for name, t in tallies.items()]
+        summary[label] = family_summary(tallies)
         print(f"{label}: done", flush=True)
+    text = table(HEADER, rows) + "\n\n" + table(SIZE_HEADER, sizes)
     print()
-    print(table(HEADER, rows))
-    print()
-    print(table(SIZE_HEADER, sizes))
+    print(text)
+    if args.out is not None:
+        record = {"format": PEERS_FORMAT, "load_average": load, "repeats": repeats, "tol": options.solver.tol,
+                  "command": "python -m comparisons.benchmarks.bench_peers " + " ".join(argv if argv is not None else sys.argv[1:]),
+                  "families": summary}
+        args.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.out / "peers.json", json.dumps(record, indent=1) + "\n")
+        atomic_write_text(args.out / "peers.md", text + "\n")
+        print(f"\nwritten: {args.out / 'peers.json'}, {args.out / 'peers.md'}")
 
 
 if __name__ == "__main__":

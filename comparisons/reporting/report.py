@@ -6,8 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from comparisons.reporting.claims import evaluate_claims
+from comparisons.reporting.own_claims import all_claims, own_horizons
+from comparisons.reporting.references_report import ceiling_section, load_ceilings, load_peers, peers_section
 from comparisons.reporting.document import Document
+from comparisons.reporting.horizon_report import horizon_cells, horizon_section
 from comparisons.reporting.figures import RunGroup, plot_cumulative_disguise, plot_min_snr, series_figure, tracks_figure
 from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.experiments.scaling import ScalingResult
@@ -172,7 +174,11 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         f"on (below, the mean and the number of seeds n). The paper's method is the tree search with its pruning ({method})."
     )
     doc.heading("The paper's claims beside our measurements")
-    doc.table(["claim (docs/model.md section 8)", "measured", "verdict"], [[r.claim, r.measured, r.verdict] for r in evaluate_claims(metrics, method)])
+    ceilings, peers = load_ceilings(root), load_peers(root)
+    doc.table(
+        ["claim (docs/model.md section 8; ours: docs/comparisons.md)", "measured", "verdict"],
+        [[r.claim, r.measured, r.verdict] for r in all_claims(metrics, method, ceilings, peers)],
+    )
     doc.heading("All runs")
     doc.table(SUMMARY_HEADER, summary_rows(metrics))
     doc.heading("Every constraint on the truth")
@@ -182,7 +188,11 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         "the fallback, and the share of the flight time with abs(theta) > pi/2 (past the vertical: inverted or looping)."
     )
     doc.table(truth_header(), truth_rows(metrics))
-    tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]), root / "tables")
+    study = horizon_cells(cells)
+    extra_tables = horizon_section(doc, study, fig_dir, own_horizons(metrics))
+    ceiling_section(doc, ceilings, metrics)
+    peers_section(doc, peers)
+    tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]) + extra_tables, root / "tables")
     doc.para(
         "Tidy tables (docs/comparisons.md lists the columns): "
         + ", ".join(f"tables/{p.name}" for p in tables if p.suffix == ".csv")

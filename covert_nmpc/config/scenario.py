@@ -231,6 +231,16 @@ class Scenario:
         return horizon_of(self.planner.options, self.model)
 
     @property
+    def avg_rule(self) -> AvgConstraint:
+        """The windows of (12)/(20) the flown backend's plans keep: ``[planner]
+        avg_constraint``, except that a backend planning beyond W slots keeps the rolling
+        windows even under the horizon rule (W stays the scenario's at every horizon, and
+        the mean over a longer horizon is no window of W: docs/model.md section 5)."""
+        if self.planner.avg_constraint is AvgConstraint.HORIZON and self.horizon > self.model.W:
+            return AvgConstraint.ROLLING
+        return self.planner.avg_constraint
+
+    @property
     def planning_params(self) -> ModelParams:
         """The model parameters of the flown backend's planning instances: ``[model]``
         with L = :attr:`horizon`."""

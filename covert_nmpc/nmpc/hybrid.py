@@ -57,6 +57,10 @@ from tree_search.backends import solve_exact
 from tree_search.estimate import exact_estimate
 from tree_search.options import TreeExactOptions
 
+#: The tree part's horizon when ``tree_horizon`` is unset and the hybrid plans longer: the
+#: paper's L, where the grid search is fastest (docs/nmpc.md, "NMPC and tree seeding each other").
+DEFAULT_TREE_HORIZON = 3
+
 
 class HybridMode(enum.Enum):
     TREE_THEN_NMPC = "tree-then-nmpc"
@@ -93,8 +97,8 @@ class HybridOptions(PlannerOptions):
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
     tree_horizon: int | None = option(
-        None, "horizon of the tree part, at most the hybrid's (unset: the hybrid's horizon); shorter: the tree plans the step's first slots and seeds or is seeded across horizons",
-        "slots", default_text="horizon",
+        None, "horizon of the tree part, at most the hybrid's (unset: the hybrid's horizon, at most DEFAULT_TREE_HORIZON = 3, the paper's L); shorter: the tree plans the step's first slots and seeds or is seeded across horizons",
+        "slots", default_text="min(horizon, 3)",
     )
     sign_fix: bool = option(False, "also seed an NMPC with the sign-fixing |dd| treatment from the grid optimum (one start)")
     memory_limit_gib: float = option(
@@ -102,6 +106,15 @@ class HybridOptions(PlannerOptions):
     )
     tree: TreeExactOptions = option(factory=lambda: HYBRID_TREE_DEFAULT, help="the tree-exact part")
     nmpc: NmpcOptions = option(factory=NmpcOptions, help="the NMPC part")
+
+    def tree_horizon_at(self, horizon: int | None) -> int | None:
+        """The tree part's horizon when the hybrid plans ``horizon`` slots (None: unknown
+        yet, the instance's): ``tree_horizon``, else ``horizon`` capped at
+        :data:`DEFAULT_TREE_HORIZON` (the grid has 9^L sequences per UAV; beyond the
+        paper's L the tree seeds the first slots and the NMPC plans the rest)."""
+        if self.tree_horizon is not None:
+            return self.tree_horizon if horizon is None else min(self.tree_horizon, horizon)
+        return None if horizon is None else min(horizon, DEFAULT_TREE_HORIZON)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -118,8 +131,7 @@ class HybridOptions(PlannerOptions):
         if not isinstance(self.nmpc, NmpcOptions):
             raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
         # the one limit of both parts (a limit the parts were given is replaced)
-        tree_horizon = self.horizon if self.tree_horizon is None else self.tree_horizon
-        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=tree_horizon))
+        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.tree_horizon_at(self.horizon)))
         object.__setattr__(
             self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib))
         )
@@ -166,8 +178,7 @@ class HybridPlanner(Planner):
 
     def tree_horizon(self, instance: PlanningInstance) -> int:
         """The tree part's horizon on ``instance``: ``tree_horizon``, at most the instance's L."""
-        wanted = self.options.tree_horizon
-        return instance.L if wanted is None else min(wanted, instance.L)
+        return self.options.tree_horizon_at(instance.L)
 
     def _tree(self, instance: PlanningInstance, incumbent: PlanResult | None) -> PlanResult:
         controls = incumbent.controls if incumbent is not None and incumbent.status.ok else None
@@ -250,7 +261,7 @@ class _Part:
 
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
     """The larger of its parts' estimates (they run one after the other)."""
-    tree = exact_estimate(size if options.tree_horizon is None else replace(size, L=min(size.L, options.tree_horizon)), options.tree)
+    tree = exact_estimate(replace(size, L=options.tree_horizon_at(size.L)), options.tree)
     nlp = nmpc_estimate(size, options.nmpc.solver.max_iter, options.nmpc.orchestration.n_starts)
     parts = 2 if options.sign_fix else 1
     big = max(tree, nlp, key=lambda e: e.bytes)

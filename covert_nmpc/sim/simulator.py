@@ -72,7 +72,7 @@ class Simulation:
             for i in range(n)
         ]
         self._previous: dict[int, tuple[list[int], np.ndarray]] = {}
-        rolling = scenario.planner.avg_constraint is AvgConstraint.ROLLING
+        rolling = scenario.avg_rule is AvgConstraint.ROLLING
         #: per UAV, the flown instants its rolling windows reach back to (None: horizon rule)
         self.memories = [WindowMemory(scenario.model.W - 1, scenario.n_nodes) for _ in range(n)] if rolling else None
 
@@ -131,7 +131,7 @@ class Simulation:
             },
             first_step_safe=s.planner.first_step_safe,
             no_fly=s.no_fly,
-            avg_constraint=s.planner.avg_constraint,
+            avg_constraint=s.avg_rule,
             history=history,
             formulation=s.planner.formulation,
             terminal=s.planner.terminal,
