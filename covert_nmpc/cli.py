@@ -204,8 +204,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if scenario.avg_rule is AvgConstraint.ROLLING else ""
     if windows and p.avg_constraint is AvgConstraint.HORIZON:
         windows += f" (horizon {scenario.horizon} > W)"
-    formulation = "" if p.formulation is Formulation.PAPER else f", {p.formulation.value} formulation"
-    formulation += "" if p.terminal is TerminalSet.NONE else f", {p.terminal.value} terminal set"
+    formulation = "" if scenario.formulation is Formulation.PAPER else f", {scenario.formulation.value} formulation"
+    formulation += "" if scenario.terminal is TerminalSet.NONE else f", {scenario.terminal.value} terminal set"
     flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints{formulation}{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:

@@ -132,7 +132,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
     else:
         short = []  # per planning UAV i: the nodes it cannot plan and the best SNR among them
         for i in range(n):
-            lowest = p.Z_min + signs(s.planner.formulation, n, i) * D[i]  # the lowest altitude (17) allows UAV h, as i plans
+            lowest = p.Z_min + signs(s.formulation, n, i) * D[i]  # the lowest altitude (17) allows UAV h, as i plans
             with np.errstate(over="ignore"):
                 best = np.array([float(np.sum(snr(lowest + D[i] + E[i, j], p))) for j in range(m)])
             nodes = [int(j) for j in np.flatnonzero(best < p.C)]
@@ -144,7 +144,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
                 + "; ".join(short) + " (model.C_db, estimation.uav_bounds, estimation.node_bounds)"
             )
     for i in range(n):
-        worst = float(np.max(signs(s.planner.formulation, n, i) * D[i]))  # the consistent formulation loosens the others' bands
+        worst = float(np.max(signs(s.formulation, n, i) * D[i]))  # the consistent formulation loosens the others' bands
         if p.Z_min + worst > p.Z_max - worst:
             refusals.append(
                 f"UAV {i + 1}: robust altitude band [{p.Z_min + worst:g}, {p.Z_max - worst:g}] m is empty "
@@ -162,7 +162,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
         refusals += spec.start_refusals(start)
     far = []  # per UAV h: the largest average distance it must keep, as planned by any UAV
     for h, u in enumerate(s.uavs):
-        needs = np.array([u.S + signs(s.planner.formulation, n, i)[h] * float(np.max(D[i, h] + E[i])) for i in range(n)])
+        needs = np.array([u.S + signs(s.formulation, n, i)[h] * float(np.max(D[i, h] + E[i])) for i in range(n)])
         if np.any(needs > dn):
             far.append(f"UAV {h + 1} >= {float(np.max(needs)):.1f} m")
     if far:

@@ -24,7 +24,7 @@ def scenario(backend: str, tables: str) -> str:
 
 
 NMPC_TABLES = """
-[planner.nmpc.formulation]
+[planner.nmpc.nlp]
 abs_mode = "sign-fix"
 sign_rounds = 5
 
@@ -59,7 +59,7 @@ n_starts = 6
 
 def test_nmpc_sub_tables_load_into_their_groups_and_leave_the_rest_at_the_defaults():
     o = parse_scenario(scenario("nmpc", NMPC_TABLES)).planner.options
-    assert (o.formulation.abs_mode, o.formulation.sign_rounds, o.formulation.eps) == (AbsMode.SIGN_FIX, 5, 1e-3)
+    assert (o.nlp.abs_mode, o.nlp.sign_rounds, o.nlp.eps) == (AbsMode.SIGN_FIX, 5, 1e-3)
     assert (o.solver.name, o.solver.max_iter, o.solver.tol) == (NlpSolver.FATROP, 50, 1e-4)
     assert (o.orchestration.n_starts, o.orchestration.warm_start, o.orchestration.time_budget_s) == (3, False, 1.0)
     assert (o.build.memory_limit_gib, o.build.jit) == (2.5, False)
@@ -72,9 +72,9 @@ def test_hybrid_holds_a_tree_part_and_an_nmpc_part_with_the_hybrids_defaults():
     assert (o.tree.max_nodes, o.tree.time_limit_s, o.tree.memory_limit_gib) == (2_000_000, 7.0, 3.0)
     assert (o.nmpc.solver.max_iter, o.nmpc.orchestration.n_starts, o.nmpc.build.memory_limit_gib) == (40, 6, 3.0)
     planner = HybridPlanner(PlannerContext(), o)
-    assert planner.nmpc.options.orchestration.n_starts == 6 and planner.nmpc.options.formulation.abs_mode is AbsMode.SMOOTH
+    assert planner.nmpc.options.orchestration.n_starts == 6 and planner.nmpc.options.nlp.abs_mode is AbsMode.SMOOTH
     sign_fix = planner.nmpc_sign_fix.options  # the seed is its only start; the rest as the smooth part
-    assert (sign_fix.formulation.abs_mode, sign_fix.orchestration.n_starts, sign_fix.solver.max_iter) == (AbsMode.SIGN_FIX, 1, 40)
+    assert (sign_fix.nlp.abs_mode, sign_fix.orchestration.n_starts, sign_fix.solver.max_iter) == (AbsMode.SIGN_FIX, 1, 40)
     assert get_backend("hybrid").options_type().tree.max_nodes == 2_000_000
 
 
@@ -84,7 +84,7 @@ def test_hybrid_holds_a_tree_part_and_an_nmpc_part_with_the_hybrids_defaults():
         ("nmpc", "[planner.nmpc]\nmax_iter = 50\n", "planner.nmpc.max_iter", "planner.nmpc.solver.max_iter"),
         ("nmpc", '[planner.nmpc]\nsolver = "fatrop"\n', "planner.nmpc.solver", "planner.nmpc.solver.name"),
         ("nmpc", "[planner.nmpc]\nmemory_limit_gib = 8.0\n", "planner.nmpc.memory_limit_gib", "planner.nmpc.build.memory_limit_gib"),
-        ("nmpc", "[planner.nmpc]\nbackoff = 1e-5\n", "planner.nmpc.backoff", "planner.nmpc.formulation.backoff"),
+        ("nmpc", "[planner.nmpc]\nbackoff = 1e-5\n", "planner.nmpc.backoff", "planner.nmpc.nlp.backoff"),
         ("hybrid", "[planner.hybrid]\nnmpc_n_starts = 6\n", "planner.hybrid.nmpc_n_starts", "planner.hybrid.nmpc.orchestration.n_starts"),
         ("hybrid", "[planner.hybrid]\ntree_max_nodes = 9\n", "planner.hybrid.tree_max_nodes", "planner.hybrid.tree.max_nodes"),
         ("hybrid", "[planner.hybrid]\nnmpc_sign_fix = true\n", "planner.hybrid.nmpc_sign_fix", "planner.hybrid.sign_fix"),
@@ -127,7 +127,7 @@ def test_scenario_to_toml_writes_sub_tables_and_round_trips():
 def test_scenarios_full_writes_the_sub_tables_and_flies_the_same_options(capsys):
     assert main(["scenarios", "paper-case1", "--full"]) == 0
     full = capsys.readouterr().out
-    for table in ("[planner.nmpc.formulation]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]",
+    for table in ("[planner.nmpc.nlp]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]",
                   "[planner.hybrid.tree]", "[planner.hybrid.nmpc.solver]"):
         assert f"\n{table}\n" in full
     back = parse_scenario(full)
@@ -140,7 +140,7 @@ def test_options_lists_the_groups_as_sub_tables(capsys):
     out = capsys.readouterr().out
     assert out.startswith("[planner.nmpc]  continuous NMPC")
     blocks = {b.split("\n", 1)[0]: b for b in out.split("\n\n")}
-    assert set(blocks) >= {"[planner.nmpc.formulation]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]"}
+    assert set(blocks) >= {"[planner.nmpc.nlp]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]"}
     assert re.search(r"^  max_iter +int +200 +iterations ", blocks["[planner.nmpc.solver]"], re.M)
     assert re.search(r"^  time_budget_s +float +1\.0 +s ", blocks["[planner.nmpc.orchestration]"], re.M)
     assert "max_iter" not in blocks["[planner.nmpc.orchestration]"]

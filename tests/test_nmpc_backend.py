@@ -7,7 +7,7 @@ import pytest
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, PlanningInstance, score_plan
-from covert_nmpc.nmpc import AbsMode, NlpSolver, NmpcFormulation, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
+from covert_nmpc.nmpc import AbsMode, NlpSolver, NmpcNlp, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.fallback import fallback_plan
 from tests.support.factories import random_instance
@@ -146,7 +146,7 @@ def test_nlp_is_built_once_per_shape_and_warm_started():
 
 @pytest.mark.parametrize("mode", [AbsMode.SMOOTH, AbsMode.SIGN_FIX])
 def test_both_abs_modes_improve_on_their_feasible_start(mode):
-    pl = NmpcPlanner(PlannerContext(), NmpcOptions(formulation=NmpcFormulation(abs_mode=mode), orchestration=NmpcOrchestration(warm_start=False)))
+    pl = NmpcPlanner(PlannerContext(), NmpcOptions(nlp=NmpcNlp(abs_mode=mode), orchestration=NmpcOrchestration(warm_start=False)))
     improved = 0
     for inst, seed in seeded_instances(np.random.default_rng(14), 6):
         result = pl.plan(inst, seed_controls=seed)
@@ -173,8 +173,8 @@ def test_registry_builds_the_backend():
 @pytest.mark.parametrize(
     "group,field,value",
     [
-        (NmpcFormulation, "eps", 0.0), (NmpcSolverOptions, "max_iter", -1), (NmpcOrchestration, "n_starts", 0), (NmpcSolverOptions, "name", "snopt"),
-        (NmpcFormulation, "abs_mode", "l1"), (NmpcOrchestration, "time_budget_s", -1.0), (NmpcFormulation, "backoff", 2.0), (NmpcOrchestration, "warm_start", 1),
+        (NmpcNlp, "eps", 0.0), (NmpcSolverOptions, "max_iter", -1), (NmpcOrchestration, "n_starts", 0), (NmpcSolverOptions, "name", "snopt"),
+        (NmpcNlp, "abs_mode", "l1"), (NmpcOrchestration, "time_budget_s", -1.0), (NmpcNlp, "backoff", 2.0), (NmpcOrchestration, "warm_start", 1),
     ],
 )
 def test_options_are_validated(group, field, value):
@@ -184,8 +184,8 @@ def test_options_are_validated(group, field, value):
 
 
 def test_options_accept_enum_names_from_toml():
-    options = NmpcOptions(formulation=NmpcFormulation(abs_mode="sign-fix"), solver=NmpcSolverOptions(name="fatrop"))
-    assert options.formulation.abs_mode is AbsMode.SIGN_FIX and options.solver.name is NlpSolver.FATROP
+    options = NmpcOptions(nlp=NmpcNlp(abs_mode="sign-fix"), solver=NmpcSolverOptions(name="fatrop"))
+    assert options.nlp.abs_mode is AbsMode.SIGN_FIX and options.solver.name is NlpSolver.FATROP
 
 
 def test_fatrop_gives_the_answers_of_ipopt():

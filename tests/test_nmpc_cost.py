@@ -9,7 +9,7 @@ import pytest
 from covert_nmpc.model import ControlGrid, ModelParams, PlanningInstance, score_plan
 from covert_nmpc.nmpc.cost import abs_bearing_change
 from covert_nmpc.nmpc.nlp import build_problem
-from covert_nmpc.nmpc.options import AbsMode, NmpcFormulation, NmpcOptions, ProblemShape
+from covert_nmpc.nmpc.options import AbsMode, NmpcNlp, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector, sign_parameters
 from tests.support.factories import random_instance
@@ -17,8 +17,8 @@ from tests.support.factories import random_instance
 
 def surrogate_J(options: NmpcOptions, instance: PlanningInstance, controls: np.ndarray, stagewise: bool = False) -> float:
     problem = build_problem(ProblemShape(instance.n_uavs, instance.n_nodes, instance.L), options, stagewise)
-    values = instance_values(instance, with_signs=options.formulation.abs_mode is AbsMode.SIGN_FIX)
-    if options.formulation.abs_mode is AbsMode.SIGN_FIX:
+    values = instance_values(instance, with_signs=options.nlp.abs_mode is AbsMode.SIGN_FIX)
+    if options.nlp.abs_mode is AbsMode.SIGN_FIX:
         values["sign"] = sign_parameters(instance, controls)
     f = ca.Function("f", [problem.w, problem.p], [problem.f])
     return -float(f(initial_vector(problem.variables, instance, controls), problem.parameters.pack(values)))
@@ -36,7 +36,7 @@ def test_smoothed_objective_tends_to_exact_J(stagewise):
     errors = []
     for eps in (1.0, 1e-2, 1e-4, 1e-6):
         # each term is off by at most eps (distance) and kappa * atan(eps_angle) (bearing)
-        err = abs(surrogate_J(NmpcOptions(formulation=NmpcFormulation(eps=eps, eps_angle=eps / 10, softening=0.0)), inst, controls, stagewise) - exact)
+        err = abs(surrogate_J(NmpcOptions(nlp=NmpcNlp(eps=eps, eps_angle=eps / 10, softening=0.0)), inst, controls, stagewise) - exact)
         bound = n_terms * w_max * (eps + inst.params.kappa * np.arctan(eps / 10))
         assert err <= bound, f"eps={eps}: |surrogate - exact| = {err:.3g} > {bound:.3g}"
         errors.append(err)
@@ -50,7 +50,7 @@ def test_softened_bearing_tends_to_the_horizontal_angle():
     grid = ControlGrid(inst.params)
     controls = rng.uniform(grid.lower, grid.upper, size=(2, inst.L, 3))
     exact = score_plan(inst, controls).objective
-    errors = [abs(surrogate_J(NmpcOptions(formulation=NmpcFormulation(eps=1e-9, eps_angle=1e-9, softening=s)), inst, controls) - exact) for s in (10.0, 3.0, 1.0, 0.1)]
+    errors = [abs(surrogate_J(NmpcOptions(nlp=NmpcNlp(eps=1e-9, eps_angle=1e-9, softening=s)), inst, controls) - exact) for s in (10.0, 3.0, 1.0, 0.1)]
     assert errors == sorted(errors, reverse=True) and errors[-1] < 1e-5, errors
 
 
@@ -59,7 +59,7 @@ def test_sign_fixed_objective_is_tight_at_its_guess():
     inst = random_instance(rng, 3, 2)
     grid = ControlGrid(inst.params)
     controls = rng.uniform(grid.lower, grid.upper, size=(3, inst.L, 3))
-    value = surrogate_J(NmpcOptions(formulation=NmpcFormulation(abs_mode=AbsMode.SIGN_FIX, eps_angle=1e-9, softening=0.0)), inst, controls)
+    value = surrogate_J(NmpcOptions(nlp=NmpcNlp(abs_mode=AbsMode.SIGN_FIX, eps_angle=1e-9, softening=0.0)), inst, controls)
     assert value == pytest.approx(score_plan(inst, controls).objective, abs=1e-9)
 
 
@@ -95,6 +95,6 @@ def test_bearing_change_does_not_jump_at_pi():
     inst = PlanningInstance(params, 0, states, np.array([160.0, 140.0]), np.zeros(2), nodes, np.zeros(1))
     controls = np.tile([30.0, 0.0, 0.0], (2, 2, 1))
     exact = score_plan(inst, controls).objective
-    smooth = surrogate_J(NmpcOptions(formulation=NmpcFormulation(eps=1e-9, eps_angle=1e-9, softening=0.0)), inst, controls)
+    smooth = surrogate_J(NmpcOptions(nlp=NmpcNlp(eps=1e-9, eps_angle=1e-9, softening=0.0)), inst, controls)
     assert smooth == pytest.approx(exact, abs=1e-6)
     assert exact < 1.5, f"J = {exact:.3f}; a 2 pi jump would add kappa * 2 pi / S_1 = 3.9"

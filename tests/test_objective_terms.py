@@ -19,7 +19,7 @@ from covert_nmpc.model.specs import registry as specs
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs.objective import ObjectiveTerm
 from covert_nmpc.nmpc.nlp import build_problem
-from covert_nmpc.nmpc.options import NmpcFormulation, NmpcOptions, ProblemShape
+from covert_nmpc.nmpc.options import NmpcNlp, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
 from tests.support.factories import paper_params, random_instance
@@ -109,7 +109,7 @@ def test_the_nlp_maximises_the_new_term_too(with_climb):
     inst = random_instance(rng, 2, 2)
     grid = ControlGrid(inst.params)
     controls = rng.uniform(grid.lower, grid.upper, size=(2, inst.L, 3))
-    options = NmpcOptions(formulation=NmpcFormulation(eps=1e-7, eps_angle=1e-8, softening=0.0))
+    options = NmpcOptions(nlp=NmpcNlp(eps=1e-7, eps_angle=1e-8, softening=0.0))
     problem = build_problem(ProblemShape.of(inst), options, stagewise=False)
     f = ca.Function("f", [problem.w, problem.p], [problem.f])
     surrogate = -float(f(initial_vector(problem.variables, inst, controls), problem.parameters.pack(instance_values(inst, False))))

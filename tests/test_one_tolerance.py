@@ -57,7 +57,7 @@ def test_an_old_check_tol_is_refused_naming_what_replaced_it(tmp_path):
     with pytest.raises(InputError) as err:
         parse_scenario(preset_text("paper-case1").replace('backend = "tree-paper"', 'backend = "nmpc"') + "\n[planner.nmpc]\ncheck_tol = 1e-6\n")
     assert err.value.field == "planner.nmpc.check_tol"
-    assert "removed" in err.value.message and "FEASIBILITY_TOL" in err.value.message and "planner.nmpc.formulation.backoff" in err.value.message
+    assert "removed" in err.value.message and "FEASIBILITY_TOL" in err.value.message and "planner.nmpc.nlp.backoff" in err.value.message
     path = tmp_path / "opts.toml"
     path.write_text(OLD_FILE)
     with pytest.raises(InputError) as err:

@@ -53,7 +53,7 @@ def test_slot_cut_is_our_nlp(instance):
     ours = ca.Function("ours", [problem.w, problem.p], [problem.f, problem.g])
     p = problem.parameters.pack(instance_values(instance, False))
     keep = np.concatenate([[grp.kind is not GAP] * grp.size for grp in problem.groups])
-    lbg, ubg = constraint_bounds(list(problem.groups), instance, options.formulation.backoff)
+    lbg, ubg = constraint_bounds(list(problem.groups), instance, options.nlp.backoff)
     sf = StageFunctions.of(instance, options)
     S = sf.slot_values(instance)
     L = instance.L

@@ -38,7 +38,7 @@ import numpy as np
 
 from comparisons.experiments.paper_like import paper_like_instance
 from covert_nmpc.model import ModelParams, PlanningInstance, step
-from covert_nmpc.nmpc import NmpcBuild, NmpcFormulation, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
+from covert_nmpc.nmpc import NmpcBuild, NmpcNlp, NmpcOptions, NmpcOrchestration, NmpcPlanner, NmpcSolverOptions
 from covert_nmpc.planners import PlannerContext, PlanResult
 from tree_search.backends import solve_exact
 from tree_search.options import TreeExactOptions
@@ -197,7 +197,7 @@ def _solver(options: NmpcOptions, **changes: object) -> NmpcOptions:
 
 def _formulation(options: NmpcOptions, **changes: object) -> NmpcOptions:
     """``options`` with the [formulation] settings ``changes``."""
-    return replace(options, formulation=replace(options.formulation, **changes))
+    return replace(options, nlp=replace(options.nlp, **changes))
 
 
 def run_variant(options: NmpcOptions, triples, seeded: bool = True) -> tuple[list[Slot], float]:
@@ -253,7 +253,7 @@ def best_known(instance: PlanningInstance, tree: PlanResult, others: list[PlanRe
     the results ``others`` of the backends compared."""
     found = [r.objective for r in [tree, *others] if r.status.ok]
     for mode in ("smooth", "sign-fix"):
-        heavy = NmpcPlanner(PlannerContext(), NmpcOptions(formulation=NmpcFormulation(abs_mode=mode), orchestration=NmpcOrchestration(n_starts=10, time_budget_s=None, warm_start=False)))
+        heavy = NmpcPlanner(PlannerContext(), NmpcOptions(nlp=NmpcNlp(abs_mode=mode), orchestration=NmpcOrchestration(n_starts=10, time_budget_s=None, warm_start=False)))
         for seed in (None, tree.controls if tree.status.ok else None):
             r = heavy.plan(instance, seed)
             if r.status.ok:

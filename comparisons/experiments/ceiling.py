@@ -242,7 +242,7 @@ def nlp_options(scenario: Scenario, max_iter: int) -> NmpcOptions:
     base = scenario.with_backend("nmpc").planner.options
     return replace(
         base,
-        formulation=replace(base.formulation, abs_mode=AbsMode.SMOOTH),
+        nlp=replace(base.nlp, abs_mode=AbsMode.SMOOTH),
         solver=replace(base.solver, name=NlpSolver.IPOPT, max_iter=max_iter),
         orchestration=NmpcOrchestration(time_budget_s=None),
         build=NmpcBuild(memory_limit_gib=base.build.memory_limit_gib),
@@ -270,10 +270,10 @@ def solve_ceiling(scenario: Scenario, options: CeilingOptions = CeilingOptions()
     nmpc = nlp_options(scenario, options.max_iter)
     built = BuiltSolver(ProblemShape.of(instance), nmpc, None)
     V = built.problem.variables
-    lbx, ubx = V.bounds(instance, nmpc.formulation.backoff)
+    lbx, ubx = V.bounds(instance, nmpc.nlp.backoff)
     if np.any(lbx > ubx):
         raise InputError("model.Z_min", "the altitude band (or the theta envelope) is empty: no plan exists")
-    lbg, ubg = constraint_bounds(list(built.problem.groups), instance, nmpc.formulation.backoff)
+    lbg, ubg = constraint_bounds(list(built.problem.groups), instance, nmpc.nlp.backoff)
     p = built.problem.parameters.pack(instance_values(instance, with_signs=False))
     records: list[StartRecord] = []
     best: tuple[float, str, np.ndarray] | None = None

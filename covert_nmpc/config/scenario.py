@@ -27,7 +27,7 @@ from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.zones import NoFlyZone
-from covert_nmpc.planners.horizon import horizon_of, planning_params, with_horizon
+from covert_nmpc.planners.horizon import PlannerOptions, horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
@@ -231,6 +231,18 @@ class Scenario:
         return horizon_of(self.planner.options, self.model)
 
     @property
+    def formulation(self) -> Formulation:
+        """The flown backend's formulation: its ``[planner.<backend>] formulation``, else ``[planner] formulation``."""
+        own = getattr(self.planner.options, "formulation", None)
+        return self.planner.formulation if own is None else own
+
+    @property
+    def terminal(self) -> TerminalSet:
+        """The flown backend's terminal set: its ``[planner.<backend>] terminal``, else ``[planner] terminal``."""
+        own = getattr(self.planner.options, "terminal", None)
+        return self.planner.terminal if own is None else own
+
+    @property
     def avg_rule(self) -> AvgConstraint:
         """The windows of (12)/(20) the flown backend's plans keep: ``[planner]
         avg_constraint``, except that a backend planning beyond W slots keeps the rolling
@@ -257,6 +269,10 @@ class Scenario:
     def with_formulation(self, formulation: Formulation | None = None, terminal: TerminalSet | None = None) -> "Scenario":
         """The same scenario solved in another formulation or terminal set (docs/model.md section 14)."""
         planner = replace(self.planner, formulation=formulation or self.planner.formulation, terminal=terminal or self.planner.terminal)
+        options = planner.options
+        if isinstance(options, PlannerOptions):  # what is asked for here wins over the backend's own
+            options = replace(options, formulation=None if formulation else options.formulation, terminal=None if terminal else options.terminal)
+            planner = replace(planner, options=options, other_options={**planner.other_options, planner.backend: table_of(options)})
         return replace(self, planner=planner)
 
     def with_run(self, **changes: Any) -> "Scenario":

@@ -11,7 +11,8 @@ left out of a sub-table take the parent's default of that field (so a parent may
 default its part to other values than the part's class does). A key of an older flat
 table that now lives in a sub-table is rejected naming where it moved: found by name
 in the sub-tables, or by the class's ``MOVED_OPTIONS`` (old key -> new dotted key)
-where it was renamed. A class's ``SHARED_OPTIONS`` (dotted key of a sub-table -> its
+where it was renamed, and a sub-table whose name is now a plain key by its
+``MOVED_TABLES`` (old table -> new table). A class's ``SHARED_OPTIONS`` (dotted key of a sub-table -> its
 own key) names keys of its parts that it sets from one key of its own (the hybrid's
 one memory limit for both parts): they are no keys of the sub-tables.
 Supported field types: bool, int, float, str, Enum subclasses, ``X | None``,
@@ -96,11 +97,15 @@ def load_table(cls: type, table: Any, path: str, base: Any = None) -> Any:
         sub: Any = table
         for name in tables:
             sub = sub.get(name) if isinstance(sub, dict) else None
-        if isinstance(sub, dict) and last in sub:
+        if isinstance(sub, dict) and last in sub and not isinstance(sub[last], dict):  # a table of that name: the part's to judge
             prefix = f"{path}." if path else ""
             raise InputError(f"{prefix}{dotted}", f"is no key here: {prefix}{own} sets it for every part")
+    moved_tables = getattr(cls, "MOVED_TABLES", {})
     for key, value in table.items():
         key_path = f"{path}.{key}" if path else key
+        if key in moved_tables and isinstance(value, dict):
+            where = f"{path}.{moved_tables[key]}" if path else moved_tables[key]
+            raise InputError(key_path, f"this table moved to [{where}] ({key} is now a key of its own: docs/configuration.md)")
         if key in removed and key not in fields:
             raise InputError(key_path, f"was removed: {removed[key]}")
         if key not in fields or (dataclasses.is_dataclass(hints[key]) and not isinstance(value, dict)):

@@ -6,8 +6,8 @@ solved every slot with new parameters.
 """
 
 from covert_nmpc.nmpc.backend import SPEC, NmpcPlanner
-from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcBuild, NmpcFormulation, NmpcOptions, NmpcOrchestration, NmpcSolverOptions, ProblemShape
+from covert_nmpc.nmpc.options import AbsMode, NlpSolver, NmpcBuild, NmpcNlp, NmpcOptions, NmpcOrchestration, NmpcSolverOptions, ProblemShape
 
 __all__ = [
-    "SPEC", "AbsMode", "NlpSolver", "NmpcBuild", "NmpcFormulation", "NmpcOptions", "NmpcOrchestration", "NmpcPlanner", "NmpcSolverOptions", "ProblemShape",
+    "SPEC", "AbsMode", "NlpSolver", "NmpcBuild", "NmpcNlp", "NmpcOptions", "NmpcOrchestration", "NmpcPlanner", "NmpcSolverOptions", "ProblemShape",
 ]

@@ -160,7 +160,7 @@ class NmpcPlanner(Planner):
         return o.orchestration.time_budget_s / (o.orchestration.n_starts * self._rounds())
 
     def _rounds(self) -> int:
-        return self.options.formulation.sign_rounds if self.options.formulation.abs_mode is AbsMode.SIGN_FIX else 1
+        return self.options.nlp.sign_rounds if self.options.nlp.abs_mode is AbsMode.SIGN_FIX else 1
 
     def _plan(self, instance: PlanningInstance, seed_controls: np.ndarray | None) -> SearchOutcome:
         o = self.options
@@ -172,13 +172,13 @@ class NmpcPlanner(Planner):
             build_time += built.ensure(warm=True)  # one-off, like the build
         clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
-        lbx, ubx = V.bounds(instance, o.formulation.backoff)
+        lbx, ubx = V.bounds(instance, o.nlp.backoff)
         stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, infeasible=True)
-        lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.formulation.backoff)
-        values = instance_values(instance, with_signs=o.formulation.abs_mode is AbsMode.SIGN_FIX)
+        lbg, ubg = constraint_bounds(list(built.problem.groups), instance, o.nlp.backoff)
+        values = instance_values(instance, with_signs=o.nlp.abs_mode is AbsMode.SIGN_FIX)
         bounds = (lbx, ubx, lbg, ubg)
         outcomes: list[tuple[Start, SolveOutcome]] = []
         self._run(built, instance, values, starts, bounds, stats, notes, clock, outcomes)
@@ -277,7 +277,7 @@ class NmpcPlanner(Planner):
         guess = start.controls
         duals = start.duals
         for _ in range(rounds):
-            if o.formulation.abs_mode is AbsMode.SIGN_FIX:
+            if o.nlp.abs_mode is AbsMode.SIGN_FIX:
                 values = dict(values, sign=sign_parameters(instance, guess))
             outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals, wall_limit_s=wall_limit_s)
             duals = None
@@ -290,7 +290,7 @@ class NmpcPlanner(Planner):
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
-            if o.formulation.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
+            if o.nlp.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
                 break  # signs settled: the next round would solve the same problem
             guess = new_guess
         return outcomes
@@ -352,8 +352,8 @@ class NmpcPlanner(Planner):
         begin = candidates[score_candidates(instance, candidates, weights).least_violation()].controls
         shape = ProblemShape.of(instance)
         relaxed, built_s = self._relaxed_for(shape)
-        values = instance_values(instance, with_signs=o.formulation.abs_mode is AbsMode.SIGN_FIX)
-        if o.formulation.abs_mode is AbsMode.SIGN_FIX:
+        values = instance_values(instance, with_signs=o.nlp.abs_mode is AbsMode.SIGN_FIX)
+        if o.nlp.abs_mode is AbsMode.SIGN_FIX:
             values = dict(values, sign=sign_parameters(instance, begin))
         iterates = relaxed.search(instance, relaxed.base.parameters.pack(values), begin, layered=o.orchestration.fallback is FallbackMode.LAYERED)
         stats["fallback_nlp_build_s"] = built_s

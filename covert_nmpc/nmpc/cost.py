@@ -27,7 +27,7 @@ __all__ = ["abs_bearing_change", "signs_of", "stage_objective", "surrogate_of"]
 
 def surrogate_of(options: NmpcOptions) -> Surrogate:
     """The objective terms' NLP smoothing, from the NMPC's options."""
-    return Surrogate(options.formulation.abs_mode is AbsMode.SMOOTH, options.formulation.eps, options.formulation.eps_angle, options.formulation.softening)
+    return Surrogate(options.nlp.abs_mode is AbsMode.SMOOTH, options.nlp.eps, options.nlp.eps_angle, options.nlp.softening)
 
 
 def stage_objective(

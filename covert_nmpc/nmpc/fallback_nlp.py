@@ -182,7 +182,7 @@ class RelaxedNlp:
 
     @property
     def _backoff(self) -> float:
-        return max(self.options.formulation.backoff, FALLBACK_BACKOFF)
+        return max(self.options.nlp.backoff, FALLBACK_BACKOFF)
 
     def _state_limits(self, instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits of the state rows (+-inf where a spec is inactive)."""

@@ -76,7 +76,7 @@ HYBRID_TREE_DEFAULT = TreeExactOptions(max_nodes=2_000_000)
 class HybridOptions(PlannerOptions):
     """Options of ``hybrid`` (TOML table ``[planner.hybrid]``): its own keys, the tree part
     ``tree`` (``[planner.hybrid.tree]``, the keys of tree-exact) and the NMPC part ``nmpc``
-    (``[planner.hybrid.nmpc.formulation]``, ``.solver``, ``.orchestration``, ``.build``,
+    (``[planner.hybrid.nmpc.nlp]``, ``.solver``, ``.orchestration``, ``.build``,
     the keys of nmpc). Both parts run under the hybrid's one ``memory_limit_gib``: it
     replaces theirs, which are no keys of the sub-tables (``SHARED_OPTIONS``)."""
 
@@ -93,6 +93,7 @@ class HybridOptions(PlannerOptions):
     #: Keys of the parts that the hybrid's own key sets (its one limit for both parts).
     SHARED_OPTIONS: ClassVar[dict[str, str]] = {
         "tree.memory_limit_gib": "memory_limit_gib", "nmpc.build.memory_limit_gib": "memory_limit_gib", "tree.horizon": "horizon", "nmpc.horizon": "horizon",
+        "tree.formulation": "formulation", "nmpc.formulation": "formulation", "tree.terminal": "terminal", "nmpc.terminal": "terminal",
     }
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")
@@ -131,9 +132,10 @@ class HybridOptions(PlannerOptions):
         if not isinstance(self.nmpc, NmpcOptions):
             raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
         # the one limit of both parts (a limit the parts were given is replaced)
-        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.tree_horizon_at(self.horizon)))
+        same = dict(formulation=self.formulation, terminal=self.terminal)  # the hybrid's own for both parts
+        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.tree_horizon_at(self.horizon), **same))
         object.__setattr__(
-            self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib))
+            self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib), **same)
         )
 
     def nmpc_part(self, abs_mode: AbsMode | None = None) -> NmpcOptions:
@@ -142,7 +144,7 @@ class HybridOptions(PlannerOptions):
         if abs_mode is None:
             return self.nmpc
         return replace(
-            self.nmpc, formulation=replace(self.nmpc.formulation, abs_mode=abs_mode), orchestration=replace(self.nmpc.orchestration, n_starts=1)
+            self.nmpc, nlp=replace(self.nmpc.nlp, abs_mode=abs_mode), orchestration=replace(self.nmpc.orchestration, n_starts=1)
         )
 
 

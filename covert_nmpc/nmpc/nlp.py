@@ -44,7 +44,7 @@ class NlpProblem:
 def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) -> NlpProblem:
     """The NLP of ``shape`` (stage-wise for fatrop, see :mod:`covert_nmpc.nmpc.variables`)."""
     V = VarLayout(shape, stagewise)
-    layout = ParamLayout(shape, options.formulation.abs_mode is AbsMode.SIGN_FIX)
+    layout = ParamLayout(shape, options.nlp.abs_mode is AbsMode.SIGN_FIX)
     P = layout.symbols()
     S = stage_symbols(V, P)
 

@@ -4,7 +4,7 @@
 ``horizon`` of every backend (:class:`~covert_nmpc.planners.horizon.PlannerOptions`), and
 four groups, each a sub-table, split by what a setting changes:
 
-- :class:`NmpcFormulation` ``[planner.nmpc.formulation]``: the NLP itself, that is
+- :class:`NmpcNlp` ``[planner.nmpc.nlp]``: the NLP itself, that is
   which problem is solved (the smoothing of the objective (13), the sign-fix rounds
   that redefine it, the ``backoff`` that tightens every constraint). A change here
   changes the optimum the solver is asked for.
@@ -63,8 +63,8 @@ class FallbackMode(enum.Enum):
 
 
 @dataclass(frozen=True)
-class NmpcFormulation:
-    """Which NLP is solved (``[planner.nmpc.formulation]``)."""
+class NmpcNlp:
+    """Which NLP is solved (``[planner.nmpc.nlp]``)."""
 
     abs_mode: AbsMode = option(AbsMode.SMOOTH, "treatment of |x| in the objective (13): smooth (one solve) or sign-fix (signs fixed at the guess, a few rounds)")
     eps: float = option(1e-3, "smoothing of |dd| in smooth mode: |x| ~ sqrt(x^2 + eps^2)", "m")
@@ -162,22 +162,25 @@ class NmpcOptions(PlannerOptions):
     #: Keys of older scenario files that are refused with what replaced them.
     REMOVED_OPTIONS: ClassVar[dict[str, str]] = {
         "check_tol": "every plan is checked by the shared model at its one tolerance FEASIBILITY_TOL = 1e-9 "
-        "(docs/model.md section 7); delete the key, and raise planner.nmpc.formulation.backoff if the NLP needs more room",
+        "(docs/model.md section 7); delete the key, and raise planner.nmpc.nlp.backoff if the NLP needs more room",
     }
     #: Keys of the flat table of older files whose name changed in the move to a sub-table
     #: (the others kept their name: :func:`~covert_nmpc.config.tables.load_table` finds them).
     MOVED_OPTIONS: ClassVar[dict[str, str]] = {"solver": "solver.name"}
+    #: Sub-tables of older files that were renamed: ``[planner.nmpc.formulation]`` is now
+    #: ``[planner.nmpc.nlp]`` (``formulation`` is the key of every backend, paper or consistent).
+    MOVED_TABLES: ClassVar[dict[str, str]] = {"formulation": "nlp"}
     #: Where the memory limit is (:class:`~covert_nmpc.planners.budget.ResourceLimits`).
     MEMORY_LIMIT_KEY: ClassVar[str] = "build.memory_limit_gib"
 
-    formulation: NmpcFormulation = option(factory=NmpcFormulation, help="which NLP is solved")
+    nlp: NmpcNlp = option(factory=NmpcNlp, help="which NLP is solved")
     solver: NmpcSolverOptions = option(factory=NmpcSolverOptions, help="how one NLP solve runs")
     orchestration: NmpcOrchestration = option(factory=NmpcOrchestration, help="what one plan() call does around the solves")
     build: NmpcBuild = option(factory=NmpcBuild, help="how the NLP is built and what it may cost")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, cls in (("formulation", NmpcFormulation), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
+        for name, cls in (("nlp", NmpcNlp), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(name, f"must be a {cls.__name__} ([planner.nmpc.{name}] table), got {getattr(self, name)!r}")
 

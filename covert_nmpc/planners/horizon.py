@@ -17,7 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import MAX_GRID_LEVELS, ModelParams
 
 #: Largest planning horizon accepted (slots), the bound of ``[model] L``.
@@ -36,15 +37,26 @@ def check_horizon(value: object, field: str = "horizon") -> int:
 
 @dataclass(frozen=True)
 class PlannerOptions:
-    """What every backend's options have: the planning horizon (the base of every
-    built-in backend's options dataclass; a subclass that defines ``__post_init__``
-    calls this one's)."""
+    """What every backend's options have: the planning horizon, and the formulation and
+    terminal set of its plans where they differ from the scenario's ``[planner]`` ones
+    (the base of every built-in backend's options dataclass; a subclass that defines
+    ``__post_init__`` calls this one's)."""
 
     horizon: int | None = option(None, "slots per planning horizon (unset: the scenario's [model] L)", "slots", default_text="[model] L")
+    formulation: Formulation | None = option(
+        None, "this backend's formulation, paper or consistent (unset: [planner] formulation; docs/model.md section 14)", default_text="[planner] formulation"
+    )
+    terminal: TerminalSet | None = option(
+        None, "this backend's terminal set, none or level-off (unset: [planner] terminal; docs/model.md section 14)", default_text="[planner] terminal"
+    )
 
     def __post_init__(self) -> None:
         if self.horizon is not None:
             check_horizon(self.horizon)
+        if self.formulation is not None:
+            object.__setattr__(self, "formulation", enum_value(self.formulation, Formulation, "formulation"))
+        if self.terminal is not None:
+            object.__setattr__(self, "terminal", enum_value(self.terminal, TerminalSet, "terminal"))
 
 
 def horizon_of(options: object, params: ModelParams) -> int:

@@ -133,8 +133,8 @@ class Simulation:
             no_fly=s.no_fly,
             avg_constraint=s.avg_rule,
             history=history,
-            formulation=s.planner.formulation,
-            terminal=s.planner.terminal,
+            formulation=s.formulation,
+            terminal=s.terminal,
         )
 
     def new_log(self) -> SimLog:

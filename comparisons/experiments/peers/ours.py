@@ -38,8 +38,8 @@ class OursSolver:
         pr, o = self.built.problem, self.options
         w0 = initial_vector(pr.variables, instance, start_controls)
         p = pr.parameters.pack(instance_values(instance, False))
-        lbx, ubx = pr.variables.bounds(instance, o.formulation.backoff)
-        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.formulation.backoff)
+        lbx, ubx = pr.variables.bounds(instance, o.nlp.backoff)
+        lbg, ubg = constraint_bounds(list(pr.groups), instance, o.nlp.backoff)
         out = self.built.solve(w0, p, lbx, ubx, lbg, ubg)
         stats = self.built.function.stats()
         evals = sum(float(stats.get(f"t_wall_{name}", 0.0)) for name in EVAL_ENTRIES)

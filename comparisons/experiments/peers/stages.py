@@ -93,7 +93,7 @@ class StageFunctions:
         if instance.first_step_safe:
             raise NotImplementedError("peers: first-step safety (rows on the planner's slot-1 position only) is not cut into slots")
         N, M = shape.n_uavs, shape.n_nodes
-        one = ParamLayout(replace(shape, L=1), options.formulation.abs_mode is AbsMode.SIGN_FIX)
+        one = ParamLayout(replace(shape, L=1), options.nlp.abs_mode is AbsMode.SIGN_FIX)
         P1 = one.symbols()
         x, x_next, u = ca.SX.sym("x", N * STATE_DIM), ca.SX.sym("x_next", N * STATE_DIM), ca.SX.sym("u", N * CONTROL_DIM)
         tau, g = P1.get("tau"), P1.get("g")
@@ -148,15 +148,15 @@ class StageFunctions:
 
     def path_bounds(self, instance: PlanningInstance, l: int) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of ``rows`` at slot l, each spec's (``backoff`` inside the bound)."""
-        return _bounds(self.row_groups, instance, l, self.options.formulation.backoff)
+        return _bounds(self.row_groups, instance, l, self.options.nlp.backoff)
 
     def horizon_bounds(self, instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
-        return _bounds(self.horizon_groups, instance, self.shape.L, self.options.formulation.backoff)
+        return _bounds(self.horizon_groups, instance, self.shape.L, self.options.nlp.backoff)
 
     def state_bounds(self, instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(N*5,)`` of every state X[1..L] (the same at every l)."""
         V = VarLayout(self.shape, stagewise=False)
-        lbx, ubx = V.bounds(instance, self.options.formulation.backoff)
+        lbx, ubx = V.bounds(instance, self.options.nlp.backoff)
         at = V.x_offset(1)
         return lbx[at : at + V.nx], ubx[at : at + V.nx]
 
