@@ -132,3 +132,18 @@ def test_a_stored_ceiling_is_rechecked_by_the_shared_model(tmp_path):
     data["ceiling_disguise_per_uav_per_node_per_slot"] *= 1.1  # a ceiling the plan does not fly
     path.write_text(json.dumps(data))
     assert load_ceilings(tmp_path)["paper-case2"].verified is False
+
+
+def test_a_horizon_study_beside_the_runs_is_a_section_of_the_report(tmp_path):
+    from covert_nmpc.cli import main
+
+    out = tmp_path / "cmp"
+    common = ["--scenarios", "paper-case2", "--backends", "random", "--constraints", "robust", "--seeds", "1", "--slots", "3",
+              "--no-scaling", "--workers", "1", "--quiet"]
+    assert main(["compare", *common, "--horizon", "2,3", "--out", str(out / "horizons-x")]) == 0
+    assert main(["compare", *common, "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    assert "## Horizon study: horizons-x/" in report and "--horizon 2,3" in report
+    assert "| paper-case2 | random@L=2 | 1 |" in report and "| paper-case2 | random@L=3 | 1 |" in report
+    assert (out / "figures" / "horizon_study_horizons-x.png").exists() and (out / "tables" / "horizon_study_horizons-x.csv").exists()
+    assert "## Horizon study\n" not in report  # the report's own runs fly one horizon each

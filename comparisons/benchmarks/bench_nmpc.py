@@ -332,15 +332,35 @@ def hybrid_table(pairs: list[tuple[int, int]], n_instances: int, first_seed: int
     return out
 
 
+def parse_shapes(text: str) -> tuple[tuple[int, int, int], ...]:
+    """``NxMxL,...`` as shapes (argparse reports a bad one in one line, exit 2)."""
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split("x")
+        if len(parts) != 3 or not all(p.isdigit() and int(p) >= 1 for p in parts):
+            raise argparse.ArgumentTypeError(f"a shape is NxMxL with positive integers, got {item!r}")
+        out.append(tuple(int(p) for p in parts))
+    return tuple(out)
+
+
 def main(argv: list[str] | None = None) -> None:
     from covert_nmpc.nmpc import AbsMode, NlpSolver
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer shapes, slots and instances")
+    parser.add_argument("--real-time", action="store_true",
+                        help="only section 1 (the closed loop, default options) on --shapes: the plan times against the 1 s slot")
+    parser.add_argument("--shapes", type=parse_shapes, default=((3, 2, 10), (8, 4, 10)), help="NxMxL,... of --real-time (default 3x2x10,8x4x10)")
+    parser.add_argument("--seeds", type=int, default=3, help="runs per shape of --real-time (default 3)")
     args = parser.parse_args(argv)
     quick = args.quick
     shapes = QUICK_SHAPES if quick else FULL_SHAPES
     slots, seeds = (12, 1) if quick else (30, 2)
+    if args.real_time:
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"# NMPC plan times in the closed loop (load average at start {load:.2f}, {os.cpu_count()} CPUs; {slots} slots x {args.seeds} runs per shape)\n")
+        print(closed_loop_table([(shape, "default", NmpcOptions()) for shape in args.shapes], slots, args.seeds))
+        return
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# NMPC benchmark (load average at start {load:.2f}, {os.cpu_count()} CPUs; times wall-clock unless CPU)\n")
     print(f"## 1. Closed loop, {slots} slots x {seeds} runs per shape, warm-started (first slot excluded)\n")

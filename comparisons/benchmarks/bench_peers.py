@@ -47,7 +47,7 @@ from typing import Callable
 
 import numpy as np
 
-from comparisons.benchmarks.bench_nmpc import start_instance, table
+from comparisons.benchmarks.bench_nmpc import parse_shapes, start_instance, table
 from comparisons.experiments.peers import dompc_peer, rockit_peer
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
@@ -256,21 +256,10 @@ def saved(directory: Path) -> dict[str, list[PlanningInstance]]:
     return groups
 
 
-def _families(text: str) -> tuple[tuple[int, int, int], ...]:
-    """``NxMxL,...`` as shapes (argparse reports a bad one in one line, exit 2)."""
-    out = []
-    for item in text.split(","):
-        parts = item.strip().split("x")
-        if len(parts) != 3 or not all(p.isdigit() and int(p) >= 1 for p in parts):
-            raise argparse.ArgumentTypeError(f"a family is NxMxL with positive integers, got {item!r}")
-        out.append(tuple(int(p) for p in parts))
-    return tuple(out)
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N = 3, M = 2 at L = 3 and 10 only, fewer instances and repeats")
-    parser.add_argument("--families", type=_families, help="generated families as NxMxL, comma-separated (default 3x2x3,3x2x10,8x4x10; quick: the first two)")
+    parser.add_argument("--families", type=parse_shapes, help="generated families as NxMxL, comma-separated (default 3x2x3,3x2x10,8x4x10; quick: the first two)")
     parser.add_argument("--instances", type=Path, help="a directory of saved instances (*.json) instead of the generated ones")
     parser.add_argument("--n", type=int, help="instances per family (default 10, quick 5)")
     parser.add_argument("--repeats", type=int, help="solves per instance and solver (default 5, quick 3)")

@@ -167,8 +167,8 @@ def study_rows(study: list[HorizonCell]) -> list[list[str]]:
     ]
 
 
-def study_table(study: list[HorizonCell]) -> Table:
-    """``horizon_study.csv``: one row per (scenario, backend, horizon)."""
+def study_table(study: list[HorizonCell], stem: str = "horizon_study") -> Table:
+    """``<stem>.csv``: one row per (scenario, backend, horizon)."""
     columns = ("scenario", "backend", "horizon", "seeds", "disguise_mean", "truth_violations_per_run", "runs_with_violation",
                "infeasible_pct_mean", "plan_median_s", "plan_p95_s")
     rows = tuple(
@@ -177,7 +177,7 @@ def study_table(study: list[HorizonCell]) -> Table:
          "infeasible_pct_mean": c.infeasible.mean, "plan_median_s": c.plan_time_s(50), "plan_p95_s": c.plan_time_s(95)}
         for c in study
     )
-    return Table("horizon_study", columns, rows)
+    return Table(stem, columns, rows)
 
 
 def horizon_figure(study: list[HorizonCell]) -> Figure:
@@ -215,26 +215,37 @@ def horizon_figure(study: list[HorizonCell]) -> Figure:
     return fig
 
 
-def horizon_section(doc: Document, study: list[HorizonCell], fig_dir: Path, preset_horizons: dict[tuple[str, str], int] | None = None) -> list[Table]:
+def horizon_section(
+    doc: Document, study: list[HorizonCell], fig_dir: Path, preset_horizons: dict[tuple[str, str], int] | None = None,
+    name: str = "", command: str = "",
+) -> list[Table]:
     """The report's horizon study (nothing when ``study`` is empty); returns its tidy table.
-    ``preset_horizons``: (scenario, backend) -> the horizon the scenario gives the backend."""
+    ``preset_horizons``: (scenario, backend) -> the horizon the scenario gives the backend;
+    ``name``: the study's sub-directory (a study beside the report's own runs: its heading,
+    figure and table carry the name), ``command``: the line that ran it."""
     if not study:
         return []
     from comparisons.reporting.plot_style import save_figure
 
-    doc.heading("Horizon study")
+    doc.heading(f"Horizon study: {name}/" if name else "Horizon study")
+    if command:
+        doc.para(f"Runs of the sub-directory {name}/, made with:")
+        doc.code(command)
     seeds = sorted({len(c.runs) for c in study})
+    first = sorted({m.seed for c in study for m in c.runs})
     doc.para(
-        f"The robust runs of every backend flown at several horizons, {' or '.join(map(str, seeds))} seeds a cell. W, the window of "
+        f"The robust runs of every backend flown at several horizons, {' or '.join(map(str, seeds))} seeds a cell "
+        f"(seeds {first[0]}..{first[-1]}). W, the window of "
         "the average distance judged on the truth, stays the scenario's at every horizon, and a plan longer than W keeps every "
         "window of W ending in its horizon (rolling, the flown slots from the UAV's memory; docs/model.md section 5). Truth "
         "violations: every constraint's count on the true positions per run (docs/log_format.md). Plan times: every UAV-slot of "
         "every seed pooled, 2 cores shared by the sweep's workers."
     )
     doc.table(STUDY_HEADER, study_rows(study))
-    name = "horizon_study.png"
-    save_figure(horizon_figure(study), fig_dir / name)
-    doc.image(f"figures/{name}", f"Disguise and plan time against the horizon L per backend (robust, mean over seeds); vector copy figures/{Path(name).with_suffix('.pdf')}")
+    stem = f"horizon_study_{name}" if name else "horizon_study"
+    figure = f"{stem}.png"
+    save_figure(horizon_figure(study), fig_dir / figure)
+    doc.image(f"figures/{figure}", f"Disguise and plan time against the horizon L per backend (robust, mean over seeds); vector copy figures/{stem}.pdf")
     recs = recommend(study)
     if recs:
         doc.para(f"The recommended horizon per backend, by this rule: {RULE}.")
@@ -244,4 +255,4 @@ def horizon_section(doc: Document, study: list[HorizonCell], fig_dir: Path, pres
             scores = ", ".join(f"L = {h}: {100 * v:.1f} %" + ("" if h in r.qualified else " (not qualified)") for h, v in sorted(r.scores.items()))
             rows.append([r.backend, "none" if r.horizon is None else str(r.horizon), ", ".join(map(str, presets)) or "n/a", scores, r.why])
         doc.table(["backend", "recommended L", "scenarios' own L", "score per horizon", "why"], rows)
-    return [study_table(study)]
+    return [study_table(study, stem)]

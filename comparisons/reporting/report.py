@@ -149,6 +149,12 @@ def scenario_figures(cells, scenario: str, fig_dir: Path, method: str) -> list[t
     return made
 
 
+def horizon_studies(root: Path) -> list[Path]:
+    """The compare directories ``<root>/horizons*/`` (each with its ``sweep.json``): horizon
+    studies made beside the report's runs, shown in its report."""
+    return sorted(p for p in Path(root).glob("horizons*") if (p / "sweep.json").is_file())
+
+
 def write_report(root: Path, title: str = "covert-nmpc comparison", command: str = "", method: str | None = None) -> Path:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` under ``root``
     (with the scaling section when ``root/scaling/scaling.json`` exists). ``command``,
@@ -188,8 +194,11 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         "the fallback, and the share of the flight time with abs(theta) > pi/2 (past the vertical: inverted or looping)."
     )
     doc.table(truth_header(), truth_rows(metrics))
-    study = horizon_cells(cells)
-    extra_tables = horizon_section(doc, study, fig_dir, own_horizons(metrics))
+    extra_tables = horizon_section(doc, horizon_cells(cells), fig_dir, own_horizons(metrics))
+    for sub in horizon_studies(root):  # studies of their own beside the report's runs
+        sub_cells = reported_cells(sub)
+        command = (sub / "command.txt").read_text().strip() if (sub / "command.txt").exists() else ""
+        extra_tables += horizon_section(doc, horizon_cells(sub_cells), fig_dir, own_horizons([m for _, m in sub_cells]), sub.name, command)
     ceiling_section(doc, ceilings, metrics)
     peers_section(doc, peers)
     tables, parquet = write_tables(metrics_tables([(path.name, m) for path, m in cells]) + extra_tables, root / "tables")
