@@ -27,7 +27,7 @@ from covert_nmpc.planners.budget import GIB, ProblemSize
 from covert_nmpc.planners.fallback import fallback_estimate
 from covert_nmpc.planners.measure import estimate_of, traced_peak, worst_case_instance
 from covert_nmpc.planners.registry import get_backend
-from tests.support.factories import options_with_memory_limit
+from tests.support.factories import bare_preset_text, options_with_memory_limit
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Address-space limit of the CLI subprocesses (the interpreter, numpy and CasADi fit in it).
@@ -37,7 +37,7 @@ ISSUE_SIZE = "N = 3 UAVs, M = 3 nodes, L = 6, K = 9"
 
 def issue_scenario_text(backend: str = "random", extra: str = "") -> str:
     """The issue's edit: paper-case1 with L = 6 and a third UAV."""
-    text = preset_text("paper-case1").replace("L = 3\n", "L = 6\n")
+    text = bare_preset_text("paper-case1").replace("L = 3\n", "L = 6\n")
     third = '[[uavs]]\nname = "UAV3"\nstate = [300.0, 0.0, 150.0, 0.0, 1.5707963267948966]\nS = 150.0\n\n[[roads]]'
     text = text.replace("[[roads]]", third, 1)
     text = text.replace("uav_bounds = [[0.0, 10.0], [20.0, 0.0]]", "uav_bounds = [[0.0, 10.0, 10.0], [20.0, 0.0, 10.0], [10.0, 10.0, 0.0]]")
@@ -196,7 +196,7 @@ def test_check_refuses_warns_and_reports_the_estimate(capsys):
     report = check_scenario(over)
     assert not report.feasible and report.over_budget[0] == "planner.tree-paper.memory_limit_gib"
     assert ISSUE_SIZE in report.over_budget[1]
-    close = parse_scenario(preset_text("paper-case1") + "\n[planner.tree-paper]\nmemory_limit_gib = 0.05\n")
+    close = parse_scenario(bare_preset_text("paper-case1") + "\n[planner.tree-paper]\nmemory_limit_gib = 0.05\n")
     report = check_scenario(close)
     assert report.feasible
     assert any("more than half its memory limit of 51.2 MiB" in w for w in report.warnings), report.warnings
@@ -213,17 +213,17 @@ def test_check_refuses_warns_and_reports_the_estimate(capsys):
 
 
 def test_memory_limit_option_is_validated():
-    text = preset_text("paper-case1") + "\n[planner.tree-exact]\nmemory_limit_gib = 0\n"
+    text = bare_preset_text("paper-case1") + "\n[planner.tree-exact]\nmemory_limit_gib = 0\n"
     with pytest.raises(InputError) as err:
         parse_scenario(text)
     assert err.value.field == "planner.tree-exact.memory_limit_gib" and "must be a number > 0 (GiB), got 0" in err.value.message
-    limited = parse_scenario(preset_text("paper-case1") + "\n[planner.nmpc.build]\nmemory_limit_gib = 1.5\n").with_backend("nmpc")
+    limited = parse_scenario(bare_preset_text("paper-case1") + "\n[planner.nmpc.build]\nmemory_limit_gib = 1.5\n").with_backend("nmpc")
     assert limited.planner.options.build.memory_limit_gib == 1.5
 
 
 def test_the_c25_refusal_gives_each_reason_once(tmp_path, capsys):
     path = tmp_path / "c25.toml"
-    path.write_text(preset_text("paper-case1").replace("C_db = 5.0", "C_db = 25.0"))
+    path.write_text(bare_preset_text("paper-case1").replace("C_db = 5.0", "C_db = 25.0"))
     assert main(["check", str(path)]) == 2
     out = capsys.readouterr().out
     assert out.count("REFUSED:") == 1 and out.count("warning:") == 1

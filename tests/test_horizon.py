@@ -19,6 +19,7 @@ from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 from tests.test_pinned_flights import flight_hash
+from tests.support.factories import bare_preset_text
 
 
 def _with_table(text: str, table: str, backend: str | None = None) -> str:
@@ -29,7 +30,7 @@ def _with_table(text: str, table: str, backend: str | None = None) -> str:
 
 def _scenario_file(tmp_path, table: str, name: str = "case1.toml", backend: str | None = None):
     path = tmp_path / name
-    path.write_text(_with_table(preset_text("paper-case1"), table, backend))
+    path.write_text(_with_table(bare_preset_text("paper-case1"), table, backend))
     return path
 
 
@@ -121,14 +122,14 @@ def test_bad_horizon_flags_exit_2_naming_the_flag(tmp_path, capsys, args, field)
 
 
 def test_hybrid_parts_take_the_hybrids_one_horizon():
-    text = _with_table(preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4", backend="hybrid")
+    text = _with_table(bare_preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4", backend="hybrid")
     options = parse_scenario(text).planner.options
     assert options.horizon == options.nmpc.horizon == 4
     assert options.tree.horizon == 3  # the tree part's default: the hybrid's horizon, at most 3
-    text = _with_table(preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4\ntree_horizon = 4", backend="hybrid")
+    text = _with_table(bare_preset_text("paper-case1"), "[planner.hybrid]\nhorizon = 4\ntree_horizon = 4", backend="hybrid")
     assert parse_scenario(text).planner.options.tree.horizon == 4
     with pytest.raises(InputError) as err:
-        parse_scenario(_with_table(preset_text("paper-case1"), "[planner.hybrid.tree]\nhorizon = 4"))
+        parse_scenario(_with_table(bare_preset_text("paper-case1"), "[planner.hybrid.tree]\nhorizon = 4"))
     assert err.value.field == "planner.hybrid.tree.horizon" and "planner.hybrid.horizon" in err.value.message
 
 

@@ -4,21 +4,24 @@ refused naming where they moved (docs/configuration.md, "Backend options in sub-
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import pytest
 
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import parse_scenario, preset_text, scenario_to_toml
+from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text, scenario_to_toml
 from covert_nmpc.errors import InputError
+from covert_nmpc.model.formulation import Formulation
 from covert_nmpc.nmpc import AbsMode, NlpSolver
 from covert_nmpc.nmpc.hybrid import HybridMode, HybridPlanner
 from covert_nmpc.planners import PlannerContext
 from covert_nmpc.planners.budget import ProblemSize
 from covert_nmpc.planners.registry import get_backend
+from tests.support.factories import bare_preset_text
 
 
 def scenario(backend: str, tables: str) -> str:
-    text = preset_text("paper-case1").replace('backend = "tree-paper"', f'backend = "{backend}"')
+    text = bare_preset_text("paper-case1").replace('backend = "tree-paper"', f'backend = "{backend}"')
     assert f'backend = "{backend}"' in text
     return text + "\n" + tables
 
@@ -130,9 +133,10 @@ def test_scenarios_full_writes_the_sub_tables_and_flies_the_same_options(capsys)
     for table in ("[planner.nmpc.nlp]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]",
                   "[planner.hybrid.tree]", "[planner.hybrid.nmpc.solver]"):
         assert f"\n{table}\n" in full
-    back = parse_scenario(full)
+    back, preset = parse_scenario(full), load_scenario("paper-case1")
     for backend in ("nmpc", "hybrid"):
-        assert back.with_backend(backend).planner.options == get_backend(backend).options_type()
+        assert back.with_backend(backend).planner.options == preset.with_backend(backend).planner.options
+    assert preset.with_backend("nmpc").planner.options == replace(get_backend("nmpc").options_type(), horizon=10, formulation=Formulation.CONSISTENT)
 
 
 def test_options_lists_the_groups_as_sub_tables(capsys):

@@ -20,7 +20,7 @@ from covert_nmpc.sim.disagreement import analyse_disagreement
 from covert_nmpc.model.specs import ALTITUDE
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
-from tests.support.factories import hand_instance, stationary_nodes
+from tests.support.factories import bare_preset_text, hand_instance, stationary_nodes
 
 #: Between the one tolerance (1e-9) and the NMPC's former check_tol (1e-6).
 SMALL_BREAK = 5e-7
@@ -55,7 +55,7 @@ OLD_FILE = '[planner]\nbackend = "nmpc"\n\n[planner.nmpc]\ncheck_tol = 1e-6\n'
 
 def test_an_old_check_tol_is_refused_naming_what_replaced_it(tmp_path):
     with pytest.raises(InputError) as err:
-        parse_scenario(preset_text("paper-case1").replace('backend = "tree-paper"', 'backend = "nmpc"') + "\n[planner.nmpc]\ncheck_tol = 1e-6\n")
+        parse_scenario(bare_preset_text("paper-case1").replace('backend = "tree-paper"', 'backend = "nmpc"') + "\n[planner.nmpc]\ncheck_tol = 1e-6\n")
     assert err.value.field == "planner.nmpc.check_tol"
     assert "removed" in err.value.message and "FEASIBILITY_TOL" in err.value.message and "planner.nmpc.nlp.backoff" in err.value.message
     path = tmp_path / "opts.toml"
@@ -67,7 +67,7 @@ def test_an_old_check_tol_is_refused_naming_what_replaced_it(tmp_path):
 
 def test_the_truth_is_judged_at_the_shared_tolerance():
     """A UAV 5e-7 m under Z_min breaks (2) in the metrics too."""
-    log = Simulation(parse_scenario(preset_text("paper-case1")).with_backend("random").with_run(slots=3)).run()
+    log = Simulation(parse_scenario(bare_preset_text("paper-case1")).with_backend("random").with_run(slots=3)).run()
     p = ModelParams(**log.meta["params"])
     log.uav_states[1:, :, 2] = 150.0
     assert compute_metrics(log).violations(ALTITUDE) == 0

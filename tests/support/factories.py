@@ -7,7 +7,7 @@ import numpy as np
 from comparisons.experiments.instances import random_instance
 from covert_nmpc.model import ModelParams, PlanningInstance
 
-__all__ = ["hand_instance", "paper_params", "random_instance", "stationary_nodes"]
+__all__ = ["bare_preset_text", "hand_instance", "paper_params", "random_instance", "stationary_nodes"]
 
 
 def paper_params(**changes) -> ModelParams:
@@ -55,3 +55,18 @@ def options_with_memory_limit(backend: str, gib: float):
     for name in reversed(tables):
         table = {name: table}
     return load_table(cls, table, f"planner.{backend}")
+
+
+def bare_preset_text(name: str) -> str:
+    """The preset's text without its backend option tables (``[planner.<backend>]`` and
+    their sub-tables), so that a test can append its own: what a preset sets for one
+    backend (the NMPC's horizon, say) is the preset's, not what such a test is about."""
+    from covert_nmpc.config.scenario import preset_text
+
+    kept, skipping = [], False
+    for line in preset_text(name).splitlines(keepends=True):
+        if line.startswith("["):
+            skipping = line.startswith("[planner.")
+        if not skipping:
+            kept.append(line)
+    return "".join(kept)
