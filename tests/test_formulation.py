@@ -19,7 +19,7 @@ from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, TERMINAL_ALTITUDE, TERMINAL_THETA
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.solve import solve_instance
-from tests.support.factories import hand_instance, paper_params, stationary_nodes
+from tests.support.factories import bare_preset_text, hand_instance, paper_params, stationary_nodes
 from tree_search.candidates import grow_forest
 
 PAPER, CONSISTENT = Formulation.PAPER, Formulation.CONSISTENT
@@ -236,7 +236,7 @@ def test_instance_files_carry_the_formulation_and_old_files_load(tmp_path):
 
 
 def test_scenario_key_and_command_line_override(tmp_path, capsys):
-    text = preset_text("paper-case1")
+    text = bare_preset_text("paper-case1")  # ends in its [planner] table
     assert parse_scenario(text).planner.formulation is PAPER
     assert parse_scenario(text + '\nformulation = "consistent"\n').planner.formulation is CONSISTENT
     with pytest.raises(InputError) as err:

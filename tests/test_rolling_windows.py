@@ -289,8 +289,8 @@ def test_solve_on_a_dumped_instance_reproduces_the_step(tmp_path, capsys):
 # -- the closed loop, judged on the truth ----------------------------------------------------
 def _flown(mode: AvgConstraint):
     """paper-case2 (its thresholds and bounded errors) with nmpc, L = 6 and W = 3, 15 slots."""
-    s = load_scenario("paper-case2").with_backend("nmpc").with_run(slots=15)
-    s = dataclasses.replace(s, model=dataclasses.replace(s.model, L=6, avg_window=3), planner=dataclasses.replace(s.planner, avg_constraint=mode))
+    s = load_scenario("paper-case2").with_backend("nmpc").with_horizon(6).with_run(slots=15)
+    s = dataclasses.replace(s, model=dataclasses.replace(s.model, avg_window=3), planner=dataclasses.replace(s.planner, avg_constraint=mode))
     log = Simulation(s).run()
     verdict = judge_run(log, FEASIBILITY_TOL)[AVG_DISTANCE]
     ok = np.isin(log.status, [PlanStatus.OPTIMAL.code, PlanStatus.FEASIBLE.code])  # (K, N)
@@ -308,8 +308,7 @@ def test_rolling_windows_hold_on_the_truth_after_every_feasible_step():
 def test_the_horizon_rule_beyond_W_flies_the_rolling_windows():
     """The mean over L = 6 slots is no window of W = 3 (it broke flown windows after
     feasible steps): a plan longer than W keeps the rolling windows under either rule."""
-    s = load_scenario("paper-case2").with_backend("nmpc")
-    s = dataclasses.replace(s, model=dataclasses.replace(s.model, L=6, avg_window=3))
+    s = load_scenario("paper-case2").with_backend("nmpc").with_horizon(6)  # W = the scenario's L = 3
     assert s.planner.avg_constraint is AvgConstraint.HORIZON and s.avg_rule is ROLLING
     assert dataclasses.replace(s, model=dataclasses.replace(s.model, avg_window=6)).avg_rule is AvgConstraint.HORIZON  # L = W: the paper's (12)
     verdict, own_ok = _flown(AvgConstraint.HORIZON)
