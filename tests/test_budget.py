@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import parse_scenario, preset_text
+from covert_nmpc.config.scenario import parse_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import PlanningInstance

@@ -10,7 +10,7 @@ import pytest
 
 from comparisons.experiments.infeasible_causes import run_causes, shifted_snr, step_causes
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
+from covert_nmpc.config.scenario import load_scenario, parse_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, constraint_margins, score_plan
 from covert_nmpc.model.formulation import Formulation, TerminalSet

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
+from covert_nmpc.config.scenario import load_scenario, parse_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.history import AvgConstraint

@@ -9,7 +9,7 @@ from dataclasses import replace
 import pytest
 
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text, scenario_to_toml
+from covert_nmpc.config.scenario import load_scenario, parse_scenario, scenario_to_toml
 from covert_nmpc.errors import InputError
 from covert_nmpc.model.formulation import Formulation
 from covert_nmpc.nmpc import AbsMode, NlpSolver

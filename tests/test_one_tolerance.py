@@ -10,7 +10,7 @@ import pytest
 
 from comparisons.experiments.shadow import ShadowRecorder
 from covert_nmpc.config.planner_file import load_planner_options
-from covert_nmpc.config.scenario import load_scenario, parse_scenario, preset_text
+from covert_nmpc.config.scenario import load_scenario, parse_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, score_plan
 from covert_nmpc.model.agreement import COMMAND_AGREEMENT_TOL, commands_agree
