@@ -38,6 +38,7 @@ from covert_nmpc.model.formulation import signs
 from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.model.params import linear_to_db
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
+from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.planners.horizon import planning_params
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.sim.truth import truth
@@ -45,8 +46,9 @@ from covert_nmpc.sim.truth import truth
 
 @dataclass(frozen=True)
 class FeasibilityReport:
-    """``refusals``: certain infeasibilities; ``over_budget``: the backend's memory
-    estimate is beyond its limit (the option's field and the one-line reason)."""
+    """``refusals``: certain infeasibilities; ``over_budget``: the backend refuses the
+    problem, its memory estimate beyond its limit or a rule its solver cannot hold
+    (:func:`solver_refusal`): the option's field and the one-line reason."""
 
     refusals: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -170,8 +172,29 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
             f"average distance from the nodes (uavs[].S plus the robust margins) beyond the {dn:.1f} m at which {n} UAVs at "
             f"equal range reach C: " + ", ".join(far)
         )
-    over_budget = _budget(s, facts, warnings)
+    over_budget = _budget(s, facts, warnings) or solver_refusal(s)
     return FeasibilityReport(refusals, warnings, facts, over_budget)
+
+
+def solver_refusal(s: Scenario) -> tuple[str, str] | None:
+    """(field, reason) when the flown backend's NLP solver cannot hold what its plans must
+    keep: fatrop's stage-wise NLP has no rows spanning stages, so no rolling window of
+    (12), which a plan keeps under ``avg_constraint = "rolling"`` or when it is longer
+    than W (docs/model.md section 5). Read from the options' ``solver`` (the NMPC's) or
+    ``nmpc.solver`` (the hybrid's NMPC part), so any backend with such a part is judged."""
+    options, key = s.planner.options, "solver.name"
+    solver = getattr(options, "solver", None)
+    if solver is None and getattr(options, "nmpc", None) is not None:
+        solver, key = getattr(options.nmpc, "solver", None), "nmpc.solver.name"
+    if getattr(getattr(solver, "name", None), "value", None) != "fatrop" or s.avg_rule is not AvgConstraint.ROLLING:
+        return None
+    why = ('[planner] avg_constraint = "rolling"' if s.planner.avg_constraint is AvgConstraint.ROLLING
+           else f"its plans of {s.horizon} slots are longer than W = {s.model.W} and keep the rolling windows (docs/model.md section 5)")
+    return (
+        f"planner.{s.planner.backend}.{key}",
+        f"fatrop cannot hold the rolling windows of the average distance (12), rows that span stages, and this flight keeps them: {why}; "
+        "use solver ipopt, or a horizon of at most W with the horizon rule",
+    )
 
 
 def other_backends_memory(s: Scenario) -> str:

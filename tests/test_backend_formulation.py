@@ -79,3 +79,24 @@ def test_compare_flies_the_seeds_from_first_seed(tmp_path, capsys):
     assert main(args[:-1] + [str(tmp_path / "bad")] + ["--first-seed", "-1"]) == 2
     assert "--first-seed: must be >= 0, got -1" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_fatrop_is_refused_before_a_flight_whose_plans_keep_rolling_windows(tmp_path, capsys):
+    from covert_nmpc.feasibility import check_scenario, solver_refusal
+
+    path = tmp_path / "fatrop.toml"
+    path.write_text(_text('[planner.nmpc]\nhorizon = 10\n\n[planner.nmpc.solver]\nname = "fatrop"'))  # W = L = 3
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--backend", "nmpc", "--slots", "2", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("covert-nmpc: error: planner.nmpc.solver.name: fatrop cannot hold the rolling windows")
+    assert "longer than W = 3" in err[0] and not out.exists()
+    cmp = tmp_path / "cmp"
+    args = ["compare", "--scenarios", str(path), "--backends", "tree-paper,nmpc", "--constraints", "robust", "--seeds", "1", "--slots", "2",
+            "--no-scaling", "--workers", "1", "--quiet", "--out", str(cmp)]
+    assert main(args) == 2
+    assert "nmpc in fatrop: fatrop cannot hold" in capsys.readouterr().err and not (cmp / "runs").exists()  # refused before any cell
+    short = parse_scenario(_text('[planner.nmpc.solver]\nname = "fatrop"')).with_backend("nmpc")  # L = W, the horizon rule
+    assert solver_refusal(short) is None and check_scenario(short).over_budget is None
+    hybrid = parse_scenario(_text('[planner.hybrid]\nhorizon = 10\n\n[planner.hybrid.nmpc.solver]\nname = "fatrop"')).with_backend("hybrid")
+    assert solver_refusal(hybrid)[0] == "planner.hybrid.nmpc.solver.name"

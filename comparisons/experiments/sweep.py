@@ -30,6 +30,7 @@ from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.horizon import Lane
 from covert_nmpc.planners.budget import ProblemSize
 from covert_nmpc.planners.registry import capabilities_of, get_backend
+from covert_nmpc.feasibility import solver_refusal
 from covert_nmpc.provenance import code_fingerprint, scenario_fingerprint
 from covert_nmpc.sim.metrics_record import RunMetrics
 
@@ -130,6 +131,9 @@ def check_size(cell: Cell, scenario: Scenario) -> None:
     size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
     try:
         get_backend(cell.backend).check_size(size, s.planner.options)
+        refused = solver_refusal(s)
+        if refused is not None:
+            raise InputError(*refused)
     except InputError as err:
         raise InputError(err.field, f"{cell.lane.label} in {scenario_label(cell.scenario)}: {err.message}") from None
 
