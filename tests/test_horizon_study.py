@@ -75,11 +75,11 @@ def _ceiling(scen: str, disguise: float, slots: int = 100) -> Ceiling:
 
 def test_ceiling_claim_judges_the_recommended_lane_and_lists_every_lane():
     runs = _paper_and_ours(1.5, 0)
-    row = ceiling_claim(runs, "tree-paper", OWN, {"a": _ceiling("a", 18.0), "b": _ceiling("b", 20.0)})
+    row = ceiling_claim(runs, OWN, {"a": _ceiling("a", 18.0), "b": _ceiling("b", 20.0)})
     assert row.verdict == DIFFERS_SOME  # a: 15 of 18 = 83 %, b: 75 %
     assert "a (ceiling 18.00): tree-paper@L=3 55.6 %, nmpc@L=3 550.0 %, nmpc@L=10 83.3 %" in row.measured
-    assert ceiling_claim(runs, "tree-paper", OWN, {}).verdict == NOT_MEASURED
-    assert ceiling_claim(runs, "tree-paper", OWN, {"a": _ceiling("a", 18.0, slots=90)}).verdict == NOT_MEASURED  # other mission length
+    assert ceiling_claim(runs, OWN, {}).verdict == NOT_MEASURED
+    assert ceiling_claim(runs, OWN, {"a": _ceiling("a", 18.0, slots=90)}).verdict == NOT_MEASURED  # other mission length
 
 
 def _peers(ours_ms: float, do_mpc_ms: float, their_j: float) -> dict:

@@ -51,7 +51,7 @@ from comparisons.benchmarks.bench_nmpc import parse_shapes, start_instance, tabl
 from comparisons.experiments.peers import dompc_peer, rockit_peer
 from comparisons.experiments.peers.dompc_peer import DoMpcPeer
 from comparisons.experiments.peers.ours import OursSolver
-from comparisons.experiments.peers.record import PEERS_FORMAT, SAME_J
+from comparisons.experiments.peers.record import PEERS_FORMAT, j_tally, relative_j
 from comparisons.experiments.peers.result import PeerResult
 from comparisons.experiments.peers.rockit_peer import Dynamics, RockitPeer
 from covert_nmpc.io_utils import atomic_write_text
@@ -165,14 +165,12 @@ def family_summary(tallies: dict[str, Tally]) -> dict[str, dict]:
     for name, t in tallies.items():
         times = _med(t.times)
         idx = sorted(times)
-        rel = [(t.objective[i] - ref.objective[i]) / max(abs(ref.objective[i]), 1e-12) for i in idx]
-        same = sum(abs(x) <= SAME_J for x in rel)
-        better = sum(x > SAME_J for x in rel)
+        same, better, worse = j_tally([relative_j(t.objective[i], ref.objective[i]) for i in idx])
         out[name] = {
             "instances": len(idx), "median_ms": 1e3 * statistics.median(times.values()),
             "time_vs_ours": statistics.median(times[i] / ref_t[i] for i in idx),
             "iterations": statistics.median(t.iterations[i] for i in idx),
-            "j_same": same, "j_better": better, "j_worse": len(rel) - same - better,
+            "j_same": same, "j_better": better, "j_worse": worse,
             "feasible": sum(t.feasible.values()), "converged": sum(t.converged.values()),
             "times_ms": {str(i): 1e3 * times[i] for i in idx},
             "objective": {str(i): t.objective[i] for i in idx},
@@ -189,10 +187,8 @@ def family_rows(label: str, tallies: dict[str, Tally]) -> list[list[str]]:
         idx = sorted(times)
         ratio = statistics.median(times[i] / ref_t[i] for i in idx)
         cpu_ratio = statistics.median(cpu[i] / ref_cpu[i] for i in idx)
-        rel = [(t.objective[i] - ref.objective[i]) / max(abs(ref.objective[i]), 1e-12) for i in idx]
-        same = sum(abs(x) <= SAME_J for x in rel)
-        better = sum(x > SAME_J for x in rel)
-        worse = len(rel) - same - better
+        rel = [relative_j(t.objective[i], ref.objective[i]) for i in idx]
+        same, better, worse = j_tally(rel)
         own = [solver[i] - evals[i] for i in idx]
         layer = [times[i] - solver[i] for i in idx]
         rows.append([

@@ -124,9 +124,10 @@ def flown_scenario(cell: Cell, base: Scenario | None = None) -> Scenario:
     return flown.with_run(seed=cell.seed, slots=cell.slots)
 
 
-def check_size(cell: Cell, scenario: Scenario) -> None:
+def check_flyable(cell: Cell, scenario: Scenario) -> None:
     """Raise :class:`InputError` (one line naming the cell's lane) when the cell's
-    backend at its horizon is beyond its memory limit (``scenario``: as flown)."""
+    backend at its horizon is beyond its memory limit, or its solver cannot hold what its
+    plans keep (:func:`covert_nmpc.feasibility.solver_refusal`; ``scenario``: as flown)."""
     s = scenario
     size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
     try:
@@ -213,7 +214,7 @@ def run_sweep(
     bases = {name: load_scenario(name) for name in spec.scenarios}
     flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
     for cell in cells:  # a cell beyond its backend's memory limit is refused before any work
-        check_size(cell, flown[cell.id])
+        check_flyable(cell, flown[cell.id])
     (root / "runs").mkdir(parents=True, exist_ok=True)
     identities = {cell.id: cell_identity(flown[cell.id]) for cell in cells}
     atomic_write_text(root / SWEEP_FILE, json.dumps({"format": SWEEP_FORMAT, "cells": identities}, indent=1))

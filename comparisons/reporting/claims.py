@@ -147,7 +147,7 @@ def _none_violated_claim(method: str, scenarios: list[str], runs: list[RunMetric
         of = [m for m in runs if m.scenario == s]
         if not of:
             continue
-        broken = [m for m in of if any(c.violations for c in m.truth.values())]
+        broken = [m for m in of if m.truth_violations]
         totals = {spec: sum(m.violations(spec) or 0 for m in of) for spec in in_flight()}
         unjudged = {spec: sum(m.truth[spec].violations is None for m in of) for spec in in_flight()}
         detail = ", ".join(f"{count_label(spec)} {n}" for spec, n in totals.items() if n)

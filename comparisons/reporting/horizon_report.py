@@ -24,7 +24,7 @@ from comparisons.reporting.tidy import Table
 from covert_nmpc.planners.horizon import Lane
 from covert_nmpc.planners.registry import backend_order
 from covert_nmpc.sim.log import SimLog
-from covert_nmpc.sim.metrics_record import RunMetrics, in_flight
+from covert_nmpc.sim.metrics_record import RunMetrics
 
 #: A plan must come within this many seconds at the 95th percentile (the real-time target).
 REAL_TIME_P95_S = 1.0
@@ -37,11 +37,6 @@ RULE = (
     f"qualified horizons, each scored by the mean over the scenarios of its disguise as a share of the best disguise that "
     f"backend flew in the scenario, the recommended one is the shortest within {100 * EQUAL_SHARE:g} points of the best score"
 )
-
-
-def truth_violations(m: RunMetrics) -> int:
-    """Every constraint's count on the truth in one run (a count the writer did not judge: 0)."""
-    return sum(m.violations(spec) or 0 for spec in in_flight())
 
 
 @dataclass(frozen=True)
@@ -68,11 +63,11 @@ class HorizonCell:
 
     @property
     def violations_per_run(self) -> float:
-        return float(np.mean([truth_violations(m) for m in self.runs]))
+        return float(np.mean([m.truth_violations for m in self.runs]))
 
     @property
     def runs_violating(self) -> int:
-        return sum(truth_violations(m) > 0 for m in self.runs)
+        return sum(m.truth_violations > 0 for m in self.runs)
 
     def plan_time_s(self, q: float) -> float:
         return float(np.percentile(self.plan_times_s, q)) if self.plan_times_s.size else float("nan")
@@ -225,8 +220,6 @@ def horizon_section(
     figure and table carry the name), ``command``: the line that ran it."""
     if not study:
         return []
-    from comparisons.reporting.plot_style import save_figure
-
     doc.heading(f"Horizon study: {name}/" if name else "Horizon study")
     if command:
         doc.para(f"Runs of the sub-directory {name}/, made with:")
@@ -244,7 +237,7 @@ def horizon_section(
     doc.table(STUDY_HEADER, study_rows(study))
     stem = f"horizon_study_{name}" if name else "horizon_study"
     figure = f"{stem}.png"
-    save_figure(horizon_figure(study), fig_dir / figure)
+    ps.save_figure(horizon_figure(study), fig_dir / figure)
     doc.image(f"figures/{figure}", f"Disguise and plan time against the horizon L per backend (robust, mean over seeds); vector copy figures/{stem}.pdf")
     recs = recommend(study)
     if recs:

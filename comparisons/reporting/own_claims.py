@@ -8,7 +8,6 @@ never written in advance; a reference that is not there is "not measured".
 from __future__ import annotations
 
 from comparisons.reporting.claims import NOT_MEASURED, ClaimRow, _bool_verdict, _select, at_shortest_horizon, evaluate_claims
-from comparisons.reporting.horizon_report import truth_violations
 from comparisons.reporting.references_report import Ceiling, ceiling_shares, peer_ratios
 from comparisons.reporting.stats import DISGUISE, INFEASIBLE_PERCENT
 from covert_nmpc.planners.horizon import Lane
@@ -29,11 +28,8 @@ def own_horizons(metrics: list[RunMetrics]) -> dict[tuple[str, str], int]:
     from covert_nmpc.config.scenario import load_scenario, preset_names
 
     presets = set(preset_names())
-    return {
-        (scen, backend): load_scenario(scen).with_backend(backend).horizon
-        for scen, backend in sorted({(m.scenario, m.backend) for m in metrics})
-        if scen in presets
-    }
+    loaded = {scen: load_scenario(scen) for scen in sorted({m.scenario for m in metrics}) if scen in presets}
+    return {(m.scenario, m.backend): loaded[m.scenario].with_backend(m.backend).horizon for m in metrics if m.scenario in loaded}
 
 
 def recommended_runs(metrics: list[RunMetrics], scenario: str, backend: str = RECOMMENDED, own: dict | None = None) -> list[RunMetrics]:
@@ -58,13 +54,13 @@ def recommended_claim(metrics: list[RunMetrics], method: str, own: dict) -> Clai
             continue
         d_ours, d_theirs = DISGUISE.interval(ours), DISGUISE.interval(theirs)
         i_ours, i_theirs = INFEASIBLE_PERCENT.interval(ours), INFEASIBLE_PERCENT.interval(theirs)
-        broken = sum(truth_violations(m) > 0 for m in ours)
+        broken = sum(m.truth_violations > 0 for m in ours)
         ratio = d_ours.mean / d_theirs.mean
         inf_ratio = i_ours.mean / i_theirs.mean if i_theirs.mean > 0 else (0.0 if i_ours.mean == 0 else float("inf"))
         lane = Lane(RECOMMENDED, ours[0].horizon).label
         parts.append(
             f"{s}: {lane} {d_ours.fmt()} vs {method} {d_theirs.fmt()} (ratio {ratio:.2f}); runs with a truth violation "
-            f"{broken} of {len(ours)} vs {sum(truth_violations(m) > 0 for m in theirs)} of {len(theirs)}; infeasible UAV-slots "
+            f"{broken} of {len(ours)} vs {sum(m.truth_violations > 0 for m in theirs)} of {len(theirs)}; infeasible UAV-slots "
             f"{i_ours.fmt(1)} vs {i_theirs.fmt(1)} % (ratio {inf_ratio:.2f})"
         )
         short.append(f"{s} {ratio:.2f}x, {broken} broken, infeasible x{inf_ratio:.2f}")
@@ -80,7 +76,7 @@ def recommended_claim(metrics: list[RunMetrics], method: str, own: dict) -> Clai
     )
 
 
-def ceiling_claim(metrics: list[RunMetrics], method: str, own: dict, ceilings: dict[str, Ceiling]) -> ClaimRow:
+def ceiling_claim(metrics: list[RunMetrics], own: dict, ceilings: dict[str, Ceiling]) -> ClaimRow:
     """Each robust lane's share of the ceiling; the verdict is the recommended NMPC's
     (at least CEILING_SHARE_PCT in every scenario with a ceiling)."""
     shares = ceiling_shares(ceilings, metrics)
@@ -124,5 +120,5 @@ def all_claims(metrics: list[RunMetrics], method: str | None = None, ceilings: d
     method = method or paper_method()
     own = own_horizons(metrics)
     return evaluate_claims(metrics, method) + [
-        recommended_claim(metrics, method, own), ceiling_claim(metrics, method, own, ceilings or {}), peers_claim(peers),
+        recommended_claim(metrics, method, own), ceiling_claim(metrics, own, ceilings or {}), peers_claim(peers),
     ]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comparisons.experiments.peers.record import OURS, PEERS, PEERS_FORMAT, SAME_J
+from comparisons.experiments.peers.record import OURS, PEERS, PEERS_FORMAT, j_tally, relative_j
 from comparisons.reporting.document import Document
 from comparisons.reporting.stats import DISGUISE
 from covert_nmpc.errors import InputError
@@ -41,9 +41,10 @@ class Ceiling:
     verified: bool | None  #: the stored plan re-checked feasible with this disguise (None: not a preset, not re-checked)
 
     def share(self, disguise: float | None) -> float | None:
-        if disguise is None or not np.isfinite(disguise) or not self.disguise > 0:
-            return None
-        return 100.0 * disguise / self.disguise
+        """``disguise`` as a percentage of this ceiling (:func:`~comparisons.experiments.ceiling.share_of_ceiling`)."""
+        from comparisons.experiments.ceiling import share_of_ceiling
+
+        return share_of_ceiling(disguise, self.disguise)
 
 
 def _verify(scenario: str, slots: int, plan: list, disguise: float) -> bool | None:
@@ -142,8 +143,9 @@ def load_peers(root: Path) -> dict | None:
         d = json.loads(path.read_text())
         if d.get("format") != PEERS_FORMAT:
             raise ValueError(f"format {d.get('format')!r}, expected {PEERS_FORMAT!r}")
-        d["families"].items()
-    except (OSError, ValueError, KeyError, AttributeError) as err:
+        if not isinstance(d["families"], dict):
+            raise ValueError(f"families is a {type(d['families']).__name__}, not a table")
+    except (OSError, ValueError, KeyError) as err:
         raise InputError(str(path), f"not a peers result of bench_peers --out: {err}") from None
     return d
 
@@ -162,8 +164,8 @@ def peer_ratios(peers: dict) -> list[PeerRatio]:
                 continue
             a, b = solvers[ours], solvers[theirs]
             keys = sorted(set(a["objective"]) & set(b["objective"]))
-            rel = [(b["objective"][k] - a["objective"][k]) / max(abs(a["objective"][k]), 1e-12) for k in keys]
-            out.append(PeerRatio(family, peer, ours, theirs, b["median_ms"] / a["median_ms"], sum(x < -SAME_J for x in rel), sum(x > SAME_J for x in rel), len(keys)))
+            same, better, worse = j_tally([relative_j(b["objective"][k], a["objective"][k]) for k in keys])
+            out.append(PeerRatio(family, peer, ours, theirs, b["median_ms"] / a["median_ms"], worse, better, len(keys)))
     return out
 
 

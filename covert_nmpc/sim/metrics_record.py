@@ -351,6 +351,11 @@ class RunMetrics:
         """The run's count of ``spec`` on the truth (None: not judged by the writer)."""
         return self.truth[spec].violations
 
+    @property
+    def truth_violations(self) -> int:
+        """Every constraint's count on the truth, summed (a count the writer did not judge: 0)."""
+        return sum(c.violations or 0 for c in self.truth.values())
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready dict of ``metrics.json``."""
         plans = self.plans
