@@ -9,7 +9,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal
 
 import numpy as np
 
@@ -78,7 +78,7 @@ class StagedDirectory:
         """Put the directory in place even if the rest of the block fails."""
         self.kept = True
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         if exc_type is not None and not self.kept:
             shutil.rmtree(self.path, ignore_errors=True)
             return False
@@ -105,7 +105,7 @@ class StagedDirectory:
 def save_npz(path: Path, fmt: str, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
     """Arrays and a JSON ``meta`` (tagged with format ``fmt``) as one compressed .npz, atomically."""
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, meta=np.array(json.dumps(dict(meta, format=fmt), sort_keys=True)), **arrays)
+    np.savez_compressed(buffer, meta=np.array(json.dumps(dict(meta, format=fmt), sort_keys=True)), **arrays)  # type: ignore[arg-type]  # names, not flags
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 

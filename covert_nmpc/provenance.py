@@ -30,7 +30,7 @@ def source_fingerprint(root: Path, packages: Iterable[str], files: Iterable[str]
     """SHA-256 (first 16 hex digits) of the Python sources and ``.toml`` files of
     ``packages`` and of the single ``files`` (paths relative to ``root``), in sorted
     path order."""
-    paths = set()
+    paths: set[Path] = set()
     for package in packages:
         paths.update(p for p in (root / package).rglob("*") if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts)
     paths.update(root / f for f in files)

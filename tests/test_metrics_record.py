@@ -69,6 +69,17 @@ def test_keys_an_older_version_did_not_write_are_none_and_stay_out():
     assert not (JUDGED_SINCE | NEW_KEYS) & set(out) and not (JUDGED_SINCE | NEW_UAV_KEYS) & set(out["per_uav"][0])
 
 
+def _to_the_last_bits(value):
+    """``value`` with every float made ``pytest.approx`` at a relative 1e-12 (ints, strings and None exact)."""
+    if isinstance(value, dict):
+        return {k: _to_the_last_bits(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_to_the_last_bits(v) for v in value]
+    if isinstance(value, float):
+        return pytest.approx(value, rel=1e-12, abs=0.0, nan_ok=True)
+    return value
+
+
 @pytest.mark.parametrize("name", ["before_flight_path", "specs"])
 def test_todays_metrics_of_a_stored_log_keep_every_stored_value(name):
     """The metrics computed now from the stored log: every key the older version wrote
@@ -77,10 +88,12 @@ def test_todays_metrics_of_a_stored_log_keep_every_stored_value(name):
     new = compute_metrics(SimLog.load(RUNS / name / "log.npz")).to_dict()
     added = JUDGED_SINCE if name == "before_flight_path" else set()
     assert set(new) - set(old) == NEW_KEYS | added and not set(old) - set(new)
-    assert {k: new[k] for k in old if k != "per_uav"} == {k: v for k, v in old.items() if k != "per_uav"}
+    # equal to the last bits but for sums of floats, which numpy's SIMD kernels of
+    # another CPU (AVX-512 against AVX2) may round differently
+    assert {k: new[k] for k in old if k != "per_uav"} == _to_the_last_bits({k: v for k, v in old.items() if k != "per_uav"})
     for u_new, u_old in zip(new["per_uav"], old["per_uav"], strict=True):
         assert set(u_new) - set(u_old) == NEW_UAV_KEYS | added
-        assert {k: u_new[k] for k in u_old} == u_old
+        assert {k: u_new[k] for k in u_old} == _to_the_last_bits(u_old)
     assert new["window_slots"] == 3 and all(new[k] == 0 for k in added)
 
 

@@ -16,7 +16,6 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.feasibility import check_scenario
 from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, ViolationWeights, constraint_margins, score_plan
 from covert_nmpc.model.plan import plan_tracks
-from covert_nmpc.model.specs import NO_FLY
 from covert_nmpc.model.specs.no_fly import CEILING_BAND
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.nmpc.nlp import build_problem

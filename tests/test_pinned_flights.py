@@ -10,7 +10,11 @@ on purpose regenerates the pins and says so in its commit:
     COVERT_REGEN_PINS=1 python -m pytest tests/test_pinned_flights.py
 
 The pins are bit-level, so they hold for the library versions they were recorded with
-(kept in the file); with other versions the test is skipped with the reason.
+(kept in the file); with other versions the test is skipped with the reason, unless
+``COVERT_REQUIRE_PINS`` is set (as ``.ci/run`` does, installing the versions of
+``.ci/constraints.txt``): then it fails. The lock and the pins' record must agree. The
+record also holds numpy's run-time SIMD kernels (none: ``.ci/run`` sets
+``NPY_DISABLE_CPU_FEATURES``), since AVX2 and AVX-512 kernels differ in the last bits.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.simulator import Simulation
 
 PIN_FILE = Path(__file__).parent / "data" / "pinned_flights.json"
+LOCK_FILE = Path(__file__).parent.parent / ".ci" / "constraints.txt"
 CASES = ("paper-case1", "paper-case2", "paper-case3")
 BACKENDS = ("tree-paper", "tree-exact", "nmpc", "hybrid", "random")
 #: Arrays of a log that are not decisions of the run.
@@ -61,8 +66,21 @@ def without_time_budget(scenario):
     return replace(scenario, planner=replace(scenario.planner, options=options))
 
 
-def _libraries() -> dict[str, str]:
-    return {name: version(name) for name in LIBRARIES}
+#: What .ci/run sets so that numpy runs its baseline kernels only: the SIMD kernels it
+#: dispatches at run time (AVX2, AVX-512) round sin, cos and sums differently in the last
+#: bits, so a flight pinned on one CPU flies differently, bit for bit, on another.
+BASELINE_SIMD = "NPY_DISABLE_CPU_FEATURES='X86_V3 X86_V4 AVX512_ICL AVX512_SPR'"
+
+
+def numpy_simd() -> list[str]:
+    """The SIMD extensions numpy dispatches to in this process (beyond its baseline)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    return sorted(name for name in __cpu_dispatch__ if __cpu_features__.get(name))
+
+
+def _libraries() -> dict:
+    return {**{name: version(name) for name in LIBRARIES}, "numpy_simd": numpy_simd()}
 
 
 def _pins() -> dict:
@@ -84,6 +102,34 @@ def test_preset_flight_is_pinned(case, backend):
         PIN_FILE.write_text(json.dumps(pins, indent=1, sort_keys=True) + "\n")
         return
     if pins["libraries"] != _libraries():
-        pytest.skip(f"pins recorded with {pins['libraries']}, running {_libraries()}: regenerate with COVERT_REGEN_PINS=1")
+        if os.environ.get("COVERT_REQUIRE_PINS"):
+            pytest.fail(f"pins recorded with {pins['libraries']}, running {_libraries()} although COVERT_REQUIRE_PINS is set")
+        pytest.skip(
+            f"pins recorded with {pins['libraries']}, running {_libraries()}: install .ci/constraints.txt's versions "
+            f"and run with {BASELINE_SIMD}, or regenerate with COVERT_REGEN_PINS=1"
+        )
     assert key in pins["flights"], f"no pin for {key}: regenerate with COVERT_REGEN_PINS=1"
     assert got == pins["flights"][key], f"{key} flies differently from its pin (a behaviour change: on purpose? then regenerate)"
+
+
+def locked_versions(text: str) -> dict[str, str]:
+    """``name==version`` lines of a constraints file (comments and blanks skipped), names lower-cased."""
+    out = {}
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, sep, ver = line.partition("==")
+            assert sep, f"constraints line without ==: {line!r}"
+            out[name.strip().lower().replace("_", "-")] = ver.strip()
+    return out
+
+
+def test_the_ci_lock_holds_the_versions_the_pins_were_recorded_with():
+    locked = locked_versions(LOCK_FILE.read_text())
+    recorded = _pins()["libraries"]
+    assert {name: locked.get(name) for name in LIBRARIES} == {name: recorded[name] for name in LIBRARIES}
+
+
+def test_ci_runs_numpy_on_the_baseline_kernels_the_pins_were_recorded_with():
+    ci = (Path(__file__).parent.parent / ".ci" / "run").read_text()
+    assert f"export {BASELINE_SIMD}" in ci and _pins()["libraries"]["numpy_simd"] == []

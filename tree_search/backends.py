@@ -18,7 +18,7 @@ fallback too, never an exception.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -169,8 +169,8 @@ def _search_brute(instance: PlanningInstance, seed_controls: np.ndarray | None, 
     return SearchOutcome(grid.controls(sequences), PlanStatus.OPTIMAL, sequences, stats)
 
 
-Search = Callable[[PlanningInstance, "np.ndarray | None", object], SearchOutcome]
-Estimate = Callable[[ProblemSize, object], WorkEstimate]
+Search = Callable[[PlanningInstance, "np.ndarray | None", Any], SearchOutcome]
+Estimate = Callable[[ProblemSize, Any], WorkEstimate]
 
 
 class TreePlanner(Planner):

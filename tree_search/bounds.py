@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covert_nmpc.model.specs import Scope, of_scope
+from covert_nmpc.model.specs import pair_constraints
 from tree_search.candidates import SearchProblem, UavCandidates, snr_prefilter
 
 #: Slack (m) of the broad-phase collision test, far above the rounding of distances.
@@ -81,7 +81,7 @@ def boxes(u: UavCandidates) -> tuple[np.ndarray, np.ndarray]:
 
 def pair_specs(problem: SearchProblem) -> tuple:
     """The active pair constraints of the problem's instance (collision (19))."""
-    return of_scope(problem.constraints, Scope.PER_PAIR)
+    return pair_constraints(problem.constraints)
 
 
 def conflicting_specs(a: UavCandidates, b: UavCandidates, problem: SearchProblem, box_a=None, box_b=None) -> tuple:

@@ -26,7 +26,7 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance, rollout
 from covert_nmpc.model.disguise import track_distances
-from covert_nmpc.model.specs import Leaves, Scope, active_constraints, of_scope, pair_list
+from covert_nmpc.model.specs import Leaves, active_constraints, pair_constraints, pair_list
 from covert_nmpc.model.specs.registry import objective_shares
 from tree_search.candidates import leaf_mask, sum_columns, vertex_mask
 from tree_search.exact import SearchOutcome
@@ -110,7 +110,7 @@ def enumerate_all(
     powers = T ** np.arange(n - 1, -1, -1, dtype=np.int64)
     # the pair constraints (19) for every pair of sequences of every pair of UAVs, by their
     # direct margins: (T, T) tables
-    pair_specs = of_scope(active_constraints(instance), Scope.PER_PAIR)
+    pair_specs = pair_constraints(active_constraints(instance))
     clear = []
     for h, g in pairs:
         table = np.ones((T, T), dtype=bool)

@@ -29,7 +29,7 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
 from covert_nmpc.model.kinematics import advance
-from covert_nmpc.model.specs import Leaves, Scope, active_constraints, active_terms, of_scope
+from covert_nmpc.model.specs import Leaves, active_constraints, active_terms, sum_constraints
 from covert_nmpc.model.specs.objective import Instant, combine, extend
 
 
@@ -314,7 +314,7 @@ def sum_columns(specs, leaves: Leaves, instance: PlanningInstance, tol: float) -
     """Per sum constraint of ``specs`` (registry order): its columns ``(Q, 2)``, the terms
     ``(C, Q)`` of the tracks of ``leaves`` on them, and its floor."""
     out = []
-    for spec in of_scope(specs, Scope.UAV_SUM):
+    for spec in sum_constraints(specs):
         columns = spec.columns(instance)
         out.append((columns, active_columns(spec.terms(leaves, instance), columns), spec.floor(instance, tol)))
     return out

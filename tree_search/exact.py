@@ -93,7 +93,7 @@ class BranchAndBound:
         n = problem.n_uavs
         us = problem.uavs
         box = [boxes(u) if u.size else None for u in us]
-        clear = {}
+        clear: dict[tuple[int, int], np.ndarray] = {}
         for h in range(n):
             for g in range(h + 1, n):
                 for spec in conflicting_specs(us[h], us[g], problem, box[h], box[g]):  # (19): collision_clear

@@ -53,8 +53,8 @@ def type_name(tp: Any) -> str:
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            inner = type_name(args[0])
-            return f"matrix of {inner[len('list of '):]}" if inner.startswith("list of ") else f"list of {inner}"
+            element = type_name(args[0])
+            return f"matrix of {element[len('list of '):]}" if element.startswith("list of ") else f"list of {element}"
         return f"list of {len(args)} {type_name(args[0])}"
     return getattr(tp, "__name__", str(tp))
 
@@ -89,7 +89,7 @@ def table_rows(cls: type, table: str, inherited_help: str = "", defaults: Any = 
         if f.metadata.get(INTERNAL) or f.name in hidden:
             continue
         tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             part = getattr(defaults, f.name) if defaults is not None else field_default(f)
             nested += table_rows(tp, f"{table}.{f.name}", f.metadata.get(HELP, ""), part, hidden_keys(cls, f.name, hidden))
             continue

@@ -79,7 +79,7 @@ def convert(value: Any, tp: Any, path: str, base: Any = None) -> Any:
         if len(value) != len(args):
             raise InputError(path, f"must have {len(args)} entries, got {len(value)}")
         return tuple(convert(v, a, f"{path}[{k}]") for k, (v, a) in enumerate(zip(value, args)))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return load_table(tp, value, path, base)
     raise TypeError(f"unsupported field type {tp} at {path}")
 

@@ -115,10 +115,12 @@ class ConstraintMargins:
 
     def feasible(self, tol: float = FEASIBILITY_TOL) -> np.ndarray | bool:
         """True where every margin is >= -tol (an array over the batch dimensions)."""
-        ok = None
+        ok: np.ndarray | None = None
         for arr in self.arrays.values():
             cur = np.all(arr >= -tol, axis=(-2, -1)) if arr.shape[-1] * arr.shape[-2] else np.ones(arr.shape[:-2], bool)
             ok = cur if ok is None else ok & cur
+        if ok is None:
+            return True
         return ok if np.ndim(ok) else bool(ok)
 
     def worst(self) -> dict[ConstraintSpec, np.ndarray]:

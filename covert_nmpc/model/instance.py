@@ -11,6 +11,7 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from collections.abc import Set as AbstractSet
 from typing import Any
 
 import numpy as np
@@ -339,7 +340,7 @@ class PlanningInstance:
         return cls.from_dict(data)
 
 
-def _list_of_objects(value: Any, name: str, allowed: set[str], required: set[str]) -> list[dict]:
+def _list_of_objects(value: Any, name: str, allowed: AbstractSet[str], required: AbstractSet[str]) -> list[dict]:
     if not isinstance(value, list) or not value:
         raise InputError(name, "must be a non-empty list")
     for k, item in enumerate(value):

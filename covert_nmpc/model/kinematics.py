@@ -146,7 +146,7 @@ def step(states: np.ndarray, controls: np.ndarray, tau: float, g: float = GRAVIT
     return advance(states, slot_rates(controls, tau, g))
 
 
-def step_casadi(state, control, tau: float, g: float = GRAVITY):
+def step_casadi(state, control, tau, g=GRAVITY):
     """The same slot step for CasADi column vectors (5x1 state, 3x1 control)."""
     import casadi as ca
 

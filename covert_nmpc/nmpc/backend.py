@@ -82,6 +82,9 @@ from covert_nmpc.planners.fallback import fallback_plan
 from covert_nmpc.planners.capabilities import BackendCapabilities
 from covert_nmpc.planners.spec import BackendSpec
 
+#: lbx, ubx, lbg, ubg of one solve.
+Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 
 class NmpcPlanner(Planner):
     """Continuous NMPC over the hull of the grid; one NLP cache per planner."""
@@ -202,7 +205,7 @@ class NmpcPlanner(Planner):
         instance: PlanningInstance,
         values: dict[str, np.ndarray],
         starts: list[Start],
-        bounds: tuple[np.ndarray, ...],
+        bounds: Bounds,
         stats: dict[str, float],
         notes: list[str],
         clock: float,
@@ -246,7 +249,7 @@ class NmpcPlanner(Planner):
     def warm_plan(self, instance: PlanningInstance) -> np.ndarray | None:
         """The previous slot's plan shifted by one slot, in the box: the warm start of an
         unseeded plan() on ``instance`` (None: no usable previous plan, or ``warm_start`` off)."""
-        if self.options.orchestration.warm_start and valid_plan(instance, self._previous):
+        if self.options.orchestration.warm_start and self._previous is not None and valid_plan(instance, self._previous):
             return into_box(instance, shifted(self._previous))
         return None
 
@@ -263,7 +266,7 @@ class NmpcPlanner(Planner):
         instance: PlanningInstance,
         values: dict[str, np.ndarray],
         start: Start,
-        bounds: tuple[np.ndarray, ...],
+        bounds: Bounds,
         stats: dict[str, float],
         wall_limit_s: float | None = None,
     ) -> list[SolveOutcome]:
@@ -320,7 +323,7 @@ class NmpcPlanner(Planner):
             candidates.append(Candidate(extra.label, extra.controls, False))
             scored = score_candidates(instance, candidates, self.context.fallback_weights)
             best = scored.best_feasible()
-        if best is not None:
+        if best is not None and scored is not None:
             winner = scored.candidates[best]
             stats["winner_from_nlp"] = float(winner.from_nlp)
             if winner.duals is not None:
@@ -332,10 +335,10 @@ class NmpcPlanner(Planner):
         checked_out = any(c.from_nlp for c in candidates)
         infeasible = infeasible or checked_out or any(out.infeasible for _, out in outcomes)
         status = PlanStatus.INFEASIBLE if infeasible else PlanStatus.FAILED
-        start = scored.candidates[scored.least_violation()].controls if scored is not None else None
+        least = scored.candidates[scored.least_violation()].controls if scored is not None else None
         if o.orchestration.fallback is FallbackMode.GRID:
-            return SearchOutcome(start, status, stats=stats, message=message or "no start")
-        grid, own, found = self._own_fallback(instance, start, stats, notes)
+            return SearchOutcome(least, status, stats=stats, message=message or "no start")
+        grid, own, found = self._own_fallback(instance, least, stats, notes)
         message = "; ".join(notes)
         if found:
             return SearchOutcome(own, PlanStatus.FEASIBLE, stats=stats, message=message + "; returned the fallback NLP's plan (it satisfies every constraint)")
@@ -378,6 +381,8 @@ class NmpcPlanner(Planner):
         return self._relaxed[shape], time.perf_counter() - started
 
     def _controls(self, instance: PlanningInstance, outcome: SolveOutcome) -> np.ndarray:
+        if outcome.w is None:
+            raise ValueError("a solve that raised has no iterate")
         return self._solvers[ProblemShape.of(instance)].problem.variables.controls(outcome.w)
 
 

@@ -59,7 +59,7 @@ def compiled_library(solver: ca.Function, cache_dir: str) -> tuple[str | None, s
     if compiler is None:
         return None, "jit: no C compiler (gcc or cc) on PATH, NLP evaluated by CasADi's virtual machine"
     source = nlp_source(solver)
-    key = hashlib.sha256("\n".join([source, " ".join(FLAGS), compiler, ca.__version__]).encode()).hexdigest()[:20]
+    key = hashlib.sha256("\n".join([source, " ".join(FLAGS), compiler, ca.CasadiMeta.version()]).encode()).hexdigest()[:20]
     directory = Path(cache_dir) if cache_dir else default_cache_dir()
     library = directory / f"nmpc_{key}.so"
     if library.exists():

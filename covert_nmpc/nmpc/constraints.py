@@ -90,7 +90,7 @@ def constraint_bounds(groups: list[RowGroup], instance: PlanningInstance, backof
     """lbg, ubg of the rows ``groups`` for one instance (each spec's bounds; gaps = 0)."""
     lbg, ubg = [], []
     for grp in groups:
-        if grp.kind is GAP:
+        if isinstance(grp.kind, Gap):
             lo, hi = np.zeros(grp.size), np.zeros(grp.size)
         else:
             lo, hi = grp.kind.nlp_bounds(instance, grp.l, grp.size, backoff)

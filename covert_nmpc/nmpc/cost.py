@@ -45,6 +45,8 @@ def stage_objective(
     for term in registered_terms():
         part = term.nlp_stage(prev_pos, next_pos, d_prev, d_next, P, l, surrogate)
         total = part if total is None else total + part
+    if total is None:
+        raise ValueError("no objective term is registered")
     return total
 
 

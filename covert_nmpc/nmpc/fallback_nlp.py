@@ -45,14 +45,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from covert_nmpc.interrupts import surfacing_interrupts
 from covert_nmpc.model import PlanningInstance, ViolationWeights
-from covert_nmpc.model.specs import Layer, active_constraints
-from covert_nmpc.nmpc.constraints import GAP, constraint_bounds
+from covert_nmpc.model.specs import ConstraintSpec, Layer, active_constraints
+from covert_nmpc.nmpc.constraints import GAP, Gap, constraint_bounds
 from covert_nmpc.nmpc.nlp import NlpProblem
 from covert_nmpc.nmpc.options import NmpcOptions
 from covert_nmpc.nmpc.solver import CONVERGED, QUIET
@@ -116,7 +117,7 @@ class RelaxedNlp:
         for grp in base.groups:
             block = base.g[at_row : at_row + grp.size]
             at_row += grp.size
-            if grp.kind is GAP:
+            if isinstance(grp.kind, Gap):
                 rows.append(block)
                 continue
             rows.append(block + s[at_slack : at_slack + grp.size])
@@ -124,7 +125,7 @@ class RelaxedNlp:
             slack_layer += [layers.index(grp.kind.layer)] * grp.size
             slack_weight += [getattr(weights, grp.kind.weight_field)] * grp.size
         #: (spec, component) of every relaxed state bound, in the order of the state rows
-        self.state_bounds: list[tuple[object, int]] = [(spec, c) for spec in shape.specs() for c in spec.bounded_states]
+        self.state_bounds: list[tuple[ConstraintSpec, int]] = [(spec, c) for spec in shape.specs() for c in spec.bounded_states]
         lower, upper = [], []
         for spec, c in self.state_bounds:
             for l in range(1, shape.L + 1):
@@ -147,7 +148,7 @@ class RelaxedNlp:
         p = ca.vertcat(base.p, lam, mu)
         f = sum(lam[k] * weighted[k] for k in range(len(layers))) + mu * base.f
         g = ca.vertcat(*rows, *lower, *upper, *weighted)
-        ipopt = {
+        ipopt: dict[str, Any] = {
             "print_level": 0,
             "sb": "yes",
             "linear_solver": "mumps",

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import ClassVar, overload
 
 import numpy as np
 
@@ -108,6 +108,10 @@ class HybridOptions(PlannerOptions):
     tree: TreeExactOptions = option(factory=lambda: HYBRID_TREE_DEFAULT, help="the tree-exact part")
     nmpc: NmpcOptions = option(factory=NmpcOptions, help="the NMPC part")
 
+    @overload
+    def tree_horizon_at(self, horizon: int) -> int: ...
+    @overload
+    def tree_horizon_at(self, horizon: None) -> int | None: ...
     def tree_horizon_at(self, horizon: int | None) -> int | None:
         """The tree part's horizon when the hybrid plans ``horizon`` slots (None: unknown
         yet, the instance's): ``tree_horizon``, else ``horizon`` capped at
@@ -132,11 +136,16 @@ class HybridOptions(PlannerOptions):
         if not isinstance(self.nmpc, NmpcOptions):
             raise InputError("nmpc", f"must be an NmpcOptions ([planner.hybrid.nmpc.*] tables), got {self.nmpc!r}")
         # the one limit of both parts (a limit the parts were given is replaced)
-        same = dict(formulation=self.formulation, terminal=self.terminal)  # the hybrid's own for both parts
-        object.__setattr__(self, "tree", replace(self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.tree_horizon_at(self.horizon), **same))
-        object.__setattr__(
-            self, "nmpc", replace(self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib), **same)
+        # the hybrid's own formulation and terminal set for both parts
+        tree = replace(
+            self.tree, memory_limit_gib=self.memory_limit_gib, horizon=self.tree_horizon_at(self.horizon), formulation=self.formulation, terminal=self.terminal
         )
+        nmpc = replace(
+            self.nmpc, horizon=self.horizon, build=replace(self.nmpc.build, memory_limit_gib=self.memory_limit_gib),
+            formulation=self.formulation, terminal=self.terminal,
+        )
+        object.__setattr__(self, "tree", tree)
+        object.__setattr__(self, "nmpc", nmpc)
 
     def nmpc_part(self, abs_mode: AbsMode | None = None) -> NmpcOptions:
         """The options of the NMPC part; with ``abs_mode`` those of the part seeded with

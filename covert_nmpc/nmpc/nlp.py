@@ -13,6 +13,7 @@ average distance (20)) close the last stage.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 
@@ -56,7 +57,7 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
         d[l] = uav_node_distances(positions, P, l)
         path[l], path_groups[l] = path_rows(NlpStage(l, S.states[l], positions, d[l]), P, specs)
     rows, groups = [], []
-    objective = 0
+    objective: Any = 0  # an SX from the first slot on
     for l in range(L):
         if stagewise:
             # cost and running sum of slot l+1 written as functions of (X[l], U[l])
@@ -74,7 +75,7 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
             groups.extend(path_groups[l])
     rows.append(path[L])
     groups.extend(path_groups[L])
-    distance_sums = S.sums[L] if stagewise else sum(flat_distances(d[l]) for l in range(1, L + 1))
+    distance_sums = S.sums[L] if S.sums is not None else sum(flat_distances(d[l]) for l in range(1, L + 1))
     stage_distances = None if stagewise else tuple(flat_distances(d[l]) for l in range(1, L + 1))
     horizon, horizon_groups = horizon_rows(NlpHorizon(distance_sums, stage_distances), P, specs)
     rows.append(horizon)

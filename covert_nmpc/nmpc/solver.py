@@ -202,7 +202,7 @@ class BuiltSolver:
         warm = duals is not None and self.supports_warm
         self.ensure(warm, wall_limit_s)
         function = self._functions[self._key(warm, wall_limit_s)]
-        kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g} if warm else {}
+        kwargs = {"lam_x0": duals.lam_x, "lam_g0": duals.lam_g} if warm and duals is not None else {}
         try:
             with surfacing_interrupts():  # CasADi stops on Ctrl-C but swallows it
                 res = function(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **kwargs)

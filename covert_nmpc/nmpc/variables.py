@@ -75,6 +75,8 @@ class VarLayout:
             at = self.x_offset(l)
             w[at : at + N * STATE_DIM] = tracks[:, l, :].reshape(-1)
             if self.n_sums:
+                if sums is None:
+                    raise ValueError("a stage-wise layout packs the running sums too")
                 w[at + N * STATE_DIM : at + self.nx] = sums[l].reshape(-1)
         for l in range(self.shape.L):
             at = self.u_offset(l)
@@ -140,14 +142,15 @@ class StageSymbols:
 def stage_symbols(layout: VarLayout, P: ParamSymbols) -> StageSymbols:
     N, L = layout.shape.n_uavs, layout.shape.L
     w = ca.SX.sym("w", layout.size)
-    states, sums = [], [] if layout.stagewise else None
+    states: list[list[ca.SX]] = []
+    sums: list[ca.SX] | None = [] if layout.stagewise else None
     for l in range(L + 1):
         if l == 0 and not layout.stagewise:
             states.append([P.get("x0", h) for h in range(N)])
             continue
         at = layout.x_offset(l)
         states.append([w[at + h * STATE_DIM : at + (h + 1) * STATE_DIM] for h in range(N)])
-        if layout.stagewise:
+        if sums is not None:
             sums.append(w[at + N * STATE_DIM : at + layout.nx])
     controls = []
     for l in range(L):
@@ -171,5 +174,7 @@ def shooting_gaps(S: StageSymbols, P: ParamSymbols, l: int, next_distances: ca.S
     pred = successor(S, P, l)
     gaps = [S.states[l + 1][h] - pred[h] for h in range(len(pred))]
     if S.sums is not None:
+        if next_distances is None:
+            raise ValueError("stage-wise gaps need the distances at l + 1")
         gaps.append(S.sums[l + 1] - S.sums[l] - next_distances)
     return ca.vertcat(*gaps)

@@ -233,6 +233,7 @@ def finish_plan(
     if status.ok:  # claimed success without a plan
         status = PlanStatus.FAILED
     start = controls if controls is not None else (outcome.fallback_start if _usable(instance, outcome.fallback_start) else None)
+    fb_sequences: np.ndarray | None
     fb_controls, fb_sequences, fb_score = fallback_plan(instance, start, weights)
     own = outcome.fallback_controls
     if own is not None and _usable(instance, own):

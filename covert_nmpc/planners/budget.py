@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, ModelParams, PlanningInstance
@@ -106,7 +107,7 @@ class ResourceLimits:
         """The limits of a backend's options: the option its ``MEMORY_LIMIT_KEY`` names
         (default ``memory_limit_gib``), else the default limit."""
         key = getattr(options, "MEMORY_LIMIT_KEY", "memory_limit_gib")
-        value: object = options
+        value: Any = options
         for name in key.split("."):
             value = getattr(value, name, None)
         gib = DEFAULT_MEMORY_LIMIT_GIB if value is None else value

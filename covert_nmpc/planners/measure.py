@@ -74,7 +74,10 @@ def estimate_of(backend: str, instance: PlanningInstance) -> WorkEstimate:
     from covert_nmpc.planners.registry import get_backend
 
     size = ProblemSize.of_instance(instance)
-    return fallback_work(size) if backend == "fallback" else get_backend(backend).work_estimate(size)
+    estimate = fallback_work(size) if backend == "fallback" else get_backend(backend).work_estimate(size)
+    if estimate is None:
+        raise ValueError(f"backend {backend!r} has no work estimate")
+    return estimate
 
 
 def traced_peak(backend: str, instance: PlanningInstance) -> int:

@@ -9,7 +9,7 @@ registry, so a backend module imports it at the top.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 from covert_nmpc.planners.base import Planner, PlannerContext
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, WorkEstimate, require_within
@@ -28,9 +28,9 @@ class BackendSpec:
 
     name: str
     options_type: type
-    factory: Callable[[PlannerContext, object], Planner]
+    factory: Callable[[PlannerContext, Any], Planner]
     summary: str
-    estimate: Callable[[ProblemSize, object], WorkEstimate] | None = None
+    estimate: Callable[[ProblemSize, Any], WorkEstimate] | None = None
     capabilities: BackendCapabilities = BackendCapabilities()
 
     def work_estimate(self, size: ProblemSize, options: object | None = None) -> WorkEstimate | None:

@@ -82,5 +82,5 @@ def analyse_disagreement(log: SimLog) -> dict:
                     counts[f"{name}_disagreement_only"] += 1
     counts["first_commands_compared"] = compared
     counts["first_commands_differing"] = differing
-    counts["disagreement_rate"] = differing / compared if compared else 0.0
+    counts["disagreement_rate"] = differing / compared if compared else 0.0  # type: ignore[assignment]  # the one float of the counts
     return counts

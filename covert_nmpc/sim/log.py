@@ -51,13 +51,15 @@ class SimLog:
 
     @property
     def slots_done(self) -> int:
-        return int(self.meta.get("slots_done", self.commands.shape[0]))
+        done = self.meta.get("slots_done")
+        return int(self.commands.shape[0] if done is None else done)
 
     @property
     def horizon(self) -> int:
         """The horizon flown: slots per plan (``meta["horizon"]``; a log written before
         the key existed planned over its ``L``, the plans' length)."""
-        return int(self.meta.get("horizon", self.plans.shape[3]))
+        horizon = self.meta.get("horizon")
+        return int(self.plans.shape[3] if horizon is None else horizon)
 
     @property
     def complete(self) -> bool:

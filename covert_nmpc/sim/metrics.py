@@ -93,7 +93,7 @@ def series(log: SimLog, verdicts: dict | None = None) -> RunSeries:
     flying = (alive[:-1] & alive[1:]).T  # (N, T-1): slots a UAV flew from start to end
     g = np.where(flying[:, None, :], g, np.nan)
     verdicts = judge_run(log, FEASIBILITY_TOL) if verdicts is None else verdicts
-    return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), verdicts[AVG_DISTANCE].margins)
+    return RunSeries(log.t[:T], min_db, F_db, min_sep, g.transpose(2, 0, 1), verdicts[AVG_DISTANCE].uav_margins)
 
 
 def _time_stats(values: np.ndarray) -> TimeStats:
@@ -157,14 +157,14 @@ def _judged_counts(verdicts: dict, n: int) -> tuple[SpecCounts, list[SpecCounts]
         if v is None:
             run.append((spec, ConstraintCount(0)))
         elif uav_level and spec.judged is Judged.INSTANT:
-            run.append((spec, ConstraintCount(int(np.sum(v.bad_uav)))))
+            run.append((spec, ConstraintCount(int(np.sum(v.uav_bad)))))
         else:
             run.append((spec, ConstraintCount(int(np.sum(v.bad)))))
         if not uav_level:
             continue
         for h in range(n):
-            count = 0 if v is None else int(np.sum(v.bad_uav[:, h]))
-            margin = None if v is None or spec.min_margin_metric is None else _nanmin(v.margins[:, h])
+            count = 0 if v is None else int(np.sum(v.uav_bad[:, h]))
+            margin = None if v is None or spec.min_margin_metric is None else _nanmin(v.uav_margins[:, h])
             per_uav[h].append((spec, ConstraintCount(count, margin)))
     return FrozenMap.of(run), [FrozenMap.of(u) for u in per_uav]
 

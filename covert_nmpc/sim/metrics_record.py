@@ -19,7 +19,7 @@ does not know are not kept.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Generic, Iterable, Iterator, TypeVar
 
 from covert_nmpc.errors import InputError
@@ -100,7 +100,7 @@ def _counts_to_dict(counts: SpecCounts, out: dict[str, Any], per_uav: bool) -> N
 def _counts_from_dict(d: Mapping[str, Any], per_uav: bool) -> SpecCounts:
     specs = in_flight(Scope.PER_UAV) if per_uav else in_flight()
     return FrozenMap.of(
-        (spec, ConstraintCount(d.get(spec.metric), d.get(spec.min_margin_metric) if per_uav and spec.min_margin_metric else None))
+        (spec, ConstraintCount(d.get(spec.metric or ""), d.get(spec.min_margin_metric) if per_uav and spec.min_margin_metric else None))
         for spec in specs
     )
 

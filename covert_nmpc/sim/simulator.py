@@ -172,7 +172,7 @@ class Simulation:
             schedule = self.world.schedule(k + np.arange(L + 1)) if self.world.has_schedule else None
             commands = np.full((n, 3), np.nan)
             instances, predictions, results, planners = [], [], [], []
-            for i in np.flatnonzero(alive):
+            for i in np.flatnonzero(alive).tolist():
                 uav_visible = alive & np.array([faults.sees(i, TargetKind.UAV, h, k) for h in range(n)])
                 node_visible = np.array([faults.sees(i, TargetKind.NODE, j, k) for j in range(m)])
                 estimate = self.estimators[i].estimate(k, true, node_future, uav_visible, node_visible)

@@ -84,6 +84,20 @@ class SpecVerdict:
     bad_uav: np.ndarray | None
     margins: np.ndarray | None
 
+    @property
+    def uav_bad(self) -> np.ndarray:
+        """``bad_uav``, which a per-UAV spec always has."""
+        if self.bad_uav is None:
+            raise ValueError(f"{self.spec.name} is not judged per UAV")
+        return self.bad_uav
+
+    @property
+    def uav_margins(self) -> np.ndarray:
+        """``margins``, which a per-UAV spec always has."""
+        if self.margins is None:
+            raise ValueError(f"{self.spec.name} is not judged per UAV")
+        return self.margins
+
 
 def _stretches(alive: np.ndarray, first: int, last: int) -> list[tuple[int, int]]:
     """Runs [a, b] of instants first..last with the same UAVs alive, at most MAX_GRID_LEVELS long."""

@@ -92,7 +92,7 @@ class StageFunctions:
         shape = ProblemShape.of(instance)
         if instance.first_step_safe:
             raise NotImplementedError("peers: first-step safety (rows on the planner's slot-1 position only) is not cut into slots")
-        N, M = shape.n_uavs, shape.n_nodes
+        N = shape.n_uavs
         one = ParamLayout(replace(shape, L=1), options.nlp.abs_mode is AbsMode.SIGN_FIX)
         P1 = one.symbols()
         x, x_next, u = ca.SX.sym("x", N * STATE_DIM), ca.SX.sym("x_next", N * STATE_DIM), ca.SX.sym("u", N * CONTROL_DIM)

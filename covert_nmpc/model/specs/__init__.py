@@ -28,6 +28,8 @@ from covert_nmpc.model.specs.registry import (
     active_constraints,
     active_terms,
     of_scope,
+    pair_constraints,
+    sum_constraints,
     registered_constraints,
     registered_terms,
 )
@@ -61,6 +63,8 @@ __all__ = [
     "TrackView",
     "active_constraints",
     "of_scope",
+    "pair_constraints",
+    "sum_constraints",
     "pair_list",
     "registered_constraints",
 ]

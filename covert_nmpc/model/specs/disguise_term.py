@@ -97,7 +97,7 @@ def unweighted_share(uav_track: np.ndarray, node_track: np.ndarray, params: Mode
     The disguise term's unweighted share (:mod:`covert_nmpc.model.specs.disguise_term`),
     summed as every share is (:func:`covert_nmpc.model.specs.objective.raw_share`).
     """
-    return raw_share(DISGUISE, np.asarray(uav_track, dtype=float), _TermInputs(np.asarray(node_track, dtype=float), params))
+    return raw_share(DISGUISE, np.asarray(uav_track, dtype=float), _TermInputs(np.asarray(node_track, dtype=float), params))  # type: ignore[arg-type]  # what the term reads of an instance
 
 
 class _TermInputs:

@@ -44,6 +44,8 @@ class Instant:
     @property
     def states(self) -> np.ndarray:
         if self._states is None:
+            if self._source is None:
+                raise ValueError("an Instant needs its states or a source to take them from")
             parent, rows = self._source
             self._states = parent.states[rows]
         return self._states
@@ -140,9 +142,10 @@ def raw_share(term: ObjectiveTerm, tracks: np.ndarray, instance: PlanningInstanc
         return np.zeros(tracks.shape[:-2])
     before, after = slot_instants(tracks, instance)
     parts = term.part(before, after, np.arange(1, L + 1), instance)  # (..., L)
-    acc = None
+    acc: np.ndarray | None = None
     for l in range(L):
         acc = accumulate(acc, parts[..., l])
+    assert acc is not None  # L >= 1
     return acc
 
 
@@ -156,8 +159,10 @@ def weighted_share(term: ObjectiveTerm, instance: PlanningInstance, raw: np.ndar
 def combine(instance: PlanningInstance, terms, raws, owner) -> np.ndarray:
     """A UAV's share of J: the weighted shares of ``terms`` (unweighted ``raws``) added in
     registry order."""
-    total = None
+    total: np.ndarray | None = None
     for term, raw in zip(terms, raws):
         share = weighted_share(term, instance, raw, owner)
         total = share if total is None else total + share
+    if total is None:
+        raise ValueError("no objective term is registered")
     return total

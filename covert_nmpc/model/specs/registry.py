@@ -4,12 +4,14 @@ module, so the registry sits above them all."""
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 
 from covert_nmpc.model.instance import PlanningInstance
 from covert_nmpc.model.specs.altitude import ALTITUDE
 from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
-from covert_nmpc.model.specs.base import ConstraintSpec, Scope
+from covert_nmpc.model.specs.base import ConstraintSpec, PairConstraint, Scope, SumConstraint
 from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
@@ -37,6 +39,9 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
 OBJECTIVE_TERMS: tuple[ObjectiveTerm, ...] = (DISGUISE,)
 
 
+_Spec = TypeVar("_Spec", bound=ConstraintSpec)
+
+
 def registered_terms() -> tuple[ObjectiveTerm, ...]:
     """Every registered objective term, in registry order (read when called)."""
     return OBJECTIVE_TERMS
@@ -59,6 +64,22 @@ def active_constraints(instance) -> tuple[ConstraintSpec, ...]:
 
 def of_scope(specs, scope: Scope) -> tuple[ConstraintSpec, ...]:
     return tuple(spec for spec in specs if spec.scope is scope)
+
+
+def pair_constraints(specs) -> tuple[PairConstraint, ...]:
+    """The constraints of ``specs`` on pairs of UAVs (scope PER_PAIR), typed as such."""
+    return tuple(_of_class(spec, PairConstraint) for spec in of_scope(specs, Scope.PER_PAIR))
+
+
+def sum_constraints(specs) -> tuple[SumConstraint, ...]:
+    """The constraints of ``specs`` summed over the UAVs (scope UAV_SUM), typed as such."""
+    return tuple(_of_class(spec, SumConstraint) for spec in of_scope(specs, Scope.UAV_SUM))
+
+
+def _of_class(spec: ConstraintSpec, cls: type[_Spec]) -> _Spec:
+    if not isinstance(spec, cls):
+        raise TypeError(f"{spec.name}: a constraint of scope {spec.scope.value!r} must derive from {cls.__name__}")
+    return spec
 
 
 class ConstraintRegistry:
