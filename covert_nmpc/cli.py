@@ -284,10 +284,41 @@ def _truth_lines(m) -> list[str]:
             text += f" (W = {_count(m.window_slots, 'slot')})"
         parts.append(text)
     lines = ["on the truth: " + ", ".join(parts)]
+    lines += _cause_lines(m.causes)
     inv = m.inverted
     if inv is not None:
         share = "" if inv.share is None else f" ({100 * inv.share:.1f} % of flight time)"
         lines.append(f"  inverted flight (abs(theta) > pi/2): {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}")
+    return lines
+
+
+def _causes_text(c, between: bool = False) -> str:
+    fallback = sum(c.fallback.values())
+    layers = ", ".join(f"{n} {layer.replace('_', ' ')}" for layer, n in c.fallback.items())
+    last = f"sampling {c.sampling}" if between else f"estimation {c.estimation}"
+    return f"fault {c.fault}, fallback {fallback}" + (f" ({layers})" if layers else "") + f", disagreement {c.disagreement}, {last}"
+
+
+def _cause_lines(causes) -> list[str]:
+    """The violations by cause, those between the instants, and the rogue's counts (docs/model.md section 11)."""
+    if causes is None:
+        return []
+    lines = [f"  by cause (first that applies): {_causes_text(causes.at_instants)}"]
+    between = causes.between_instants
+    from covert_nmpc.sim.metrics_record import count_label
+
+    named = ", ".join(f"{n} {count_label(spec)}" for spec, n in causes.between_by_constraint.items() if n)
+    lines.append(
+        f"  between instants ({causes.samples_per_slot} samples per slot): {between.total}"
+        + (f" ({named}): {_causes_text(between, between=True)}" if between.total else "")
+    )
+    r = causes.rogue
+    if r is not None:
+        lines.append(
+            f"  rogue teammate: {_count(r.rogue_uav_slots, 'UAV-slot')}; violations involving a planning UAV: "
+            f"{r.involving_planner_safe_existed} where a safe command existed, {r.involving_planner_no_safe_command} where none did; "
+            f"{r.no_safe_command_slots} planning UAV-slots without a safe command"
+        )
     return lines
 
 

@@ -200,11 +200,17 @@ def test_run_summary_shows_every_constraint_on_the_truth(tmp_path, capsys):
         f"theta-envelope violations {m['flight_path_violations']}, no-fly entries {m['no_fly_violations']}"
     )
     assert m["flight_time_s"] == 60.0 and 0 < m["inverted_flight_s"] < 60.0
-    assert lines[block + 1] == (
+    c = m["truth_causes"]["at_instants"]
+    assert lines[block + 1] == f"  by cause (first that applies): fault 0, fallback 0, disagreement {c['disagreement']}, estimation {c['estimation']}"
+    judged = ("altitude_violations", "slots_below_C", "slots_below_S0", "avg_distance_windows_violated", "flight_path_violations", "no_fly_violations")
+    assert c["disagreement"] + c["estimation"] == sum(m[k] for k in judged)  # the random baseline flies no fallback
+    between = m["truth_causes"]["between_instants"]
+    assert lines[block + 2].startswith(f"  between instants (10 samples per slot): {between['disagreement'] + between['sampling']}")
+    assert lines[block + 3] == (
         f"  inverted flight (abs(theta) > pi/2): {m['inverted_flight_s']:.1f} of 60.0 UAV-s "
         f"({100 * m['inverted_flight_s'] / 60.0:.1f} % of flight time)"
     )
-    assert lines[block + 2].startswith("plans of 60 UAV-slots: 0 optimal, 0 feasible, 60 infeasible, 0 failed; fallback flown in 0")
+    assert lines[block + 4].startswith("plans of 60 UAV-slots: 0 optimal, 0 feasible, 60 infeasible, 0 failed; fallback flown in 0")
 
 
 def test_presets_fly_the_papers_method():

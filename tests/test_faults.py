@@ -8,6 +8,7 @@ import pytest
 from covert_nmpc.config.scenario import parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.planners import PlanStatus
+from covert_nmpc.model import ControlGrid
 from covert_nmpc.model.specs import ALTITUDE
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
@@ -113,3 +114,35 @@ def test_by_default_an_unmeasured_uav_is_left_out_at_once():
     assert s.estimation.lost_track_slots == 1
     log = Simulation(s).run()
     assert np.all(np.isfinite(log.plans[4, 0, 2])) and np.all(np.isnan(log.plans[5:, :2, 2]))
+
+
+ROGUE = '[[faults]]\nkind = "rogue"\nuav = 0\nstart = 3\nduration = 5\n'
+
+
+def test_a_rogue_flies_the_random_rule_and_leaves_every_other_stream_as_it_was():
+    plain = Simulation(scenario_with("", name="paper-case1", backend="tree-paper", slots=10)).run()
+    s = scenario_with(ROGUE, name="paper-case1", backend="tree-paper", slots=10)
+    log = Simulation(s).run()
+    assert log.meta["rogue"] == [[0, 3, 5]]
+    # before the fault the flights are the same; in it UAV 0 flies grid commands that keep it in the band, not its plan
+    np.testing.assert_array_equal(log.commands[:3], plain.commands[:3])
+    grid = ControlGrid(s.model)
+    for k in range(3, 8):
+        assert any(np.array_equal(log.commands[k, 0], c) for c in grid.commands)
+        assert s.model.Z_min <= log.uav_states[k + 1, 0, 2] <= s.model.Z_max
+    assert any(not np.array_equal(log.commands[k, 0], log.plans[k, 0, 0, 0]) for k in range(3, 8))
+    # UAV 1's estimation draws are the same bits of error, though the truth it estimates differs
+    assert not np.allclose(log.uav_states[8, 0], plain.uav_states[8, 0])
+    error = log.est_uav_states[:, 1, 0, :3] - log.uav_states[:10, 0, :3]
+    np.testing.assert_allclose(error, plain.est_uav_states[:, 1, 0, :3] - plain.uav_states[:10, 0, :3], atol=1e-9)
+    np.testing.assert_allclose(log.est_node_trajectories[:, 1], plain.est_node_trajectories[:, 1], atol=1e-9)
+    # the others were not told: UAV 1 still plans for UAV 0
+    assert np.all(np.isfinite(log.plans[3:8, 1, 0]))
+    rogue = compute_metrics(log).causes.rogue
+    assert rogue.rogue_uav_slots == 5
+
+
+def test_the_rogues_stream_is_its_own_and_reproducible():
+    a = Simulation(scenario_with(ROGUE, name="paper-case1", backend="tree-paper", slots=8)).run()
+    b = Simulation(scenario_with(ROGUE, name="paper-case1", backend="tree-paper", slots=8)).run()
+    np.testing.assert_array_equal(a.commands, b.commands)

@@ -34,7 +34,7 @@ from covert_nmpc.sim.simulator import Simulation
 
 RUNS = Path(__file__).parent / "data" / "runs"
 #: keys the record adds to a metrics.json of the versions above (run level, per UAV)
-NEW_KEYS = {"given_up_slots", "horizon", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
+NEW_KEYS = {"given_up_slots", "horizon", "truth_causes", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 NEW_UAV_KEYS = {"given_up_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 JUDGED_SINCE = {"flight_path_violations", "no_fly_violations"}
 
@@ -64,7 +64,7 @@ def test_keys_an_older_version_did_not_write_are_none_and_stay_out():
     record = RunMetrics.from_dict(data)
     assert record.violations(FLIGHT_PATH) is None and record.violations(NO_FLY) is None  # not judged then
     assert record.violations(SNR) == 0 and record.per_uav[0].truth[FLIGHT_PATH].violations is None
-    assert record.inverted is None and record.window_slots is None and record.plans.given_up is None
+    assert record.inverted is None and record.window_slots is None and record.plans.given_up is None and record.causes is None
     out = record.to_dict()
     assert not (JUDGED_SINCE | NEW_KEYS) & set(out) and not (JUDGED_SINCE | NEW_UAV_KEYS) & set(out["per_uav"][0])
 

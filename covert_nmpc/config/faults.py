@@ -9,6 +9,7 @@ tables (as in planning instances and logs); slots are 0-based too.
 | ``dropout`` | UAV ``uav`` leaves the mission at slot ``start`` for good; the others notice only from their missing measurements |
 | ``planner_overrun`` | UAV ``uav``'s planner is charged ``extra_seconds`` more than it took (a virtual delay, no sleeping) for ``duration`` slots; past ``[scenario] plan_time_budget`` the UAV flies its fallback |
 | ``solver_error`` | UAV ``uav``'s backend raises inside ``plan`` for ``duration`` slots; the simulator catches it at the backend boundary and flies the fallback |
+| ``rogue`` | UAV ``uav`` flies uniformly random grid commands that keep it in the altitude band (the random baseline's rule) instead of its plan for ``duration`` slots, from a random stream of its own; the others are not told |
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class FaultKind(enum.Enum):
     DROPOUT = "dropout"
     PLANNER_OVERRUN = "planner_overrun"
     SOLVER_ERROR = "solver_error"
+    ROGUE = "rogue"
 
 
 class TargetKind(enum.Enum):
@@ -86,3 +88,11 @@ class FaultSchedule:
 
     def solver_error(self, uav: int, slot: int) -> bool:
         return bool(self._active(FaultKind.SOLVER_ERROR, uav, slot))
+
+    def rogue(self, uav: int, slot: int) -> bool:
+        """UAV ``uav`` flies random commands instead of its plan in ``slot``."""
+        return bool(self._active(FaultKind.ROGUE, uav, slot))
+
+    def rogue_spans(self) -> list[list[int]]:
+        """``[uav, start, duration]`` of every rogue fault, in file order (the log's ``meta["rogue"]``)."""
+        return [[f.uav, f.start, f.duration] for f in self.faults if f.kind is FaultKind.ROGUE]

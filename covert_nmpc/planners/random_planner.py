@@ -74,19 +74,34 @@ class RandomPlanner(Planner):
         states = np.array(instance.uav_states)
         sequences = np.zeros((instance.n_uavs, instance.L), dtype=np.int64)
         for l in range(instance.L):
-            nxt = step(states[:, None, :], grid.commands[None, :, :], p.tau, p.g)  # (N, K, 5)
-            z = nxt[..., 2]
-            outside = np.maximum(p.Z_min - z, 0.0) + np.maximum(z - p.Z_max, 0.0)
-            if p.theta_max is not None:
-                outside = outside + 1e3 * np.maximum(np.abs(nxt[..., 3]) - p.theta_max, 0.0)
-            for h in range(instance.n_uavs):
-                allowed = np.flatnonzero(outside[h] == 0.0)
-                if allowed.size:
-                    sequences[h, l] = allowed[self._rng.integers(allowed.size)]
-                else:
-                    sequences[h, l] = int(np.argmin(outside[h]))
-            states = nxt[np.arange(instance.n_uavs), sequences[:, l]]
+            sequences[:, l], states = draw_in_band(states, p, grid, self._rng)
         return sequences
+
+
+def band_outside(next_states: np.ndarray, p) -> np.ndarray:
+    """How far next states ``(..., 5)`` lie outside the altitude band (m), plus 1e3 per
+    radian beyond theta_max when set: 0 for an admissible command of the random rule."""
+    z = next_states[..., 2]
+    outside = np.maximum(p.Z_min - z, 0.0) + np.maximum(z - p.Z_max, 0.0)
+    if p.theta_max is not None:
+        outside = outside + 1e3 * np.maximum(np.abs(next_states[..., 3]) - p.theta_max, 0.0)
+    return outside
+
+
+def draw_in_band(states: np.ndarray, p, grid: ControlGrid, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One slot of the random rule for UAVs ``states (N, 5)``: per UAV, a grid command
+    drawn uniformly among those whose next state keeps the band (and theta_max), else
+    the one closest to it; the indices ``(N,)`` and the next states ``(N, 5)``."""
+    nxt = step(states[:, None, :], grid.commands[None, :, :], p.tau, p.g)  # (N, K, 5)
+    outside = band_outside(nxt, p)
+    chosen = np.zeros(states.shape[0], dtype=np.int64)
+    for h in range(states.shape[0]):
+        allowed = np.flatnonzero(outside[h] == 0.0)
+        if allowed.size:
+            chosen[h] = allowed[rng.integers(allowed.size)]
+        else:
+            chosen[h] = int(np.argmin(outside[h]))
+    return chosen, nxt[np.arange(states.shape[0]), chosen]
 
 
 def estimate(size: ProblemSize, options: RandomOptions = RandomOptions()) -> WorkEstimate:

@@ -34,6 +34,7 @@ from covert_nmpc.sim.metrics_record import (
     UavMetrics,
     in_flight,
 )
+from covert_nmpc.sim.causes import classify
 from covert_nmpc.sim.truth import SpecVerdict, judge_run
 
 
@@ -258,4 +259,5 @@ def compute_metrics(log: SimLog) -> RunMetrics:
         uavs_lost=int(np.sum(~log.alive[K])),
         first_messages=_first_messages(log),
         window_slots=params.W,  # judge_run judges every flown window of W slots
+        causes=classify(log, verdicts),
     )

@@ -19,7 +19,7 @@ does not know are not kept.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Generic, Iterable, Iterator, TypeVar
 
 from covert_nmpc.errors import InputError
@@ -103,6 +103,90 @@ def _counts_from_dict(d: Mapping[str, Any], per_uav: bool) -> SpecCounts:
         (spec, ConstraintCount(d.get(spec.metric), d.get(spec.min_margin_metric) if per_uav and spec.min_margin_metric else None))
         for spec in specs
     )
+
+
+@dataclass(frozen=True)
+class CauseCounts:
+    """Violations on the truth by cause, the first that applies (docs/model.md section 11):
+    a teammate's fault, the fallback (by the layer its plan gave up), disagreement
+    between plans, estimation error; between instants the last is ``sampling`` (a
+    planner's own plan breaks it inside a slot: plans are checked at the instants)."""
+
+    fault: int
+    fallback: FrozenMap[str, int]  #: by the layer given up (``none``: the fallback plan kept every row)
+    disagreement: int
+    estimation: int
+    sampling: int = 0
+
+    @property
+    def total(self) -> int:
+        return self.fault + sum(self.fallback.values()) + self.disagreement + self.estimation + self.sampling
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fault": self.fault, "fallback": dict(self.fallback), "disagreement": self.disagreement,
+            "estimation": self.estimation, "sampling": self.sampling,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "CauseCounts":
+        return cls(d["fault"], FrozenMap.of(d["fallback"]), d["disagreement"], d["estimation"], d["sampling"])
+
+
+@dataclass(frozen=True)
+class RogueCounts:
+    """A run with a rogue teammate: the rogue UAV-slots, the violations in them that
+    involve a planning UAV, by whether a safe command existed for every planning UAV
+    involved, and the planning UAV-slots in which none existed."""
+
+    rogue_uav_slots: int
+    involving_planner_safe_existed: int
+    involving_planner_no_safe_command: int
+    no_safe_command_slots: int
+
+    def to_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "RogueCounts":
+        return cls(d["rogue_uav_slots"], d["involving_planner_safe_existed"], d["involving_planner_no_safe_command"], d["no_safe_command_slots"])
+
+
+@dataclass(frozen=True)
+class TruthCauses:
+    """Every violation on the truth by cause (``metrics.json`` key ``truth_causes``):
+    ``at_instants`` the events the run's counts count (their total is
+    :attr:`RunMetrics.truth_violations`), ``between_instants`` those found only by the
+    dense sampling of the slots (``samples_per_slot`` per slot), also per constraint."""
+
+    at_instants: CauseCounts
+    between_instants: CauseCounts
+    between_by_constraint: FrozenMap[ConstraintSpec, int]
+    samples_per_slot: int
+    rogue: RogueCounts | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "at_instants": self.at_instants.to_dict(),
+            "between_instants": self.between_instants.to_dict(),
+            "between_instants_by_constraint": {spec.metric: n for spec, n in self.between_by_constraint.items()},
+            "samples_per_slot": self.samples_per_slot,
+        }
+        if self.rogue is not None:
+            out["rogue"] = self.rogue.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "TruthCauses":
+        by = d["between_instants_by_constraint"]
+        rogue = d.get("rogue")
+        return cls(
+            CauseCounts.from_dict(d["at_instants"]),
+            CauseCounts.from_dict(d["between_instants"]),
+            FrozenMap.of((spec, by[spec.metric]) for spec in in_flight() if spec.metric in by),
+            d["samples_per_slot"],
+            None if rogue is None else RogueCounts.from_dict(rogue),
+        )
 
 
 @dataclass(frozen=True)
@@ -319,6 +403,9 @@ class RunMetrics:
     window_slots: int | None = None
     #: the planning horizon flown, in slots; None: not recorded (older files flew ``[model] L``)
     horizon: int | None = None
+    #: every violation on the truth by cause, and those between the instants; None: not
+    #: classified by the version that wrote the file
+    causes: TruthCauses | None = None
 
     @property
     def plans(self) -> PlanCounts:
@@ -374,6 +461,8 @@ class RunMetrics:
             "min_separation_m": self.min_separation_m,
         }
         _counts_to_dict(self.truth, out, per_uav=False)
+        if self.causes is not None:
+            out["truth_causes"] = self.causes.to_dict()
         if self.window_slots is not None:
             out["window_slots"] = self.window_slots
         inverted = self.inverted
@@ -422,6 +511,7 @@ class RunMetrics:
                 first_messages=None if firsts is None else FrozenMap.of((PlanStatus(k), FirstMessage.from_dict(v)) for k, v in firsts.items()),
                 window_slots=d.get("window_slots"),
                 horizon=d.get("horizon"),
+                causes=None if "truth_causes" not in d else TruthCauses.from_dict(d["truth_causes"]),
             )
         except KeyError as err:
             raise InputError(source, f"missing key {err.args[0]!r}: not the metrics.json of a run") from None

@@ -19,9 +19,10 @@ import covert_nmpc
 from covert_nmpc.config.faults import TargetKind
 from covert_nmpc.config.scenario import Scenario, scenario_to_toml
 from covert_nmpc.interrupts import surfacing_interrupts
-from covert_nmpc.model import PlanningInstance, step
+from covert_nmpc.model import ControlGrid, PlanningInstance, step
 from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
 from covert_nmpc.planners.base import PlanResult, SearchOutcome, finish_plan
+from covert_nmpc.planners.random_planner import draw_in_band
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.sim.estimation import make_estimator
 from covert_nmpc.sim.log import SimLog
@@ -72,13 +73,17 @@ class Simulation:
             for i in range(n)
         ]
         self._previous: dict[int, tuple[list[int], np.ndarray]] = {}
+        #: the rogue fault's commands, one stream per UAV (drawn only while it is rogue,
+        #: so that no other stream changes when the fault is turned on)
+        self.rogue_rngs = [np.random.default_rng([seed, 4, i]) for i in range(n)]
         rolling = scenario.avg_rule is AvgConstraint.ROLLING
         #: per UAV, the flown instants its rolling windows reach back to (None: horizon rule)
         self.memories = [WindowMemory(scenario.model.W - 1, scenario.n_nodes) for _ in range(n)] if rolling else None
 
     def _meta(self) -> dict:
         s = self.scenario
-        return {
+        rogue = s.fault_schedule.rogue_spans()
+        return ({"rogue": rogue} if rogue else {}) | {
             "scenario": s.run.name,
             "backend": s.planner.backend,
             "constraints": s.planner.constraints.value,
@@ -185,6 +190,8 @@ class Simulation:
                 elapsed = time.perf_counter() - started + faults.extra_seconds(i, k)
                 result = self._enforce_budget(i, instance, result, elapsed)
                 commands[i] = result.controls[instance.planner, 0]
+                if faults.rogue(i, k):  # flies the random rule instead of its plan; the others are not told
+                    commands[i] = self._rogue_command(i, true[i])
                 self._record(log, k, i, instance, result, elapsed)
                 self._previous[i] = (instance.meta["uav_ids"], result.controls)
                 if self.dump_dir is not None:
@@ -203,6 +210,12 @@ class Simulation:
                 on_slot(SlotRecord(k, instances, results, planners, predictions))
         log.meta["partial"] = False
         return log
+
+    def _rogue_command(self, i: int, state: np.ndarray) -> np.ndarray:
+        """UAV i's command as a rogue: the random baseline's rule kept in the band, from its true state."""
+        grid = ControlGrid(self.scenario.model)
+        chosen, _ = draw_in_band(state[None, :], self.scenario.model, grid, self.rogue_rngs[i])
+        return grid.commands[chosen[0]]
 
     def _shifted_previous(self, i: int, instance: PlanningInstance) -> np.ndarray | None:
         """UAV i's previous plan moved on by one slot (last command held), if it planned
