@@ -39,7 +39,7 @@ from covert_nmpc.model.specs import active_constraints
 from covert_nmpc.model.params import linear_to_db
 from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_bytes, limit_field, over_limit
 from covert_nmpc.model.history import AvgConstraint
-from covert_nmpc.planners.horizon import planning_params
+from covert_nmpc.planners.horizon import first_step_of, planning_params
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.sim.truth import truth
 
@@ -84,7 +84,7 @@ def _budget(s: Scenario, facts: list[str], warnings: list[str]) -> tuple[str, st
     """The backend's memory estimate: a fact, a warning above half the limit, the
     refusal beyond it."""
     spec = get_backend(s.planner.backend)
-    size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+    size = ProblemSize.of(s.planning_params, s.n_uavs, s.n_nodes, bool(s.first_step_mode))
     estimate = spec.work_estimate(size, s.planner.options)
     if estimate is None:
         return None
@@ -209,7 +209,7 @@ def other_backends_memory(s: Scenario) -> str:
         spec = get_backend(name)
         table = s.planner.other_options.get(name)
         options = load_table(spec.options_type, table, f"planner.{name}") if table else spec.options_type()
-        size = ProblemSize.of(planning_params(s.model, options), s.n_uavs, s.n_nodes, s.planner.first_step_safe)
+        size = ProblemSize.of(planning_params(s.model, options), s.n_uavs, s.n_nodes, bool(first_step_of(options, s.planner.first_step_safe)))
         estimate = spec.work_estimate(size, options)
         if estimate is None:
             continue

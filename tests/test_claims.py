@@ -185,3 +185,21 @@ def test_truth_table_has_every_constraint_and_the_inverted_flight():
     assert col["infeasible UAV-slots (%)"].startswith("10.0 [0.0, ")  # 0, 10, 20 of 100
     assert col["fallback UAV-slots (%)"].startswith("5.0 [0.0, ")
     assert col["abs(theta) > pi/2 (% of flight time)"].startswith("20.0 [0.0, ")  # 0, 20, 40 s of 100 s
+
+
+def test_cause_table_shows_the_causes_and_the_violations_between_instants():
+    from dataclasses import replace as with_fields
+
+    from comparisons.reporting.report import cause_header, cause_rows
+    from covert_nmpc.sim.metrics_record import CauseCounts, FrozenMap, TruthCauses
+
+    def causes(k: int) -> TruthCauses:
+        at = CauseCounts(0, FrozenMap.of({"average_distance": k}), 2 * k, 1)
+        return TruthCauses(at, CauseCounts(0, FrozenMap(), 0, 0, k), FrozenMap(), 10)
+
+    runs = [with_fields(run_metrics("a", "nmpc", "robust", seed=k), causes=causes(k)) for k in range(3)]
+    col = dict(zip(cause_header(), cause_rows(runs)[0]))
+    assert col["by a teammate's fault"] == "0.0" and col["by estimation"] == "1.0"
+    assert col["by the fallback"].startswith("1.0 [") and col["by disagreement"].startswith("2.0 [") and col["between instants"].startswith("1.0 [")
+    old = [run_metrics("a", "nmpc", "robust", seed=k) for k in range(3)]  # files written before the causes
+    assert cause_rows(old)[0][5:] == ["n/a"] * 5

@@ -14,7 +14,7 @@ from comparisons.reporting.figures import RunGroup, plot_cumulative_disguise, pl
 from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.experiments.scaling import ScalingResult
 from comparisons.reporting.scaling_report import scaling_section
-from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS, truth_metrics
+from comparisons.reporting.stats import CAUSE_METRICS, MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS, truth_metrics
 from comparisons.experiments.sweep import reported_cells
 from comparisons.reporting.tidy import metrics_tables, write_tables
 from covert_nmpc.io_utils import atomic_write_text
@@ -62,6 +62,19 @@ def truth_rows(metrics: list[RunMetrics]) -> list[list[str]]:
     count on the truth, the infeasible and fallback UAV-slots and the inverted flight."""
     return [
         [scen, backend, _shown(horizon), mode, str(len(ms))] + [metric.fmt(ms) for metric in truth_metrics()]
+        for (scen, backend, horizon, mode), ms in _groups(metrics)
+    ]
+
+
+def cause_header() -> list[str]:
+    return ["scenario", "backend", "horizon", "constraints", "seeds"] + [m.label for m in CAUSE_METRICS]
+
+
+def cause_rows(metrics: list[RunMetrics]) -> list[list[str]]:
+    """Per (scenario, backend, horizon, constraints): the mean per run of the truth's
+    violations by cause, and of those found between the instants."""
+    return [
+        [scen, backend, _shown(horizon), mode, str(len(ms))] + [metric.fmt(ms) for metric in CAUSE_METRICS]
         for (scen, backend, horizon, mode), ms in _groups(metrics)
     ]
 
@@ -194,6 +207,12 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         "the fallback, and the share of the flight time with abs(theta) > pi/2 (past the vertical: inverted or looping)."
     )
     doc.table(truth_header(), truth_rows(metrics))
+    doc.para(
+        "The same violations by cause, the first that applies (docs/model.md section 11): a teammate's fault (a rogue), "
+        "the fallback flown by a UAV involved, disagreement between plans each safe on its own, estimation error; and the "
+        "violations found only between the instants, by ten samples of each slot's exact trajectory (not in the counts above)."
+    )
+    doc.table(cause_header(), cause_rows(metrics))
     extra_tables = horizon_section(doc, horizon_cells(cells), fig_dir, own_horizons(metrics))
     for sub in horizon_studies(root):  # studies of their own beside the report's runs
         sub_cells = reported_cells(sub)

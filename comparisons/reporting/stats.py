@@ -126,6 +126,21 @@ DISGUISE = Metric("disguise / UAV / node / slot", NONNEGATIVE, 2, lambda m: m.di
 SUMMARY_METRICS = (SLOTS_BELOW_C, MIN_SNR_DB, SLOTS_BELOW_S0, ALTITUDE_VIOLATIONS, INFEASIBLE_PERCENT, DISGUISE)
 
 
+def _cause(read: Callable[[object], int]) -> Callable[[RunMetrics], float | None]:
+    """A count of ``m.causes`` (None for a run whose writer did not classify)."""
+    return lambda m: None if m.causes is None else float(read(m.causes))
+
+
+#: The report's table of the violations by cause (docs/model.md section 11), in column order.
+CAUSE_METRICS = (
+    Metric("by a teammate's fault", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.fault)),
+    Metric("by the fallback", NONNEGATIVE, 1, _cause(lambda c: sum(c.at_instants.fallback.values()))),
+    Metric("by disagreement", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.disagreement)),
+    Metric("by estimation", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.estimation)),
+    Metric("between instants", NONNEGATIVE, 1, _cause(lambda c: c.between_instants.total)),
+)
+
+
 def truth_metrics() -> tuple[Metric, ...]:
     """The metrics of the report's table of the truth, in column order: the count of
     every registered constraint judged in flight, then the infeasible and fallback

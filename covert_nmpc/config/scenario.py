@@ -26,8 +26,9 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.formulation import Formulation, TerminalSet
+from covert_nmpc.model.first_step import FirstStepMode
 from covert_nmpc.model.zones import NoFlyZone
-from covert_nmpc.planners.horizon import PlannerOptions, horizon_of, planning_params, with_horizon
+from covert_nmpc.planners.horizon import PlannerOptions, first_step_of, horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
 from covert_nmpc.world.roads import RoadConfig
@@ -160,7 +161,9 @@ class PlannerConfig:
         help="weight of one unit of this violation against the others of its layer in the fallback rule (docs/model.md section 7)", factory=ViolationWeights
     )
     first_step_safe: bool = option(
-        False, "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot"
+        False,
+        "also require each UAV's own first command to keep (8) and (7) whatever grid command each other UAV takes in that slot "
+        "(true: the mode grid for every backend; [planner.<backend>] first_step_safe chooses off, grid or reachable per backend)",
     )
     avg_constraint: AvgConstraint = option(
         AvgConstraint.HORIZON,
@@ -241,6 +244,12 @@ class Scenario:
         """The flown backend's terminal set: its ``[planner.<backend>] terminal``, else ``[planner] terminal``."""
         own = getattr(self.planner.options, "terminal", None)
         return self.planner.terminal if own is None else own
+
+    @property
+    def first_step_mode(self) -> FirstStepMode:
+        """The flown backend's first-step safety: its ``[planner.<backend>] first_step_safe``,
+        else ``[planner] first_step_safe`` (true: grid, false: off)."""
+        return first_step_of(self.planner.options, self.planner.first_step_safe)
 
     @property
     def avg_rule(self) -> AvgConstraint:

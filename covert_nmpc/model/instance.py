@@ -18,6 +18,7 @@ import numpy as np
 from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.formulation import Formulation, TerminalSet
+from covert_nmpc.model.first_step import FirstStepMode
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
@@ -52,8 +53,9 @@ class PlanningInstance:
     schedule: ``(M, L+1)`` transmission indicator s_j at l = 0..L, or None (always).
     weights: ``(N,)`` objective weights, or None for 1/S_h.
     meta: free-form provenance (scenario, slot, seed), kept on round trips.
-    first_step_safe: also require the planner's own first command to be safe against
-        every grid command of the others (:mod:`covert_nmpc.model.first_step`).
+    first_step_safe: what the planner's own first command is made safe against
+        (:class:`~covert_nmpc.model.first_step.FirstStepMode`: off, the others' grid
+        commands, or their one-slot reachable sets; a bool is read as off / grid).
     no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
     avg_constraint: which windows of the average distance (12)/(20) the plan keeps
         (:class:`~covert_nmpc.model.history.AvgConstraint`; the paper's ``horizon`` by default).
@@ -74,7 +76,7 @@ class PlanningInstance:
     schedule: np.ndarray | None = None
     weights: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
-    first_step_safe: bool = False
+    first_step_safe: FirstStepMode = FirstStepMode.OFF
     no_fly: tuple[NoFlyZone, ...] = ()
     avg_constraint: AvgConstraint = AvgConstraint.HORIZON
     history: AvgHistory | None = None
@@ -83,6 +85,7 @@ class PlanningInstance:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
+        object.__setattr__(self, "first_step_safe", FirstStepMode.of(self.first_step_safe))
         for name, enum_type in (("avg_constraint", AvgConstraint), ("formulation", Formulation), ("terminal", TerminalSet)):
             object.__setattr__(self, name, enum_value(getattr(self, name), enum_type, name))
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
@@ -230,7 +233,7 @@ class PlanningInstance:
             "nodes": nodes,
         }
         if self.first_step_safe:
-            out["first_step_safe"] = True
+            out["first_step_safe"] = True if self.first_step_safe is FirstStepMode.GRID else self.first_step_safe.value
         if self.no_fly:
             out["no_fly"] = [z.to_dict() for z in self.no_fly]
         if self.avg_constraint is not AvgConstraint.HORIZON:
@@ -284,8 +287,9 @@ class PlanningInstance:
                 for j, nd in enumerate(nodes)
             ]
         first_step_safe = data.get("first_step_safe", False)
-        if not isinstance(first_step_safe, bool):
-            raise InputError("first_step_safe", f"must be true or false, got {first_step_safe!r}")
+        if not isinstance(first_step_safe, (bool, str)):
+            raise InputError("first_step_safe", f"must be true, false, \"grid\" or \"reachable\", got {first_step_safe!r}")
+        first_step_safe = FirstStepMode.of(first_step_safe)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
             raise InputError("meta", f"must be an object, got {type(meta).__name__}")

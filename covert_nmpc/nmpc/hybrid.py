@@ -94,6 +94,7 @@ class HybridOptions(PlannerOptions):
     SHARED_OPTIONS: ClassVar[dict[str, str]] = {
         "tree.memory_limit_gib": "memory_limit_gib", "nmpc.build.memory_limit_gib": "memory_limit_gib", "tree.horizon": "horizon", "nmpc.horizon": "horizon",
         "tree.formulation": "formulation", "nmpc.formulation": "formulation", "tree.terminal": "terminal", "nmpc.terminal": "terminal",
+        "tree.first_step_safe": "first_step_safe", "nmpc.first_step_safe": "first_step_safe",
     }
 
     mode: HybridMode = option(HybridMode.TREE_THEN_NMPC, "which part seeds which: tree-then-nmpc, nmpc-then-tree or both")

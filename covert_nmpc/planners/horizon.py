@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.model.first_step import FirstStepMode
 from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import MAX_GRID_LEVELS, ModelParams
 
@@ -49,6 +50,12 @@ class PlannerOptions:
     terminal: TerminalSet | None = option(
         None, "this backend's terminal set, none or level-off (unset: [planner] terminal; docs/model.md section 14)", default_text="[planner] terminal"
     )
+    first_step_safe: FirstStepMode | None = option(
+        None,
+        "this backend's first-step safety: off, grid (against the others' grid commands) or reachable (against their one-slot "
+        "reachable sets; unset: [planner] first_step_safe, true = grid; docs/model.md section 10)",
+        default_text="[planner] first_step_safe",
+    )
 
     def __post_init__(self) -> None:
         if self.horizon is not None:
@@ -57,6 +64,8 @@ class PlannerOptions:
             object.__setattr__(self, "formulation", enum_value(self.formulation, Formulation, "formulation"))
         if self.terminal is not None:
             object.__setattr__(self, "terminal", enum_value(self.terminal, TerminalSet, "terminal"))
+        if self.first_step_safe is not None:
+            object.__setattr__(self, "first_step_safe", FirstStepMode.of(self.first_step_safe))
 
 
 def horizon_of(options: object, params: ModelParams) -> int:
@@ -65,6 +74,13 @@ def horizon_of(options: object, params: ModelParams) -> int:
     backend without the key)."""
     horizon = getattr(options, "horizon", None)
     return params.L if horizon is None else int(horizon)
+
+
+def first_step_of(options: object, planner_wide: bool | FirstStepMode) -> FirstStepMode:
+    """The first-step safety of a backend with ``options``: its ``first_step_safe``
+    option, else the ``[planner] first_step_safe`` value ``planner_wide`` (true: grid)."""
+    own = getattr(options, "first_step_safe", None)
+    return FirstStepMode.of(planner_wide) if own is None else FirstStepMode.of(own)
 
 
 def planning_params(params: ModelParams, options: object) -> ModelParams:

@@ -134,7 +134,7 @@ class Simulation:
                 "backend": s.planner.backend,
                 "uav_ids": [int(h) for h in ids],
             },
-            first_step_safe=s.planner.first_step_safe,
+            first_step_safe=s.first_step_mode,
             no_fly=s.no_fly,
             avg_constraint=s.avg_rule,
             history=history,

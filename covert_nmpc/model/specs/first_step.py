@@ -1,13 +1,14 @@
 """First-step safety (docs/model.md section 10): the planner's own position after slot
-1 against every grid command each other UAV might take in that slot.
+1 against what each other UAV might reach in that slot (its P points: the K grid
+positions, or the centre of its reachable ball, with the ball's radius r_h).
 
-    collision   ||p_i(1) - p_h^k|| >= S_0 + D_h              (N-1) K margins, m
+    collision   ||p_i(1) - p_h^k|| >= S_0 + D_h + r_h        (N-1) P margins, m
     SNR         f(d_ij(1) + E_j) + W_j >= C s_j(1)            M margins, dB
 
-(formulas in :mod:`covert_nmpc.model.first_step`). Active with ``first_step_safe``.
-The tree search removes the planner's unsafe first commands from its own tree; the
-NLP has rows on the planner's slot-1 position only (planner and grid size are part of
-the NLP's shape). They speak of what the others might do in one planning step, so they
+(formulas in :mod:`covert_nmpc.model.first_step`). Active with ``first_step_safe``
+(grid or reachable). The tree search removes the planner's unsafe first commands from
+its own tree; the NLP has rows on the planner's slot-1 position only (planner and P are
+part of the NLP's shape). They speak of what the others might do in one planning step, so they
 are not judged on the truth (the truth's collision and SNR are).
 """
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from covert_nmpc.model.channel import snr_casadi
 from covert_nmpc.model.control_grid import ControlGrid
-from covert_nmpc.model.first_step import first_step_collision_margins, first_step_snr_margins, others_worst_snr, reachable_first_positions
+from covert_nmpc.model.first_step import FirstStepMode, first_step_collision_margins, first_step_obstacles, first_step_snr_margins, others_worst_snr
 from covert_nmpc.model.specs.base import MIN_SCALE, Layer, PlannerConstraint
 
 
@@ -39,10 +40,12 @@ class FirstStep(PlannerConstraint):
         return instance.first_step_safe
 
     def nlp_key(self, instance):
-        """(planner, K); None with one UAV, whose first-step SNR rows are the SNR rows of l = 1."""
+        """(planner, P): P = K grid points per other UAV, or 1 (the reachable ball's centre);
+        None with one UAV, whose first-step SNR rows are the SNR rows of l = 1."""
         if not instance.first_step_safe or instance.n_uavs == 1:
             return None
-        return (int(instance.planner), ControlGrid(instance.params).size)
+        points = 1 if instance.first_step_safe is FirstStepMode.REACHABLE else ControlGrid(instance.params).size
+        return (int(instance.planner), points)
 
     def nlp_present(self, shape):
         return shape.key(self.name) is not None
@@ -52,17 +55,21 @@ class FirstStep(PlannerConstraint):
 
 
 class FirstStepCollision(FirstStep):
-    """||p_i(1) - p_h^k|| >= S_0 + D_h for every other UAV h and grid command k; NLP blocks
-    fs_pos (N-1, K, 3) = p_h^k, fs_r2 (N-1,) = (S_0 + D_h)^2 and fs_inv = 1 / max(., 1 m^2)."""
+    """||p_i(1) - p_h^k|| >= S_0 + D_h + r_h for every other UAV h and point k; NLP blocks
+    fs_pos (N-1, P, 3) = p_h^k, fs_r2 (N-1,) = (S_0 + D_h + r_h)^2 and fs_inv = 1 / max(., 1 m^2)."""
+
+    def _radius(self, instance) -> tuple[np.ndarray, np.ndarray]:
+        points, extra = first_step_obstacles(instance)
+        others = self._others(instance)
+        return points[others], instance.params.S0 + instance.uav_margins[others] + extra[others]
 
     def nlp_blocks(self, shape):
         _, K = shape.key(self.name)
         return (("fs_pos", (shape.n_uavs - 1, K, 3)), ("fs_r2", (shape.n_uavs - 1,)), ("fs_inv", (shape.n_uavs - 1,)))
 
     def nlp_values(self, instance, shape):
-        others = self._others(instance)
-        radius = instance.params.S0 + instance.uav_margins[others]
-        return {"fs_pos": reachable_first_positions(instance)[others], "fs_r2": radius**2, "fs_inv": 1.0 / np.maximum(radius, MIN_SCALE) ** 2}
+        points, radius = self._radius(instance)
+        return {"fs_pos": points, "fs_r2": radius**2, "fs_inv": 1.0 / np.maximum(radius, MIN_SCALE) ** 2}
 
     def nlp_path_rows(self, stage, P, shape):
         """At l = 1: (|p_i(1) - p_h^k|^2 - r_h^2) / max(r_h, 1 m)^2, others in index order,
@@ -80,7 +87,7 @@ class FirstStepCollision(FirstStep):
         return ca.vertcat(*rows)
 
     def nlp_bounds(self, instance, l, size, backoff):
-        radius = instance.params.S0 + instance.uav_margins[self._others(instance)]
+        _, radius = self._radius(instance)
         return np.repeat(np.where(radius > 0, backoff, -np.inf), size // radius.size), np.full(size, np.inf)
 
 
