@@ -202,4 +202,5 @@ def test_cause_table_shows_the_causes_and_the_violations_between_instants():
     assert col["by a teammate's fault"] == "0.0" and col["by estimation"] == "1.0"
     assert col["by the fallback"].startswith("1.0 [") and col["by disagreement"].startswith("2.0 [") and col["between instants"].startswith("1.0 [")
     old = [run_metrics("a", "nmpc", "robust", seed=k) for k in range(3)]  # files written before the causes
-    assert cause_rows(old)[0][5:] == ["n/a"] * 5
+    assert cause_rows(old)[0][5:] == ["n/a"] * 7
+    assert col["rogue: UAV-slots without a safe command"] == "n/a"  # no rogue flew

@@ -210,7 +210,9 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
     doc.para(
         "The same violations by cause, the first that applies (docs/model.md section 11): a teammate's fault (a rogue), "
         "the fallback flown by a UAV involved, disagreement between plans each safe on its own, estimation error; and the "
-        "violations found only between the instants, by ten samples of each slot's exact trajectory (not in the counts above)."
+        "violations found only between the instants, by ten samples of each slot's exact trajectory (not in the counts above); "
+        "with a rogue teammate, the violations in its slots that involve a planning UAV where a safe command existed, and "
+        "the planning UAV-slots where none did."
     )
     doc.table(cause_header(), cause_rows(metrics))
     extra_tables = horizon_section(doc, horizon_cells(cells), fig_dir, own_horizons(metrics))

@@ -131,6 +131,11 @@ def _cause(read: Callable[[object], int]) -> Callable[[RunMetrics], float | None
     return lambda m: None if m.causes is None else float(read(m.causes))
 
 
+def _rogue(read: Callable[[object], int]) -> Callable[[RunMetrics], float | None]:
+    """A count of ``m.causes.rogue`` (None for a run without a rogue teammate)."""
+    return lambda m: None if m.causes is None or m.causes.rogue is None else float(read(m.causes.rogue))
+
+
 #: The report's table of the violations by cause (docs/model.md section 11), in column order.
 CAUSE_METRICS = (
     Metric("by a teammate's fault", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.fault)),
@@ -138,6 +143,8 @@ CAUSE_METRICS = (
     Metric("by disagreement", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.disagreement)),
     Metric("by estimation", NONNEGATIVE, 1, _cause(lambda c: c.at_instants.estimation)),
     Metric("between instants", NONNEGATIVE, 1, _cause(lambda c: c.between_instants.total)),
+    Metric("rogue: planning UAV's, a safe command existed", NONNEGATIVE, 1, _rogue(lambda r: r.involving_planner_safe_existed)),
+    Metric("rogue: UAV-slots without a safe command", NONNEGATIVE, 1, _rogue(lambda r: r.no_safe_command_slots)),
 )
 
 
