@@ -137,3 +137,27 @@ def test_every_violation_of_a_run_is_classified_once_and_the_record_keeps_it():
     assert m.truth_violations > 0
     assert m.causes.at_instants.total == m.truth_violations
     assert RunMetrics.from_dict(m.to_dict()) == m
+
+
+def test_a_window_of_the_average_distance_is_the_fallbacks_that_gave_it_up():
+    """UAV 0 circles 100 m above the node (mean distance 100 m < S = 160 m) for a window
+    of W = 3 slots; it flew its fallback, which gave up the average distance, in slot 1."""
+    p = ModelParams()
+    meta = {"params": p.to_dict(), "uav_S": [160.0, 140.0], "slots_done": 3}
+    log = SimLog.empty(meta, 3, 2, 1, p.L)
+    log.node_positions[:] = [[0.0, 0.0, 0.0]]
+    log.uav_states[0] = [[0.0, -30.0, 100.0, 0.0, 0.0], [1000.0, 0.0, 150.0, 0.0, 0.0]]
+    straight = [30.0, 0.0, 0.0]
+    for k in range(3):
+        log.commands[k] = [straight, straight]
+        log.plans[k, :, :, :] = np.array(straight)
+        log.uav_states[k + 1] = step(log.uav_states[k], log.commands[k], p.tau, p.g)
+    log.fallback[:] = False
+    log.given_up[:] = 0
+    log.fallback[1, 0], log.given_up[1, 0] = True, 3
+    verdicts = judge_run(log, FEASIBILITY_TOL)
+    violations = find_violations(log, verdicts)
+    assert [(v.spec.name, v.slots, v.uavs) for v in violations] == [("avg_distance", (0, 1, 2), (0,))]
+    assert dict(classify(log, verdicts).at_instants.fallback) == {"average_distance": 1}
+    log.fallback[1, 0] = False  # then it is UAV 0's own plan: in its own counterfactual, never disagreement
+    assert classify(log, verdicts).at_instants.estimation == 1
