@@ -157,3 +157,24 @@ def test_a_reachable_safe_first_step_keeps_s0_against_sampled_continuous_command
     errors = rng.normal(size=(2000, 3))
     errors *= 5.0 * rng.uniform(size=(2000, 1)) ** (1 / 3) / np.linalg.norm(errors, axis=1, keepdims=True)
     assert np.min(np.linalg.norm(other + errors - own, axis=1)) >= PAPER.S0 - 1e-9
+
+
+def test_in_flight_a_feasible_reachable_step_keeps_s0_from_a_rogue():
+    """The one-slot guarantee on the truth: tree-exact with reachable first-step safety,
+    UAV 0 rogue from slot 2 for 12 slots. Whenever UAV 1's plan was feasible (its rows
+    held with the estimates, errors within the bounds), the true pair is at least S_0
+    apart at t_k+1, whatever the rogue drew."""
+    from covert_nmpc.planners import PlanStatus
+    from covert_nmpc.sim.simulator import Simulation
+
+    text = preset_text("paper-case1") + '\n[[faults]]\nkind = "rogue"\nuav = 0\nstart = 2\nduration = 12\n'
+    text = text.replace("[planner]\n", "[planner]\nfirst_step_safe = true\n", 1) + '\n[planner.tree-exact]\nfirst_step_safe = "reachable"\n'
+    s = parse_scenario(text).with_backend("tree-exact").with_run(slots=14)
+    assert s.first_step_mode is FirstStepMode.REACHABLE
+    log = Simulation(s).run()
+    feasible = 0
+    for k in range(2, 14):
+        if log.status[k, 1] in (PlanStatus.OPTIMAL.code, PlanStatus.FEASIBLE.code):
+            feasible += 1
+            assert np.linalg.norm(log.uav_states[k + 1, 0, :3] - log.uav_states[k + 1, 1, :3]) >= PAPER.S0 - 1e-9
+    assert feasible >= 6
