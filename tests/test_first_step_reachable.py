@@ -178,3 +178,13 @@ def test_in_flight_a_feasible_reachable_step_keeps_s0_from_a_rogue():
             feasible += 1
             assert np.linalg.norm(log.uav_states[k + 1, 0, :3] - log.uav_states[k + 1, 1, :3]) >= PAPER.S0 - 1e-9
     assert feasible >= 6
+
+
+def test_the_study_of_the_modes_prints_a_row_per_mode(capsys):
+    from comparisons.experiments.first_step_modes import main, perfect_information
+
+    assert "uav_bounds = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]" in perfect_information(preset_text("fixed-wing-case3"))
+    assert main(["paper-case1", "--slots", "3", "--modes", "off,reachable", "--rogue", "0,1,2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and lines[2].startswith("| paper-case1 | off | 1 | ") and lines[3].startswith("| paper-case1 | reachable | 1 | ")
+    assert lines[0].count("|") == lines[2].count("|")
