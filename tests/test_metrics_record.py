@@ -119,8 +119,10 @@ def test_a_new_spec_brings_its_count_into_the_record_and_the_file(monkeypatch):
     assert d["ceiling_test_violations"] == int(above.sum()) and "ceiling_test_violations" in d["per_uav"][0]
     assert RunMetrics.from_dict(d) == m
     monkeypatch.setattr(registry, "CONSTRAINTS", registry.CONSTRAINTS[:-1])
+    between = {k: v for k, v in d["truth_causes"]["between_instants_by_constraint"].items() if k != "ceiling_test_violations"}
     assert RunMetrics.from_dict(d).to_dict() == {k: v for k, v in d.items() if k != "ceiling_test_violations"} | {
-        "per_uav": [{k: v for k, v in u.items() if k != "ceiling_test_violations"} for u in d["per_uav"]]
+        "per_uav": [{k: v for k, v in u.items() if k != "ceiling_test_violations"} for u in d["per_uav"]],
+        "truth_causes": d["truth_causes"] | {"between_instants_by_constraint": between},
     }
 
 

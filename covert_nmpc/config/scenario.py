@@ -25,8 +25,7 @@ from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
-from covert_nmpc.model.formulation import Formulation, TerminalSet
-from covert_nmpc.model.first_step import FirstStepMode
+from covert_nmpc.model.formulation import FirstStepMode, Formulation, TerminalSet
 from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.horizon import PlannerOptions, first_step_of, horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend

@@ -21,43 +21,18 @@ Later slots are replanned anyway. The two constraints are specs of the shared ch
 
 from __future__ import annotations
 
-import enum
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from covert_nmpc.model.channel import snr
 from covert_nmpc.model.control_grid import ControlGrid
+from covert_nmpc.model.formulation import FirstStepMode
 from covert_nmpc.model.kinematics import step
 
 if TYPE_CHECKING:
     from covert_nmpc.model.instance import PlanningInstance
     from covert_nmpc.model.params import ModelParams
-
-
-class FirstStepMode(enum.Enum):
-    """What the planner's first command is made safe against (docs/model.md section 10)."""
-
-    OFF = "off"  #: nothing: the paper's rules
-    GRID = "grid"  #: every grid command (14) of each other UAV from its estimated state
-    REACHABLE = "reachable"  #: every command of the box: the others' one-slot reachable sets
-
-    def __bool__(self) -> bool:
-        return self is not FirstStepMode.OFF
-
-    @classmethod
-    def of(cls, value: object, field: str = "first_step_safe") -> "FirstStepMode":
-        """A mode from a mode, its name, or a bool (the older key: true = grid, false = off)."""
-        from covert_nmpc.errors import InputError
-
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, bool):
-            return cls.GRID if value else cls.OFF
-        try:
-            return cls(value)
-        except ValueError:
-            raise InputError(field, f"must be one of off, grid, reachable (or true = grid, false = off), got {value!r}") from None
 
 
 def _integral_cos(beta: float, tau: float) -> tuple[float, float]:

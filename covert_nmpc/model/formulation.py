@@ -28,6 +28,8 @@ import enum
 
 import numpy as np
 
+from covert_nmpc.errors import InputError
+
 
 class Formulation(enum.Enum):
     PAPER = "paper"  #: (17)-(20) tightened for every UAV
@@ -37,6 +39,29 @@ class Formulation(enum.Enum):
 class TerminalSet(enum.Enum):
     NONE = "none"  #: no terminal condition (the paper)
     LEVEL_OFF = "level-off"  #: one slot from l = L levels off inside the band
+
+
+class FirstStepMode(enum.Enum):
+    """What the planner's first command is made safe against (docs/model.md section 10)."""
+
+    OFF = "off"  #: nothing: the paper's rules
+    GRID = "grid"  #: every grid command (14) of each other UAV from its estimated state
+    REACHABLE = "reachable"  #: every command of the box: the others' one-slot reachable sets
+
+    def __bool__(self) -> bool:
+        return self is not FirstStepMode.OFF
+
+    @classmethod
+    def of(cls, value: object, field: str = "first_step_safe") -> "FirstStepMode":
+        """A mode from a mode, its name, or a bool (the older key: true = grid, false = off)."""
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, bool):
+            return cls.GRID if value else cls.OFF
+        try:
+            return cls(value)
+        except ValueError:
+            raise InputError(field, f"must be one of off, grid, reachable (or true = grid, false = off), got {value!r}") from None
 
 
 def own_safety_margins(instance) -> np.ndarray:

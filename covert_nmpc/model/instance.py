@@ -17,8 +17,7 @@ import numpy as np
 
 from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
-from covert_nmpc.model.formulation import Formulation, TerminalSet
-from covert_nmpc.model.first_step import FirstStepMode
+from covert_nmpc.model.formulation import FirstStepMode, Formulation, TerminalSet
 from covert_nmpc.model.params import ModelParams
 from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
@@ -54,7 +53,7 @@ class PlanningInstance:
     weights: ``(N,)`` objective weights, or None for 1/S_h.
     meta: free-form provenance (scenario, slot, seed), kept on round trips.
     first_step_safe: what the planner's own first command is made safe against
-        (:class:`~covert_nmpc.model.first_step.FirstStepMode`: off, the others' grid
+        (:class:`~covert_nmpc.model.formulation.FirstStepMode`: off, the others' grid
         commands, or their one-slot reachable sets; a bool is read as off / grid).
     no_fly: no-fly zones (:mod:`covert_nmpc.model.specs.no_fly`), none by default.
     avg_constraint: which windows of the average distance (12)/(20) the plan keeps

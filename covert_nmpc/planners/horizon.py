@@ -18,8 +18,7 @@ from dataclasses import dataclass, replace
 
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError, enum_value
-from covert_nmpc.model.first_step import FirstStepMode
-from covert_nmpc.model.formulation import Formulation, TerminalSet
+from covert_nmpc.model.formulation import FirstStepMode, Formulation, TerminalSet
 from covert_nmpc.model.params import MAX_GRID_LEVELS, ModelParams
 
 #: Largest planning horizon accepted (slots), the bound of ``[model] L``.
