@@ -105,7 +105,7 @@ def _position_increments(ops, theta, psi, r: SlotRates):
     return dx, dy, dz
 
 
-def slot_rates(controls: np.ndarray, tau: float, g: float = GRAVITY) -> SlotRates:
+def slot_rates(controls: np.ndarray, tau: float | np.ndarray, g: float = GRAVITY) -> SlotRates:
     """The state-independent part of :func:`step` for ``controls (..., 3)``, to apply
     the same commands to many states with :func:`advance` (a grid search does)."""
     controls = np.asarray(controls, dtype=float)
@@ -129,7 +129,7 @@ def advance(states: np.ndarray, rates: SlotRates) -> np.ndarray:
     return out
 
 
-def step(states: np.ndarray, controls: np.ndarray, tau: float, g: float = GRAVITY) -> np.ndarray:
+def step(states: np.ndarray, controls: np.ndarray, tau: float | np.ndarray, g: float = GRAVITY) -> np.ndarray:
     """Advance states by one slot of length ``tau`` under constant controls.
 
     Parameters

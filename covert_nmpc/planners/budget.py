@@ -52,7 +52,8 @@ class ProblemSize:
     first_step_safe: bool = False
 
     @classmethod
-    def of(cls, params: ModelParams, n_uavs: int, n_nodes: int, first_step_safe: bool = False) -> "ProblemSize":
+    def of(cls, params: ModelParams, n_uavs: int, n_nodes: int, first_step_safe: object = False) -> "ProblemSize":
+        """``first_step_safe``: a bool or a first-step mode (any mode but off is estimated as the grid's)."""
         return cls(int(n_uavs), int(n_nodes), params.L, ControlGrid(params).size, bool(first_step_safe) and n_uavs > 1)
 
     @classmethod

@@ -23,6 +23,7 @@ import tracemalloc
 import numpy as np
 
 from covert_nmpc.model import ModelParams, PlanningInstance
+from covert_nmpc.model.formulation import FirstStepMode
 from covert_nmpc.planners.budget import ProblemSize, WorkEstimate, format_bytes
 
 #: (backend, N, M, L, n_mu = n_phi, first_step_safe); "fallback" is the shared rule alone.
@@ -56,7 +57,7 @@ def worst_case_instance(n: int, m: int, L: int, levels: int = 1, first_step_safe
     states = np.array([[0.0, 0.0, 5000.0 + 105.0 * h, 0.0, 0.0] for h in range(n)])
     nodes = np.zeros((m, L + 1, 3))
     nodes[:, :, 0] = np.arange(m)[:, None] * 10.0
-    return PlanningInstance(p, 0, states, np.ones(n), np.zeros(n), nodes, np.zeros(m), first_step_safe=first_step_safe)
+    return PlanningInstance(p, 0, states, np.ones(n), np.zeros(n), nodes, np.zeros(m), first_step_safe=FirstStepMode.of(first_step_safe))
 
 
 def ordinary_instance(n: int, m: int, L: int, levels: int = 1, first_step_safe: bool = False) -> PlanningInstance:
@@ -66,7 +67,7 @@ def ordinary_instance(n: int, m: int, L: int, levels: int = 1, first_step_safe: 
     states = np.column_stack([250 * np.cos(a), 250 * np.sin(a), np.full(n, 150.0), np.zeros(n), a + np.pi / 2])
     nodes = np.zeros((m, L + 1, 3))
     nodes[:, :, 0] = (np.arange(m)[:, None] - m / 2) * 10.0
-    return PlanningInstance(p, 0, states, np.full(n, 150.0), np.zeros(n), nodes, np.zeros(m), first_step_safe=first_step_safe)
+    return PlanningInstance(p, 0, states, np.full(n, 150.0), np.zeros(n), nodes, np.zeros(m), first_step_safe=FirstStepMode.of(first_step_safe))
 
 
 def estimate_of(backend: str, instance: PlanningInstance) -> WorkEstimate:

@@ -279,8 +279,8 @@ def classify(log: SimLog, verdicts: dict[ConstraintSpec, SpecVerdict]) -> TruthC
     rogue_counts = None
     if rogue.any():
         no_safe = 0
-        for k in np.flatnonzero(rogue.any(axis=1)):
-            for h in np.flatnonzero(log.alive[k] & ~rogue[k]):
+        for k in np.flatnonzero(rogue.any(axis=1)).tolist():
+            for h in np.flatnonzero(log.alive[k] & ~rogue[k]).tolist():
                 if (int(k), int(h)) not in safe_cache:
                     safe_cache[(int(k), int(h))] = safe_command_exists(log, int(k), int(h), rogue[k])
                 no_safe += int(not safe_cache[(int(k), int(h))])
