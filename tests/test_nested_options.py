@@ -64,7 +64,7 @@ def test_nmpc_sub_tables_load_into_their_groups_and_leave_the_rest_at_the_defaul
     o = parse_scenario(scenario("nmpc", NMPC_TABLES)).planner.options
     assert (o.nlp.abs_mode, o.nlp.sign_rounds, o.nlp.eps) == (AbsMode.SIGN_FIX, 5, 1e-3)
     assert (o.solver.name, o.solver.max_iter, o.solver.tol) == (NlpSolver.FATROP, 50, 1e-4)
-    assert (o.orchestration.n_starts, o.orchestration.warm_start, o.orchestration.time_budget_s) == (3, False, 1.0)
+    assert (o.orchestration.n_starts, o.orchestration.warm_start, o.orchestration.time_budget_s) == (3, False, None)
     assert (o.build.memory_limit_gib, o.build.jit) == (2.5, False)
 
 
@@ -146,7 +146,7 @@ def test_options_lists_the_groups_as_sub_tables(capsys):
     blocks = {b.split("\n", 1)[0]: b for b in out.split("\n\n")}
     assert set(blocks) >= {"[planner.nmpc.nlp]", "[planner.nmpc.solver]", "[planner.nmpc.orchestration]", "[planner.nmpc.build]"}
     assert re.search(r"^  max_iter +int +200 +iterations ", blocks["[planner.nmpc.solver]"], re.M)
-    assert re.search(r"^  time_budget_s +float +1\.0 +s ", blocks["[planner.nmpc.orchestration]"], re.M)
+    assert re.search(r"^  time_budget_s +float +unset +s ", blocks["[planner.nmpc.orchestration]"], re.M)
     assert "max_iter" not in blocks["[planner.nmpc.orchestration]"]
     assert main(["options", "hybrid"]) == 0
     blocks = {b.split("\n", 1)[0].split("  ")[0]: b for b in capsys.readouterr().out.split("\n\n")}

@@ -67,7 +67,8 @@ def test_options_lists_every_option_with_type_default_unit_and_meaning(capsys):
     assert main(["options", "nmpc"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("[planner.nmpc]") and "[planner.hybrid]" not in out
-    assert _row(out, "time_budget_s") == ["time_budget_s", "float", "1.0", "s", "wall-clock budget of one plan() call (all solves of one slot)"]
+    assert _row(out, "time_budget_s")[:4] == ["time_budget_s", "float", "unset", "s"]
+    assert "real-time mode" in " ".join(_row(out, "time_budget_s")[4:])
     assert _row(out, "name")[:3] == ["name", "ipopt | fatrop", '"ipopt"']
     assert main(["options", "tree-exact"]) == 0
     out = capsys.readouterr().out

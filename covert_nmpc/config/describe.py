@@ -59,6 +59,15 @@ def type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def optional_table(tp: Any) -> type | None:
+    """The dataclass X of a field typed ``X | None`` (an optional sub-table), else None."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(inner) == 1 and isinstance(inner[0], type) and dataclasses.is_dataclass(inner[0]):
+            return inner[0]
+    return None
+
+
 def default_text(f: dataclasses.Field) -> str:
     """The default of a field as TOML would spell it (``unset`` for None)."""
     if DEFAULT_TEXT in f.metadata:
@@ -89,9 +98,10 @@ def table_rows(cls: type, table: str, inherited_help: str = "", defaults: Any = 
         if f.metadata.get(INTERNAL) or f.name in hidden:
             continue
         tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
+        part_type = optional_table(tp) or (tp if dataclasses.is_dataclass(tp) else None)
+        if part_type is not None:  # a sub-table (an optional one, unset by default, shows its keys' defaults when given)
             part = getattr(defaults, f.name) if defaults is not None else field_default(f)
-            nested += table_rows(tp, f"{table}.{f.name}", f.metadata.get(HELP, ""), part, hidden_keys(cls, f.name, hidden))
+            nested += table_rows(part_type, f"{table}.{f.name}", f.metadata.get(HELP, ""), part, hidden_keys(cls, f.name, hidden))
             continue
         meaning = f.metadata.get(HELP, inherited_help)
         shown = value_text(getattr(defaults, f.name)) if defaults is not None and DEFAULT_TEXT not in f.metadata else default_text(f)

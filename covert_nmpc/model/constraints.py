@@ -162,15 +162,17 @@ class ConstraintMargins:
         return out
 
 
-def lexicographic_best(layers: np.ndarray, J: np.ndarray, tol: float = LEXICOGRAPHIC_TOL) -> int:
+def lexicographic_best(layers: np.ndarray, J: np.ndarray, tol: float = LEXICOGRAPHIC_TOL, j_tol: float | None = None) -> int:
     """Index of the best candidate by the fallback rule (docs/model.md section 7).
 
     ``layers (C, 3)`` are the candidates' :meth:`ConstraintMargins.layer_violations`, ``J
     (C,)`` their exact J. Keep the candidates within ``tol`` (relative to 1 or to the
     least) of the least violation of the first layer, of those the ones within ``tol``
-    of the least of the next layer, and so on; then the largest J (within ``tol``); then
-    the first. Deterministic: equal candidates in equal order give the same index.
+    of the least of the next layer, and so on; then the largest J (within ``j_tol``,
+    default ``tol``); then the first. Deterministic: equal candidates in equal order
+    give the same index.
     """
+    j_tol = tol if j_tol is None else j_tol
     layers = np.nan_to_num(np.asarray(layers, dtype=float), nan=np.inf)
     J = np.nan_to_num(np.asarray(J, dtype=float), nan=-np.inf)
     keep = np.arange(len(J))
@@ -179,7 +181,7 @@ def lexicographic_best(layers: np.ndarray, J: np.ndarray, tol: float = LEXICOGRA
         least = np.min(column)
         keep = keep[column <= least + tol * max(1.0, abs(least))]
     best = np.max(J[keep])
-    keep = keep[J[keep] >= best - tol * max(1.0, abs(best))] if np.isfinite(best) else keep
+    keep = keep[J[keep] >= best - j_tol * max(1.0, abs(best))] if np.isfinite(best) else keep
     return int(keep[0])
 
 

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, constraint_margins
+from covert_nmpc.model.constraints import FEASIBILITY_TOL, ConstraintMargins, Violation, ViolationWeights, constraint_margins
+from covert_nmpc.model.control_grid import ControlGrid
 from covert_nmpc.model.specs.base import Layer
 from covert_nmpc.model.specs.registry import objective_shares as _term_shares
 from covert_nmpc.model.instance import PlanningInstance
@@ -80,3 +81,61 @@ def score_plan(instance: PlanningInstance, controls: np.ndarray, tol: float = FE
     shares = objective_shares(instance, tracks)
     margins = constraint_margins(tracks, instance)
     return PlanScore(float(np.sum(shares)), shares, tracks, margins, tol)
+
+
+@dataclass(frozen=True)
+class BatchScore:
+    """What the shared model says of a batch of joint plans ``(B, N, L, 3)``: exact J
+    ``(B,)``, feasibility at ``FEASIBILITY_TOL`` ``(B,)`` and the weighted violation of
+    each layer of the fallback rule ``(B, len(Layer))`` (docs/model.md section 7)."""
+
+    objective: np.ndarray
+    feasible: np.ndarray
+    layers: np.ndarray
+
+    def take(self, index: np.ndarray) -> "BatchScore":
+        """The scores of the plans at ``index``."""
+        return BatchScore(self.objective[index], self.feasible[index], self.layers[index])
+
+    def join(self, other: "BatchScore") -> "BatchScore":
+        """These scores followed by ``other``'s."""
+        return BatchScore(*(np.concatenate([a, b]) for a, b in ((self.objective, other.objective), (self.feasible, other.feasible), (self.layers, other.layers))))
+
+
+def score_batch(instance: PlanningInstance, controls: np.ndarray, weights: ViolationWeights = ViolationWeights(), chunk: int | None = None) -> BatchScore:
+    """:func:`score_plan` of every plan of ``controls (B, N, L, 3)`` at once (the same
+    rollout, objective and margins, batched), in chunks of at most ``chunk`` plans (None:
+    one batch) so that memory stays bounded; ``weights`` weigh the constraints inside
+    each layer."""
+    controls = np.asarray(controls, dtype=float)
+    step = controls.shape[0] if chunk is None else max(1, int(chunk))
+    parts = []
+    for lo in range(0, controls.shape[0], max(step, 1)):
+        tracks = plan_tracks(instance, controls[lo : lo + step])
+        margins = constraint_margins(tracks, instance)
+        J = np.sum(objective_shares(instance, tracks), axis=-1)
+        feasible = np.asarray(margins.feasible(FEASIBILITY_TOL), dtype=bool) & np.isfinite(J)
+        parts.append((J, feasible, np.asarray(margins.layer_violations(weights), dtype=float)))
+    if not parts:
+        return BatchScore(np.zeros(0), np.zeros(0, dtype=bool), np.zeros((0, 0)))
+    return BatchScore(*(np.concatenate(column) for column in zip(*parts)))
+
+
+def shifted(controls: np.ndarray) -> np.ndarray:
+    """The previous slot's plan moved one slot ahead, its last command held."""
+    controls = np.asarray(controls, dtype=float)
+    return np.concatenate([controls[:, 1:, :], controls[:, -1:, :]], axis=1)
+
+
+def valid_plan(instance: PlanningInstance, controls: np.ndarray | None) -> bool:
+    """A plan a search can start from: right shape, finite, speeds > 0."""
+    if controls is None:
+        return False
+    controls = np.asarray(controls, dtype=float)
+    return controls.shape == (instance.n_uavs, instance.L, 3) and bool(np.all(np.isfinite(controls))) and bool(np.all(controls[..., 0] > 0))
+
+
+def into_box(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
+    """Commands clipped to the hull of the grid (docs/model.md section 6)."""
+    grid = ControlGrid(instance.params)
+    return np.clip(np.asarray(controls, dtype=float), grid.lower, grid.upper)

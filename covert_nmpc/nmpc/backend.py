@@ -52,10 +52,12 @@ KeyboardInterrupt (no further start, no retry).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance
+from covert_nmpc.model.plan import score_batch
 from covert_nmpc.nmpc.constraints import constraint_bounds
 from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.fallback_nlp import RelaxedNlp
@@ -78,6 +80,7 @@ from covert_nmpc.nmpc.warm_start import (
 )
 from covert_nmpc.planners.base import Planner, PlannerContext, PlanResult, PlanStatus, SearchOutcome
 from covert_nmpc.planners.budget import ProblemSize, WorkEstimate
+from covert_nmpc.planners.cem import cem_estimate, cem_search, distinct_plans, lexicographic_ranking, search_rng
 from covert_nmpc.planners.fallback import fallback_plan
 from covert_nmpc.planners.capabilities import BackendCapabilities
 from covert_nmpc.planners.spec import BackendSpec
@@ -157,7 +160,7 @@ class NmpcPlanner(Planner):
         o = self.options
         if o.orchestration.time_budget_s is None:
             return None
-        return o.orchestration.time_budget_s / (o.orchestration.n_starts * self._rounds())
+        return o.orchestration.time_budget_s / (o.start_count * self._rounds())
 
     def _rounds(self) -> int:
         return self.options.nlp.sign_rounds if self.options.nlp.abs_mode is AbsMode.SIGN_FIX else 1
@@ -167,13 +170,16 @@ class NmpcPlanner(Planner):
         shape = ProblemShape.of(instance)
         built, build_time = self.solver_for(shape)
         notes: list[str] = [built.jit_note] if built.jit_note else []
+        stats = {"build_time_s": 0.0, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         starts = self._starts(instance, seed_controls, notes, built, shape)
+        if o.global_search is not None:
+            starts = self._global_starts(instance, starts, notes, stats)
         if any(s.duals is not None for s in starts):
             build_time += built.ensure(warm=True)  # one-off, like the build
+        stats["build_time_s"] = build_time
         clock = time.perf_counter()  # the time budget covers the solves, not the one-off builds
         V = built.problem.variables
         lbx, ubx = V.bounds(instance, o.nlp.backoff)
-        stats = {"build_time_s": build_time, "nlp_solves": 0.0, "nlp_converged": 0.0, "nlp_iterations": 0.0, "nlp_time_s": 0.0, "nlp_warm_solves": 0.0}
         if np.any(lbx > ubx):
             notes.append("robust altitude band Z_min + D_h <= z <= Z_max - D_h is empty")
             return self._finish(instance, [], starts, stats, notes, infeasible=True)
@@ -242,6 +248,29 @@ class NmpcPlanner(Planner):
                 break
             starts.append(extra)
         return starts
+
+    def _global_starts(self, instance: PlanningInstance, starts: list[Start], notes: list[str], stats: dict[str, float]) -> list[Start]:
+        """The starts of the global search (docs/nmpc.md): the backend's own first start,
+        then the best distinct candidates by the fallback rule among the other starts, the
+        shifted previous plan (also when a seed is given) and the cross-entropy elites
+        (:mod:`covert_nmpc.planners.cem`), up to ``global_search.starts`` in all."""
+        gs, weights = self.options.global_search, self.context.fallback_weights
+        began = time.perf_counter()
+        own, anchors = starts[0], list(starts)
+        shift = self.warm_plan(instance)
+        if shift is not None and all(a.label != "shift" for a in anchors):
+            anchors.append(Start("shift", shift))
+        found = cem_search(instance, gs, search_rng(self.context.seed, instance), [a.controls for a in anchors], weights)
+        pool = anchors[1:] + [Start(f"cem {k}", c) for k, c in enumerate(found.controls)]
+        score = score_batch(instance, np.stack([c.controls for c in pool]), weights)
+        order = lexicographic_ranking(score.layers, score.objective, len(pool))
+        picks = distinct_plans(np.stack([pool[k].controls for k in order]), gs.starts - 1, gs.distinct, instance, taken=[own.controls])
+        chosen = [own] + [pool[order[k]] for k in picks]
+        stats["search_samples"] = float(found.scored)
+        stats["search_time_s"] = time.perf_counter() - began
+        stats["search_starts"] = float(len(chosen))
+        notes.append(f"global search: {found.scored} plans scored, best J = {found.objective[0]:.6g}; starts {', '.join(c.label for c in chosen)}")
+        return chosen
 
     def warm_plan(self, instance: PlanningInstance) -> np.ndarray | None:
         """The previous slot's plan shifted by one slot, in the box: the warm start of an
@@ -383,7 +412,11 @@ class NmpcPlanner(Planner):
 
 def estimate(size: ProblemSize, options: NmpcOptions = NmpcOptions()) -> WorkEstimate:
     """The backend's memory and work estimate (:func:`covert_nmpc.nmpc.estimate.nmpc_estimate`)."""
-    return nmpc_estimate(size, options.solver.max_iter, options.orchestration.n_starts)
+    nlp = nmpc_estimate(size, options.solver.max_iter, options.start_count)
+    if options.global_search is None:
+        return nlp
+    memory, operations = cem_estimate(size, options.global_search)  # before the NLP solves, its memory freed
+    return replace(nlp, bytes=max(nlp.bytes, memory), operations=nlp.operations + operations)
 
 
 def _make(context: PlannerContext, options: NmpcOptions) -> NmpcPlanner:

@@ -21,7 +21,10 @@ With ``sign_fix`` the grid optimum also seeds an NMPC with the sign-fixing
 treatment of |dd| (:class:`~covert_nmpc.nmpc.options.AbsMode`; the seed is its only
 start): the two treatments stop at different local maxima on some instances, so the
 better of both is kept.
-``nmpc.orchestration.n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC.
+``nmpc.orchestration.n_starts`` > 1 adds constant grid plans as further starts of the seeded NMPC;
+``[planner.hybrid.nmpc.global_search]`` makes the tree's optimum (the seed), the NMPC part's
+shifted previous plan and the cross-entropy elites candidates of the NMPC's starts
+(docs/nmpc.md, "Global search").
 
 The plan returned is the best by the exact J among the feasible results (each part
 comes back through the planner template, so its ``objective`` is the shared model's
@@ -144,7 +147,7 @@ class HybridOptions(PlannerOptions):
         if abs_mode is None:
             return self.nmpc
         return replace(
-            self.nmpc, nlp=replace(self.nmpc.nlp, abs_mode=abs_mode), orchestration=replace(self.nmpc.orchestration, n_starts=1)
+            self.nmpc, nlp=replace(self.nmpc.nlp, abs_mode=abs_mode), orchestration=replace(self.nmpc.orchestration, n_starts=1), global_search=None
         )
 
 
@@ -264,7 +267,7 @@ class _Part:
 def estimate(size: ProblemSize, options: HybridOptions = HybridOptions()) -> WorkEstimate:
     """The larger of its parts' estimates (they run one after the other)."""
     tree = exact_estimate(replace(size, L=options.tree_horizon_at(size.L)), options.tree)
-    nlp = nmpc_estimate(size, options.nmpc.solver.max_iter, options.nmpc.orchestration.n_starts)
+    nlp = nmpc_estimate(size, options.nmpc.solver.max_iter, options.nmpc.start_count)
     parts = 2 if options.sign_fix else 1
     big = max(tree, nlp, key=lambda e: e.bytes)
     return WorkEstimate("hybrid", size, big.bytes, tree.operations + parts * nlp.operations, f"its {big.backend} part: {big.dominant}")

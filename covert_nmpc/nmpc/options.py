@@ -17,6 +17,9 @@ four groups, each a sub-table, split by what a setting changes:
 - :class:`NmpcBuild` ``[planner.nmpc.build]``: how the NLP is built and what it may
   cost (compiled C, the cache directory of the compiled NLPs, the memory limit checked
   before the NLP is built). A change here changes no number of a plan.
+- :class:`GlobalStarts` ``[planner.nmpc.global_search]``, unset by default: the global
+  search (:mod:`covert_nmpc.planners.cem`) that proposes the NLP's starts; giving the
+  table, even empty, turns it on.
 
 One NLP is built per :class:`ProblemShape` (N UAVs, M nodes, L slots, and what the
 constraint specs add: with first-step safety the planner's index and the grid size)
@@ -36,6 +39,7 @@ from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.specs import active_constraints, registered_constraints
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
+from covert_nmpc.planners.cem import CemOptions
 from covert_nmpc.planners.horizon import PlannerOptions
 
 
@@ -117,7 +121,9 @@ class NmpcSolverOptions:
 class NmpcOrchestration:
     """What one ``plan()`` call does around the solves (``[planner.nmpc.orchestration]``)."""
 
-    time_budget_s: float | None = option(1.0, "wall-clock budget of one plan() call (all solves of one slot)", "s")
+    time_budget_s: float | None = option(
+        None, "real-time mode: wall-clock budget of one plan() call (all solves of one slot); unset: none, the work is bounded by the solver iterations, the starts and the samples, so a flight does not depend on the load of the machine", "s"
+    )
     n_starts: int = option(1, "initial guesses solved per slot (1: the warm start or the seed only)")
     warm_start: bool = option(True, "start from the previous slot's plan, shifted by one slot")
     retry: bool = option(True, "when no start converged and at most half the budget is spent, solve once more from the fallback rule's plan")
@@ -134,6 +140,23 @@ class NmpcOrchestration:
             _positive(self, "time_budget_s")
         _integer(self, "n_starts", 1)
         _flags(self, "warm_start", "retry", "accept_unconverged")
+
+
+@dataclass(frozen=True)
+class GlobalStarts(CemOptions):
+    """The global search that proposes the NLP's starts (``[planner.nmpc.global_search]``,
+    docs/nmpc.md): the cross-entropy search's keys and how many of its candidates are refined."""
+
+    starts: int = option(
+        3, "NLP starts per slot: the backend's own first start and the best distinct candidates (shifted previous plan, seed, cross-entropy elites) by the fallback rule; giving the table turns the search on"
+    )
+    distinct: float = option(0.05, "two candidates are distinct when some command differs by more than this fraction of its box width")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _integer(self, "starts", 1)
+        if not _is_number(self.distinct) or not 0 <= self.distinct <= 1:
+            raise InputError("distinct", f"must be a number in [0, 1], got {self.distinct!r}")
 
 
 @dataclass(frozen=True)
@@ -177,12 +200,22 @@ class NmpcOptions(PlannerOptions):
     solver: NmpcSolverOptions = option(factory=NmpcSolverOptions, help="how one NLP solve runs")
     orchestration: NmpcOrchestration = option(factory=NmpcOrchestration, help="what one plan() call does around the solves")
     build: NmpcBuild = option(factory=NmpcBuild, help="how the NLP is built and what it may cost")
+    global_search: GlobalStarts | None = option(
+        None, "the global search that proposes the NLP's starts (a table; unset: off, the starts of [planner.nmpc.orchestration])", default_text="unset (off)"
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
         for name, cls in (("nlp", NmpcNlp), ("solver", NmpcSolverOptions), ("orchestration", NmpcOrchestration), ("build", NmpcBuild)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(name, f"must be a {cls.__name__} ([planner.nmpc.{name}] table), got {getattr(self, name)!r}")
+        if self.global_search is not None and not isinstance(self.global_search, GlobalStarts):
+            raise InputError("global_search", f"must be a GlobalStarts ([planner.nmpc.global_search] table), got {self.global_search!r}")
+
+    @property
+    def start_count(self) -> int:
+        """The NLP starts of one slot: the global search's ``starts`` when it is on, else ``n_starts``."""
+        return self.orchestration.n_starts if self.global_search is None else self.global_search.starts
 
 
 @dataclass(frozen=True)

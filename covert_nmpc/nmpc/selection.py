@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_nmpc.model import FEASIBILITY_TOL, PlanningInstance, ViolationWeights, constraint_margins
+from covert_nmpc.model import PlanningInstance, ViolationWeights
 from covert_nmpc.model.constraints import lexicographic_best
-from covert_nmpc.model.plan import objective_shares, plan_tracks
+from covert_nmpc.model.plan import score_batch
 from covert_nmpc.nmpc.solver import Duals
 
 
@@ -52,12 +52,7 @@ class Scored:
 
 
 def score_candidates(instance: PlanningInstance, candidates: list[Candidate], weights: ViolationWeights = ViolationWeights()) -> Scored:
-    """Score all candidates at once (batched over the shared model); ``weights`` weigh
-    the constraints inside each layer."""
-    stack = np.stack([c.controls for c in candidates])  # (K, N, L, 3)
-    tracks = plan_tracks(instance, stack)
-    margins = constraint_margins(tracks, instance)
-    J = np.sum(objective_shares(instance, tracks), axis=-1)
-    feasible = np.asarray(margins.feasible(FEASIBILITY_TOL), dtype=bool) & np.isfinite(J)
-    violation = np.asarray(margins.layer_violations(weights), dtype=float)
-    return Scored(tuple(candidates), J, feasible, violation)
+    """Score all candidates at once (batched over the shared model, :func:`~covert_nmpc.model.plan.score_batch`);
+    ``weights`` weigh the constraints inside each layer."""
+    score = score_batch(instance, np.stack([c.controls for c in candidates]), weights)  # (K, N, L, 3)
+    return Scored(tuple(candidates), score.objective, score.feasible, score.layers)

@@ -16,12 +16,14 @@ import numpy as np
 
 from covert_nmpc.model import ControlGrid, PlanningInstance
 from covert_nmpc.model.disguise import track_distances
-from covert_nmpc.model.plan import plan_tracks
+from covert_nmpc.model.plan import into_box, plan_tracks, shifted, valid_plan
 from covert_nmpc.nmpc.constraints import RowGroup
 from covert_nmpc.nmpc.cost import signs_of
 from covert_nmpc.nmpc.solver import Duals
 from covert_nmpc.nmpc.variables import VarLayout
 from covert_nmpc.planners.fallback import fallback_plan
+
+__all__ = ["FALLBACK_START", "Start", "constant_grid_plans", "fallback_start", "initial_vector", "into_box", "shifted", "shifted_duals", "sign_parameters", "valid_plan"]
 
 
 @dataclass(frozen=True)
@@ -43,12 +45,6 @@ def fallback_start(instance: PlanningInstance) -> Start:
     the cold start, and the retry when every other start failed."""
     controls, _, _ = fallback_plan(instance)
     return Start(FALLBACK_START, controls)
-
-
-def shifted(controls: np.ndarray) -> np.ndarray:
-    """The previous slot's plan moved one slot ahead, its last command held."""
-    controls = np.asarray(controls, dtype=float)
-    return np.concatenate([controls[:, 1:, :], controls[:, -1:, :]], axis=1)
 
 
 def shifted_duals(layout: VarLayout, groups: Sequence[RowGroup], duals: Duals) -> Duals:
@@ -96,20 +92,6 @@ def constant_grid_plans(grid: ControlGrid, n_uavs: int, L: int, count: int) -> l
         controls = np.repeat(grid.commands[picks][:, None, :], L, axis=1)
         out.append(Start(f"grid {picks[0]}", controls))
     return out
-
-
-def valid_plan(instance: PlanningInstance, controls: np.ndarray | None) -> bool:
-    """A plan the NLP can start from: right shape, finite, speeds > 0."""
-    if controls is None:
-        return False
-    controls = np.asarray(controls, dtype=float)
-    return controls.shape == (instance.n_uavs, instance.L, 3) and bool(np.all(np.isfinite(controls))) and bool(np.all(controls[..., 0] > 0))
-
-
-def into_box(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
-    """Commands clipped to the hull of the grid (docs/model.md section 6)."""
-    grid = ControlGrid(instance.params)
-    return np.clip(np.asarray(controls, dtype=float), grid.lower, grid.upper)
 
 
 def initial_vector(layout: VarLayout, instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:

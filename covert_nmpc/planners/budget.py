@@ -71,6 +71,20 @@ class ProblemSize:
         return f"N = {self.n_uavs} UAVs, M = {self.n_nodes} nodes, L = {self.L}, K = {self.K}"
 
 
+def plan_score_bytes(size: ProblemSize) -> int:
+    """Working memory of scoring one joint plan by the shared model (the joint tracks,
+    the margins of :func:`~covert_nmpc.model.constraint_margins` and the objective),
+    measured; the fallback rule and the sampling search score plans in chunks of it."""
+    n, m, L = size.n_uavs, size.n_nodes, size.L
+    first = 80 * (n - 1) * size.K if size.first_step_safe else 0  # distances to the others' K reachable points
+    return 8 * (6 * n * (L + 1) + 8 * n * m * (L + 1) + 8 * size.pairs * L + 4 * m * L + 32) + first
+
+
+def score_chunk(size: ProblemSize) -> int:
+    """Plans scored per batch so that a batch stays within :data:`FALLBACK_CHUNK_BYTES`."""
+    return max(1, FALLBACK_CHUNK_BYTES // plan_score_bytes(size))
+
+
 @dataclass(frozen=True)
 class WorkEstimate:
     """Estimated peak memory (bytes, an upper bound) and work (elementary array

@@ -40,7 +40,7 @@ from covert_nmpc.model.constraints import lexicographic_best, lexicographically_
 from covert_nmpc.model.specs import Layer
 from covert_nmpc.model.plan import objective_shares
 from covert_nmpc.model.kinematics import rollout
-from covert_nmpc.planners.budget import FALLBACK_CHUNK_BYTES, ProblemSize, WorkEstimate
+from covert_nmpc.planners.budget import ProblemSize, WorkEstimate, plan_score_bytes, score_chunk
 
 #: Enumerate all K^L sequences per UAV up to this many; beyond, use a reduced set.
 MAX_FALLBACK_SEQUENCES = 4096
@@ -81,26 +81,14 @@ def _candidate_sequences(grid: ControlGrid, L: int, start_idx: np.ndarray) -> np
     return np.concatenate([_held(subset, subset, L), start_idx])
 
 
-def _per_candidate_bytes(size: ProblemSize) -> int:
-    """Working memory of evaluating one candidate (the joint tracks and the margins of
-    :func:`~covert_nmpc.model.constraint_margins` and the objective), measured."""
-    n, m, L = size.n_uavs, size.n_nodes, size.L
-    first = 80 * (n - 1) * size.K if size.first_step_safe else 0  # distances to the others' K reachable points
-    return 8 * (6 * n * (L + 1) + 8 * n * m * (L + 1) + 8 * size.pairs * L + 4 * m * L + 32) + first
-
-
-def _chunk(size: ProblemSize) -> int:
-    return max(1, FALLBACK_CHUNK_BYTES // _per_candidate_bytes(size))
-
-
 def fallback_estimate(size: ProblemSize) -> tuple[int, float]:
     """Peak memory (bytes) and operations of :func:`fallback_plan` for ``size``."""
     n, L = size.n_uavs, size.L
     count = candidate_count(size)
     tracks = 8 * n * count * ((L + 1) * 5 + L * 3 + L)  # tracks, candidate controls and sequences
     project = 8 * 3 * L * size.K * 4  # projecting one UAV's start onto the grid
-    work = min(count, _chunk(size)) * _per_candidate_bytes(size)
-    operations = MAX_ROUNDS * n * count * _per_candidate_bytes(size) / 8
+    work = min(count, score_chunk(size)) * plan_score_bytes(size)
+    operations = MAX_ROUNDS * n * count * plan_score_bytes(size) / 8
     return tracks + project + work, operations
 
 
@@ -138,7 +126,7 @@ def fallback_plan(
         choice = np.array([np.argmin(np.sum(cands != start_idx[h], axis=1)) for h in range(n)])
     else:  # the start sequences close the candidate list
         choice = len(cands) - n + np.arange(n)
-    chunk = _chunk(ProblemSize.of_instance(instance))
+    chunk = score_chunk(ProblemSize.of_instance(instance))
 
     def evaluate(h: int) -> tuple[np.ndarray, np.ndarray]:
         fixed = tracks[np.arange(n), choice][None]  # (1, N, L+1, 5)

@@ -29,6 +29,7 @@ BUILTIN_BACKENDS: dict[str, str] = {
     "tree-brute": "tree_search.backends:BRUTE_SPEC",
     "nmpc": "covert_nmpc.nmpc.backend:SPEC",
     "hybrid": "covert_nmpc.nmpc.hybrid:SPEC",
+    "sampling": "covert_nmpc.planners.sampling:SPEC",
     "random": "covert_nmpc.planners.random_planner:SPEC",
 }
 

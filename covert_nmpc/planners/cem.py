@@ -1,0 +1,210 @@
+"""The sampling search: the cross-entropy method over the continuous command box.
+
+One search looks for the whole team's plan, N UAVs x L slots x (v, mu, phi), in the box
+of docs/model.md section 6 (the hull of the grid (14)). Each of a fixed number of
+iterations draws a fixed number of plans from a Gaussian per command (mean and spread
+per UAV, slot and component), clipped to the box, and scores every one with the shared
+model's batch rollout, the exact J of (13) and the margins of every active constraint
+spec (:func:`~covert_nmpc.model.plan.score_batch`: whatever rows a spec adds are judged
+as the shared checker judges them). Plans are ranked as the fallback rule ranks them
+(:func:`~covert_nmpc.model.constraints.lexicographic_best`): least violation of the
+safety layer, then of surveillance, then of the average distance, then the largest J.
+The best ``elites`` refit the distribution (mean and spread, smoothed with the previous
+ones) and join the next iteration's population, so the best plan found is never lost
+("elites first").
+
+**Work is deterministic**: samples x iterations plans are scored, whatever the machine
+and its load; no clock enters.
+
+**[choice] Randomness and the team.** Every UAV plans the team's plan by itself. The
+draws come from a generator seeded with the run's seed and the slot only
+(:func:`search_rng`), never the UAV's index, so every UAV of a slot draws the same
+standard normals; with ``from_starts = false`` the first distribution is also the
+same for every UAV (straight level flight at full speed, the box's spread), and a
+UAV's search then depends on nothing but the seed, the slot and its estimates: UAVs
+with close estimates see close populations. With ``from_starts = true`` (default) the
+given starts (the shifted previous plan, a seed) join the first population and centre
+the first distribution: better plans, but private information enters.
+**[choice] Near-equal maxima** (the same layer violations, J within ``tie_tol`` of
+the best, relative to 1 or to the best) are broken by draw order: the plan drawn
+first (iteration, then index in the iteration's draws; the given starts after every
+draw) wins, a rule that depends on the shared draws only, not on which UAV plans.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_nmpc.config.docfield import option
+from covert_nmpc.errors import InputError
+from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights
+from covert_nmpc.model.constraints import LEXICOGRAPHIC_TOL, lexicographic_best
+from covert_nmpc.model.plan import score_batch
+from covert_nmpc.planners.budget import ProblemSize, plan_score_bytes, score_chunk
+
+#: The stream of the run's seeds that the sampling search draws from (the estimators
+#: use stream 1: :mod:`covert_nmpc.sim.simulator`).
+SEARCH_STREAM = 19
+#: Key of the given starts in the draw order: after every draw of any iteration.
+START_KEY = 1 << 40
+
+
+def _check_int(value: object, name: str, least: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise InputError(name, f"must be an integer >= {least}, got {value!r}")
+
+
+def _check_fraction(value: object, name: str, low: float, high: float, low_open: bool) -> None:
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and np.isfinite(value)
+    ok = ok and (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        raise InputError(name, f"must be a number in {'(' if low_open else '['}{low:g}, {high:g}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class CemOptions:
+    """The cross-entropy search's settings (a fixed amount of work per plan)."""
+
+    samples: int = option(256, "plans drawn per iteration (each the whole team's N x L x 3 commands)", "plans")
+    iterations: int = option(8, "iterations of the cross-entropy method (fixed: the work is samples x iterations scored plans)", "iterations")
+    elites: int = option(16, "best plans by the fallback rule kept per iteration: they refit the distribution and join the next population", "plans")
+    smoothing: float = option(0.7, "weight of the elites' mean and spread in each update, in (0, 1] (1: replace the previous ones)")
+    init_spread: float = option(0.5, "first standard deviation of every command, as a fraction of its box half-width")
+    min_spread: float = option(0.02, "least standard deviation of every command, as a fraction of its box half-width")
+    tie_tol: float = option(1e-3, "near-equal maxima: same layer violations and J within this of the best (relative to 1 or to it); the plan drawn first wins")
+    from_starts: bool = option(True, "the given starts (shifted previous plan, seed) join the first population and centre it; false: every UAV starts from the same straight level flight")
+
+    def __post_init__(self) -> None:
+        _check_int(self.samples, "samples", 1)
+        _check_int(self.iterations, "iterations", 1)
+        _check_int(self.elites, "elites", 1)
+        if self.elites > self.samples:
+            raise InputError("elites", f"must be at most samples = {self.samples}, got {self.elites}")
+        _check_fraction(self.smoothing, "smoothing", 0.0, 1.0, True)
+        _check_fraction(self.init_spread, "init_spread", 0.0, 10.0, True)
+        _check_fraction(self.min_spread, "min_spread", 0.0, 10.0, False)
+        _check_fraction(self.tie_tol, "tie_tol", 0.0, 1.0, False)
+        if not isinstance(self.from_starts, bool):
+            raise InputError("from_starts", f"must be true or false, got {self.from_starts!r}")
+
+
+@dataclass(frozen=True)
+class CemResult:
+    """The final elites of one search, best first (the first is the search's plan).
+
+    ``controls (E, N, L, 3)``, their exact ``objective (E,)``, ``feasible (E,)``,
+    layered violations ``layers (E, len(Layer))`` and draw ``keys (E,)``; ``scored``:
+    plans scored in all (the work)."""
+
+    controls: np.ndarray
+    objective: np.ndarray
+    feasible: np.ndarray
+    layers: np.ndarray
+    keys: np.ndarray
+    scored: int
+
+    @property
+    def best(self) -> np.ndarray:
+        return self.controls[0]
+
+
+def search_rng(seed: int, instance: PlanningInstance) -> np.random.Generator:
+    """The generator of one search: the run's ``seed`` and the instance's slot
+    (``meta["slot"]``, 0 when it has none) only, the same for every UAV of the team."""
+    return np.random.default_rng([int(seed), SEARCH_STREAM, int(instance.meta.get("slot", 0))])
+
+
+def lexicographic_ranking(layers: np.ndarray, J: np.ndarray, count: int, j_tol: float = LEXICOGRAPHIC_TOL) -> np.ndarray:
+    """Indices of the ``count`` best candidates by the fallback rule, best first: the
+    :func:`~covert_nmpc.model.constraints.lexicographic_best` of the candidates, then of
+    the others, and so on (ties to the first in the given order)."""
+    left = np.arange(len(J))
+    out = []
+    for _ in range(min(count, len(J))):
+        pick = lexicographic_best(layers[left], J[left], j_tol=j_tol)
+        out.append(left[pick])
+        left = np.delete(left, pick)
+    return np.array(out, dtype=np.int64)
+
+
+def half_width(instance: PlanningInstance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The box's lower and upper corners and half-widths ``(3,)`` (docs/model.md section 6)."""
+    grid = ControlGrid(instance.params)
+    return grid.lower, grid.upper, (grid.upper - grid.lower) / 2
+
+
+def cem_estimate(size: ProblemSize, options: CemOptions) -> tuple[int, float]:
+    """Peak memory (bytes) and operations of one :func:`cem_search`."""
+    population = options.samples + options.elites + 4
+    held = 8 * population * size.n_uavs * size.L * 3 * 3  # draws, clipped plans, elites
+    work = min(population, score_chunk(size)) * plan_score_bytes(size)
+    return held + work, float(options.iterations * population * plan_score_bytes(size) / 8)
+
+
+def cem_search(
+    instance: PlanningInstance,
+    options: CemOptions,
+    rng: np.random.Generator,
+    starts: list[np.ndarray] = (),
+    weights: ViolationWeights = ViolationWeights(),
+) -> CemResult:
+    """Run the cross-entropy method on ``instance`` (see the module's docstring).
+
+    ``starts``: plans ``(N, L, 3)`` in the box that join the first population and
+    centre the first distribution (their best by the fallback rule) when
+    ``options.from_starts``; ignored otherwise.
+    """
+    n, L = instance.n_uavs, instance.L
+    lo, hi, half = half_width(instance)
+    chunk = score_chunk(ProblemSize.of_instance(instance))
+    used = [np.asarray(s, dtype=float) for s in starts] if options.from_starts else []
+    # the population: elites kept from the last iteration, in draw order, then new draws
+    controls = np.stack(used) if used else np.zeros((0, n, L, 3))
+    keys = START_KEY + np.arange(len(used), dtype=np.int64)
+    score = score_batch(instance, controls, weights, chunk) if used else None
+    if used:
+        mean = controls[lexicographic_best(score.layers, score.objective)]
+    else:
+        mean = np.broadcast_to(np.array([hi[0], 0.0, 0.0]), (n, L, 3)).copy()  # straight level flight at full speed
+    spread = np.broadcast_to(options.init_spread * half, (n, L, 3)).copy()
+    floor = options.min_spread * half
+    scored = len(used)
+    for it in range(options.iterations):
+        draws = np.clip(mean + spread * rng.standard_normal((options.samples, n, L, 3)), lo, hi)
+        new = score_batch(instance, draws, weights, chunk)
+        scored += options.samples
+        draw_keys = it * options.samples + np.arange(options.samples, dtype=np.int64)
+        if score is None:
+            controls, keys, score = draws, draw_keys, new
+        else:
+            controls, keys, score = np.concatenate([controls, draws]), np.concatenate([keys, draw_keys]), score.join(new)
+        order = np.argsort(keys, kind="stable")  # ties go to the earliest draw
+        elite = order[lexicographic_ranking(score.layers[order], score.objective[order], options.elites)]
+        controls, keys, score = controls[elite], keys[elite], score.take(elite)
+        a = options.smoothing
+        mean = a * controls.mean(axis=0) + (1 - a) * mean
+        spread = np.maximum(a * controls.std(axis=0) + (1 - a) * spread, floor)
+    # the final choice among near-equal maxima: the earliest draw
+    order = np.argsort(keys, kind="stable")
+    first = order[lexicographic_best(score.layers[order], score.objective[order], j_tol=options.tie_tol)]
+    rank = np.concatenate([[first], [k for k in range(len(keys)) if k != first]]).astype(np.int64)
+    return CemResult(controls[rank], score.objective[rank], score.feasible[rank], score.layers[rank], keys[rank], scored)
+
+
+def distinct_plans(controls: np.ndarray, count: int, distance: float, instance: PlanningInstance, taken: list[np.ndarray] = ()) -> list[int]:
+    """Indices of up to ``count`` plans of ``controls (C, N, L, 3)``, in their order, each
+    distinct from the ``taken`` plans and from the ones picked before it: some command
+    differs by more than ``distance`` times its box width."""
+    lo, hi, half = half_width(instance)
+    width = np.where(half > 0, 2 * half, 1.0)
+    kept = [np.asarray(t, dtype=float) for t in taken]
+    out: list[int] = []
+    for k in range(controls.shape[0]):
+        if len(out) >= count:
+            break
+        if all(np.max(np.abs(controls[k] - t) / width) > distance for t in kept):
+            out.append(k)
+            kept.append(controls[k])
+    return out
