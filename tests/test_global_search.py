@@ -18,7 +18,7 @@ from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.nmpc.options import GlobalStarts
 from covert_nmpc.planners.base import PlannerContext
 from covert_nmpc.planners.budget import ProblemSize
-from covert_nmpc.planners.cem import CemOptions, cem_search, distinct_plans, lexicographic_ranking, search_rng
+from covert_nmpc.planners.cem import CemCentre, CemOptions, cem_search, distinct_plans, lexicographic_ranking, search_rng
 from covert_nmpc.planners.registry import get_backend, make_planner
 from covert_nmpc.planners.sampling import SamplingOptions
 
@@ -96,8 +96,8 @@ def test_a_given_start_is_never_lost():
     exact = make_planner("tree-exact", PlannerContext()).plan(inst)
     found = cem_search(inst, SMALL, np.random.default_rng(2), [exact.controls])
     assert found.feasible[0] and found.objective[0] >= exact.objective - 1e-3 * max(1.0, exact.objective)
-    ignored = cem_search(inst, replace(SMALL, from_starts=False), np.random.default_rng(2), [exact.controls])
-    assert ignored.scored == SMALL.samples * SMALL.iterations  # from_starts false: the start is not drawn on
+    ignored = cem_search(inst, replace(SMALL, with_starts=False), np.random.default_rng(2), [exact.controls])
+    assert ignored.scored == SMALL.samples * SMALL.iterations  # with_starts false: the start is not in the population
 
 
 def test_the_draws_do_not_depend_on_the_planning_uav():
@@ -125,12 +125,18 @@ def test_sampling_backend_is_feasible_and_near_tree_exact(name):
 # -- options and estimates ----------------------------------------------------------------
 @pytest.mark.parametrize(
     "cls, field, value",
-    [(CemOptions, "samples", 0), (CemOptions, "elites", 300), (CemOptions, "smoothing", 0.0), (CemOptions, "iterations", 1.5), (GlobalStarts, "starts", 0), (GlobalStarts, "distinct", -1.0)],
+    [(CemOptions, "samples", 0), (CemOptions, "elites", 300), (CemOptions, "smoothing", 0.0), (CemOptions, "iterations", 1.5), (GlobalStarts, "starts", 0), (GlobalStarts, "distinct", -1.0), (CemOptions, "centre", "sideways"), (SamplingOptions, "with_starts", 1)],
 )
 def test_bad_search_options_name_the_field(cls, field, value):
     with pytest.raises(InputError) as err:
         cls(**{field: value})
     assert err.value.field == field
+
+
+def test_the_nmpc_searches_from_the_shared_centre_and_the_sampling_backend_keeps_its_starts():
+    assert (GlobalStarts().centre, GlobalStarts().with_starts) == (CemCentre.SHARED, False)
+    assert (SamplingOptions().centre, SamplingOptions().with_starts) == (CemCentre.SHARED, True)
+    assert CemOptions(centre="starts").centre is CemCentre.STARTS
 
 
 def _with_table(text: str, table: str) -> str:

@@ -1,7 +1,8 @@
 """The preset closed loops, pinned: every backend's 90-slot flight of every paper case.
 
-Guards refactors that must not change behaviour (the NMPC flies without its time budget
-here, so that no flight depends on the load of the machine): the hash covers every array a run
+Guards refactors that must not change behaviour (with the default budgets, which bound a
+plan's work by iterations, starts and samples and not by wall time, so that no flight
+depends on the load of the machine): the hash covers every array a run
 decides (true states, commands, estimates, margins, plans, sequences, statuses,
 objectives, fallback flags, violations), not the wall-clock solve times, the plans'
 messages or the log's meta (which quotes the scenario text). A change that alters a rule
@@ -18,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import fields, replace
+from dataclasses import fields
 from importlib.metadata import version
 from pathlib import Path
 
@@ -26,8 +27,6 @@ import numpy as np
 import pytest
 
 from covert_nmpc.config.scenario import load_scenario
-from covert_nmpc.nmpc import NmpcOptions
-from covert_nmpc.nmpc.hybrid import HybridOptions
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.sim.simulator import Simulation
 
@@ -49,18 +48,6 @@ def flight_hash(log: SimLog) -> str:
     return digest.hexdigest()
 
 
-def without_time_budget(scenario):
-    """The scenario with the NMPC's time budget off (its own, or the hybrid's NMPC part's):
-    at the presets' 10 slots a plan under load can reach the 1 s budget, and a flight that
-    depends on the machine's load cannot be pinned."""
-    options = scenario.planner.options
-    if isinstance(options, NmpcOptions):
-        options = replace(options, orchestration=replace(options.orchestration, time_budget_s=None))
-    elif isinstance(options, HybridOptions):
-        options = replace(options, nmpc=replace(options.nmpc, orchestration=replace(options.nmpc.orchestration, time_budget_s=None)))
-    return replace(scenario, planner=replace(scenario.planner, options=options))
-
-
 def _libraries() -> dict[str, str]:
     return {name: version(name) for name in LIBRARIES}
 
@@ -75,7 +62,7 @@ def _pins() -> dict:
 def test_preset_flight_is_pinned(case, backend):
     pins = _pins()
     key = f"{case}/{backend}"
-    log = Simulation(without_time_budget(load_scenario(case).with_backend(backend))).run()
+    log = Simulation(load_scenario(case).with_backend(backend)).run()
     assert log.complete and log.slots_done == 90
     got = flight_hash(log)
     if os.environ.get("COVERT_REGEN_PINS"):

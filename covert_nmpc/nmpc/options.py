@@ -151,6 +151,9 @@ class GlobalStarts(CemOptions):
         3, "NLP starts per slot: the backend's own first start and the best distinct candidates (shifted previous plan, seed, cross-entropy elites) by the fallback rule; giving the table turns the search on"
     )
     distinct: float = option(0.05, "two candidates are distinct when some command differs by more than this fraction of its box width")
+    with_starts: bool = option(
+        False, "the given starts join the search's first population; false (default): they are candidates of the NLP starts only, and the search explores from the shared centre"
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -19,12 +19,13 @@ and its load; no clock enters.
 **[choice] Randomness and the team.** Every UAV plans the team's plan by itself. The
 draws come from a generator seeded with the run's seed and the slot only
 (:func:`search_rng`), never the UAV's index, so every UAV of a slot draws the same
-standard normals; with ``from_starts = false`` the first distribution is also the
-same for every UAV (straight level flight at full speed, the box's spread), and a
-UAV's search then depends on nothing but the seed, the slot and its estimates: UAVs
-with close estimates see close populations. With ``from_starts = true`` (default) the
-given starts (the shifted previous plan, a seed) join the first population and centre
-the first distribution: better plans, but private information enters.
+standard normals, and the first distribution is by default (``centre = shared``) the
+same for every UAV too: straight level flight at full speed with the box's spread. What
+differs between the UAVs' searches is then their estimates and their given starts
+(``with_starts``: the shifted previous plan and a seed join the first population, so a
+start is never lost; false: the search depends on the seed, the slot and the estimates
+only). ``centre = starts`` centres the first distribution on the best given start
+instead: a narrower, local search (measured worse at L = 10, docs/nmpc.md).
 **[choice] Near-equal maxima** (the same layer violations, J within ``tie_tol`` of
 the best, relative to 1 or to the best) are broken by draw order: the plan drawn
 first (iteration, then index in the iteration's draws; the given starts after every
@@ -33,12 +34,13 @@ draw) wins, a rule that depends on the shared draws only, not on which UAV plans
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights
 from covert_nmpc.model.constraints import LEXICOGRAPHIC_TOL, lexicographic_best
 from covert_nmpc.model.plan import score_batch
@@ -63,6 +65,13 @@ def _check_fraction(value: object, name: str, low: float, high: float, low_open:
         raise InputError(name, f"must be a number in {'(' if low_open else '['}{low:g}, {high:g}], got {value!r}")
 
 
+class CemCentre(enum.Enum):
+    """Where the first distribution of the cross-entropy search is centred."""
+
+    SHARED = "shared"  #: straight level flight at full speed: the same for every UAV of the team
+    STARTS = "starts"  #: the best given start by the fallback rule (straight flight without one)
+
+
 @dataclass(frozen=True)
 class CemOptions:
     """The cross-entropy search's settings (a fixed amount of work per plan)."""
@@ -74,7 +83,10 @@ class CemOptions:
     init_spread: float = option(0.5, "first standard deviation of every command, as a fraction of its box half-width")
     min_spread: float = option(0.02, "least standard deviation of every command, as a fraction of its box half-width")
     tie_tol: float = option(1e-3, "near-equal maxima: same layer violations and J within this of the best (relative to 1 or to it); the plan drawn first wins")
-    from_starts: bool = option(True, "the given starts (shifted previous plan, seed) join the first population and centre it; false: every UAV starts from the same straight level flight")
+    centre: CemCentre = option(
+        CemCentre.SHARED, "centre of the first distribution: shared (straight level flight at full speed, the same for every UAV) or starts (the best given start)"
+    )
+    with_starts: bool = option(True, "the given starts (shifted previous plan, seed) join the first population (a start is then never lost); false: only the draws count")
 
     def __post_init__(self) -> None:
         _check_int(self.samples, "samples", 1)
@@ -86,8 +98,9 @@ class CemOptions:
         _check_fraction(self.init_spread, "init_spread", 0.0, 10.0, True)
         _check_fraction(self.min_spread, "min_spread", 0.0, 10.0, False)
         _check_fraction(self.tie_tol, "tie_tol", 0.0, 1.0, False)
-        if not isinstance(self.from_starts, bool):
-            raise InputError("from_starts", f"must be true or false, got {self.from_starts!r}")
+        object.__setattr__(self, "centre", enum_value(self.centre, CemCentre, "centre"))
+        if not isinstance(self.with_starts, bool):
+            raise InputError("with_starts", f"must be true or false, got {self.with_starts!r}")
 
 
 @dataclass(frozen=True)
@@ -152,22 +165,23 @@ def cem_search(
 ) -> CemResult:
     """Run the cross-entropy method on ``instance`` (see the module's docstring).
 
-    ``starts``: plans ``(N, L, 3)`` in the box that join the first population and
-    centre the first distribution (their best by the fallback rule) when
-    ``options.from_starts``; ignored otherwise.
+    ``starts``: plans ``(N, L, 3)`` in the box that join the first population when
+    ``options.with_starts``; with ``options.centre`` STARTS their best by the fallback
+    rule centres the first distribution.
     """
     n, L = instance.n_uavs, instance.L
     lo, hi, half = half_width(instance)
     chunk = score_chunk(ProblemSize.of_instance(instance))
-    used = [np.asarray(s, dtype=float) for s in starts] if options.from_starts else []
-    # the population: elites kept from the last iteration, in draw order, then new draws
+    given = [np.asarray(s, dtype=float) for s in starts]
+    mean = np.broadcast_to(np.array([hi[0], 0.0, 0.0]), (n, L, 3)).copy()  # straight level flight at full speed
+    if given and options.centre is CemCentre.STARTS:
+        ranked = score_batch(instance, np.stack(given), weights, chunk)
+        mean = given[lexicographic_best(ranked.layers, ranked.objective)].copy()
+    used = given if options.with_starts else []
+    # the population: the elites kept from the last iteration (at first the starts), then new draws
     controls = np.stack(used) if used else np.zeros((0, n, L, 3))
     keys = START_KEY + np.arange(len(used), dtype=np.int64)
     score = score_batch(instance, controls, weights, chunk) if used else None
-    if used:
-        mean = controls[lexicographic_best(score.layers, score.objective)]
-    else:
-        mean = np.broadcast_to(np.array([hi[0], 0.0, 0.0]), (n, L, 3)).copy()  # straight level flight at full speed
     spread = np.broadcast_to(options.init_spread * half, (n, L, 3)).copy()
     floor = options.min_spread * half
     scored = len(used)

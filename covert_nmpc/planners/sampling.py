@@ -67,7 +67,7 @@ class SamplingPlanner(Planner):
         if self.options.warm_start and valid_plan(instance, self._previous):
             starts.append(into_box(instance, shifted(self._previous)))
         found = cem_search(instance, self.options, search_rng(self.context.seed, instance), starts, self.context.fallback_weights)
-        stats = {"samples": float(found.scored), "iterations": float(self.options.iterations), "starts": float(len(starts) if self.options.from_starts else 0)}
+        stats = {"samples": float(found.scored), "iterations": float(self.options.iterations), "starts": float(len(starts) if self.options.with_starts else 0)}
         message = f"cross-entropy search: {found.scored} plans scored, best J = {found.objective[0]:.6g}"
         if found.feasible[0]:
             return SearchOutcome(found.best, PlanStatus.FEASIBLE, stats=stats, message=message)
