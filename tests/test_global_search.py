@@ -18,7 +18,7 @@ from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
 from covert_nmpc.nmpc.options import GlobalStarts
 from covert_nmpc.planners.base import PlannerContext
 from covert_nmpc.planners.budget import ProblemSize
-from covert_nmpc.planners.cem import CemCentre, CemOptions, cem_search, distinct_plans, lexicographic_ranking, search_rng
+from covert_nmpc.planners.cem import CemCentre, CemOptions, colour_filter, coloured_normals, cem_search, distinct_plans, lexicographic_ranking, search_rng
 from covert_nmpc.planners.registry import get_backend, make_planner
 from covert_nmpc.planners.sampling import SamplingOptions
 
@@ -70,6 +70,18 @@ def test_distinct_plans_skip_near_copies():
 
 
 # -- the cross-entropy search -------------------------------------------------------------
+def test_coloured_draws_have_unit_variance_and_correlated_neighbours():
+    assert np.array_equal(coloured_normals(np.random.default_rng(4), (5, 2, 6, 3), 0.0), np.random.default_rng(4).standard_normal((5, 2, 6, 3)))
+    for beta in (1.0, 2.0):
+        F = colour_filter(10, beta)
+        cov = F @ F.T  # the covariance of the coloured slots
+        assert np.allclose(np.diag(cov), 1.0)
+        assert np.all(np.diag(cov, 1) > 0.3)  # neighbouring slots move together
+    assert np.diag(colour_filter(10, 2.0) @ colour_filter(10, 2.0).T, 1).min() > np.diag(colour_filter(10, 1.0) @ colour_filter(10, 1.0).T, 1).max()
+    draws = coloured_normals(np.random.default_rng(4), (3, 2, 10, 3), 1.0)
+    assert draws.shape == (3, 2, 10, 3) and np.all(np.isfinite(draws))
+
+
 def test_cem_is_reproducible_for_a_seed_and_changes_with_it():
     inst = tight("tight_12_N3_M2")
     a = cem_search(inst, SMALL, np.random.default_rng(7))
@@ -125,7 +137,7 @@ def test_sampling_backend_is_feasible_and_near_tree_exact(name):
 # -- options and estimates ----------------------------------------------------------------
 @pytest.mark.parametrize(
     "cls, field, value",
-    [(CemOptions, "samples", 0), (CemOptions, "elites", 300), (CemOptions, "smoothing", 0.0), (CemOptions, "iterations", 1.5), (GlobalStarts, "starts", 0), (GlobalStarts, "distinct", -1.0), (CemOptions, "centre", "sideways"), (SamplingOptions, "with_starts", 1)],
+    [(CemOptions, "samples", 0), (CemOptions, "elites", 300), (CemOptions, "smoothing", 0.0), (CemOptions, "iterations", 1.5), (GlobalStarts, "starts", 0), (GlobalStarts, "distinct", -1.0), (CemOptions, "centre", "sideways"), (CemOptions, "colour", -1.0), (SamplingOptions, "with_starts", 1)],
 )
 def test_bad_search_options_name_the_field(cls, field, value):
     with pytest.raises(InputError) as err:

@@ -11,7 +11,10 @@ as the shared checker judges them). Plans are ranked as the fallback rule ranks 
 safety layer, then of surveillance, then of the average distance, then the largest J.
 The best ``elites`` refit the distribution (mean and spread, smoothed with the previous
 ones) and join the next iteration's population, so the best plan found is never lost
-("elites first").
+("elites first"). The draws are coloured along the horizon (``colour``: power spectrum
+1/f^beta, beta = 1 by default, as in the improved CEM of Pinneri et al., 2020): a
+command sequence that turns for several slots is as likely as one that zigzags, which
+white noise in N x L x 3 dimensions rarely draws.
 
 **Work is deterministic**: samples x iterations plans are scored, whatever the machine
 and its load; no clock enters.
@@ -83,6 +86,9 @@ class CemOptions:
     init_spread: float = option(0.5, "first standard deviation of every command, as a fraction of its box half-width")
     min_spread: float = option(0.02, "least standard deviation of every command, as a fraction of its box half-width")
     tie_tol: float = option(1e-3, "near-equal maxima: same layer violations and J within this of the best (relative to 1 or to it); the plan drawn first wins")
+    colour: float = option(
+        1.0, "exponent beta of the draws' power spectrum along the horizon, 1/f^beta, in [0, 4] (0: white noise, independent slots; 2: smooth command sequences)"
+    )
     centre: CemCentre = option(
         CemCentre.SHARED, "centre of the first distribution: shared (straight level flight at full speed, the same for every UAV) or starts (the best given start)"
     )
@@ -98,6 +104,7 @@ class CemOptions:
         _check_fraction(self.init_spread, "init_spread", 0.0, 10.0, True)
         _check_fraction(self.min_spread, "min_spread", 0.0, 10.0, False)
         _check_fraction(self.tie_tol, "tie_tol", 0.0, 1.0, False)
+        _check_fraction(self.colour, "colour", 0.0, 4.0, False)
         object.__setattr__(self, "centre", enum_value(self.centre, CemCentre, "centre"))
         if not isinstance(self.with_starts, bool):
             raise InputError("with_starts", f"must be true or false, got {self.with_starts!r}")
@@ -156,6 +163,29 @@ def cem_estimate(size: ProblemSize, options: CemOptions) -> tuple[int, float]:
     return held + work, float(options.iterations * population * plan_score_bytes(size) / 8)
 
 
+def coloured_normals(rng: np.random.Generator, shape: tuple[int, ...], beta: float) -> np.ndarray:
+    """Standard normals of ``shape`` (slots on axis -2) whose power spectrum along the
+    slots falls as 1/f^beta (beta 0: ``rng.standard_normal(shape)`` itself, the same
+    draws). White noise over 2L slots is filtered in the frequency domain and its first
+    L slots kept (so the first and last slots are not tied by the FFT's periodicity), and
+    scaled to unit variance per slot."""
+    L = shape[-2]
+    if beta == 0.0 or L < 2:
+        return rng.standard_normal(shape)
+    white = rng.standard_normal(shape[:-2] + (2 * L, shape[-1]))
+    return np.einsum("ts,...sc->...tc", colour_filter(L, beta), white)
+
+
+def colour_filter(L: int, beta: float) -> np.ndarray:
+    """``(L, 2L)``: the first L rows of the circulant filter of gain f^(-beta/2) over 2L
+    slots (the lowest nonzero frequency's gain at f = 0), rows scaled to unit norm."""
+    n = 2 * L
+    freq = np.fft.rfftfreq(n)
+    gain = np.maximum(freq, freq[1]) ** (-beta / 2)
+    rows = np.fft.irfft(np.fft.rfft(np.eye(n), axis=0) * gain[:, None], n=n, axis=0)[:L]
+    return rows / np.linalg.norm(rows, axis=1, keepdims=True)
+
+
 def cem_search(
     instance: PlanningInstance,
     options: CemOptions,
@@ -186,7 +216,7 @@ def cem_search(
     floor = options.min_spread * half
     scored = len(used)
     for it in range(options.iterations):
-        draws = np.clip(mean + spread * rng.standard_normal((options.samples, n, L, 3)), lo, hi)
+        draws = np.clip(mean + spread * coloured_normals(rng, (options.samples, n, L, 3), options.colour), lo, hi)
         new = score_batch(instance, draws, weights, chunk)
         scored += options.samples
         draw_keys = it * options.samples + np.arange(options.samples, dtype=np.int64)
