@@ -15,7 +15,8 @@ from covert_nmpc.model import PlanningInstance, score_plan
 from covert_nmpc.model.constraints import lexicographic_best
 from covert_nmpc.model.plan import score_batch
 from covert_nmpc.nmpc import NmpcOptions, NmpcPlanner
-from covert_nmpc.nmpc.options import GlobalStarts
+from covert_nmpc.nmpc.hybrid import HybridOptions, HybridPlanner
+from covert_nmpc.nmpc.options import AbsMode, GlobalStarts
 from covert_nmpc.planners.base import PlannerContext
 from covert_nmpc.planners.budget import ProblemSize
 from covert_nmpc.planners.cem import CemCentre, CemOptions, colour_filter, coloured_normals, cem_search, distinct_plans, lexicographic_ranking, search_rng
@@ -187,3 +188,14 @@ def test_nmpc_with_global_starts_is_never_worse_than_with_its_one_start(name):
     assert feasible[0] or not feasible[1]  # never infeasible where the one start was feasible
     if one.status.ok:
         assert wide.status.ok and wide.objective >= one.objective - 1e-9 * max(1.0, abs(one.objective))
+
+
+def test_the_hybrid_refines_the_tree_optimum_among_the_global_starts():
+    inst = tight("tight_18_N3_M4")
+    small = GlobalStarts(samples=64, iterations=4, elites=8)
+    plain = HybridPlanner(PlannerContext(), HybridOptions()).plan(inst)
+    wide = HybridPlanner(PlannerContext(), HybridOptions(nmpc=NmpcOptions(global_search=small)))
+    result = wide.plan(inst)
+    assert wide.nmpc.options.global_search == small and wide.options.nmpc_part(AbsMode.SIGN_FIX).global_search is None
+    assert plain.status.ok and result.status.ok
+    assert result.objective >= plain.objective - 1e-9 * max(1.0, plain.objective)  # the tree's optimum is the seeded part's own first start
