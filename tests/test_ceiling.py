@@ -124,7 +124,7 @@ def test_cli_prints_the_ceiling_and_writes_its_json(tmp_path, capsys):
 def test_cli_bad_input_is_one_line_and_exit_2(capsys):
     assert main(["ceiling", "paper-case1", "--flights", "nope"]) == 2
     err = capsys.readouterr().err
-    assert err.strip().splitlines() == ["covert-nmpc: error: flights: unknown backend 'nope' (known: hybrid, nmpc, random, tree-brute, tree-exact, tree-paper)"]
+    assert err.strip().splitlines() == ["covert-nmpc: error: flights: unknown backend 'nope' (known: hybrid, nmpc, random, sampling, tree-brute, tree-exact, tree-paper)"]
 
 
 def test_a_flight_at_another_horizon():
