@@ -288,6 +288,10 @@ def _truth_lines(m) -> list[str]:
     if inv is not None:
         share = "" if inv.share is None else f" ({100 * inv.share:.1f} % of flight time)"
         lines.append(f"  inverted flight (abs(theta) > pi/2): {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}")
+    energies = [(u.name, u.energy) for u in m.per_uav if u.energy is not None]
+    if energies:
+        parts = [f"{name} {e.joules / 1e3:.1f} kJ" + ("" if e.mean_power_w is None else f" ({e.mean_power_w:.0f} W)") for name, e in energies]
+        lines.append("  propulsion energy (docs/model.md section 15): " + ", ".join(parts))
     return lines
 
 

@@ -204,7 +204,9 @@ def test_run_summary_shows_every_constraint_on_the_truth(tmp_path, capsys):
         f"  inverted flight (abs(theta) > pi/2): {m['inverted_flight_s']:.1f} of 60.0 UAV-s "
         f"({100 * m['inverted_flight_s'] / 60.0:.1f} % of flight time)"
     )
-    assert lines[block + 2].startswith("plans of 60 UAV-slots: 0 optimal, 0 feasible, 60 infeasible, 0 failed; fallback flown in 0")
+    energy = ", ".join(f"{u['name']} {u['energy_J'] / 1e3:.1f} kJ ({u['mean_power_W']:.0f} W)" for u in m["per_uav"])
+    assert lines[block + 2] == f"  propulsion energy (docs/model.md section 15): {energy}"
+    assert lines[block + 3].startswith("plans of 60 UAV-slots: 0 optimal, 0 feasible, 60 infeasible, 0 failed; fallback flown in 0")
 
 
 def test_presets_fly_the_papers_method():

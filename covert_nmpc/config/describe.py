@@ -112,8 +112,11 @@ def scenario_rows() -> list[OptionRow]:
     """The rows of the tables every scenario has (all but the backends')."""
     from covert_nmpc.config.scenario import EstimationConfig, PlannerConfig, RunConfig
     from covert_nmpc.model import ModelParams
+    from covert_nmpc.model.energy import EnergyParams
 
-    tables = (("scenario", RunConfig), ("model", ModelParams), ("estimation", EstimationConfig), ("planner", PlannerConfig))
+    tables = (
+        ("scenario", RunConfig), ("model", ModelParams), ("estimation", EstimationConfig), ("planner", PlannerConfig), ("energy", EnergyParams),
+    )
     return [row for name, cls in tables for row in table_rows(cls, name)]
 
 

@@ -72,6 +72,7 @@ def scenario_to_full_toml(s: Scenario, title: str = "") -> str:
     parts.append(_table("[estimation.kalman]", s.estimation.kalman))
     parts.append(_table("[planner]", s.planner, skip=("fallback",)))
     parts.append(_table("[planner.fallback]", s.planner.fallback))
+    parts.append(_table("[energy]", s.energy))
     for backend in backend_names():
         if backend == s.planner.backend:
             options = s.planner.options

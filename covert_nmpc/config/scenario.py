@@ -24,6 +24,7 @@ from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
+from covert_nmpc.model.energy import EnergyParams
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.zones import NoFlyZone
@@ -189,6 +190,7 @@ class Scenario:
     planner: PlannerConfig
     faults: tuple[FaultConfig, ...] = ()
     no_fly: tuple[NoFlyZone, ...] = ()
+    energy: EnergyParams = EnergyParams()
 
     @property
     def fault_schedule(self) -> FaultSchedule:
@@ -321,7 +323,7 @@ def parse_toml(text: str) -> dict[str, Any]:
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate scenario TOML text."""
     data = parse_toml(text)
-    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly"}
+    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly", "energy"}
     for key in data:
         if key not in known:
             raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
@@ -334,7 +336,8 @@ def parse_scenario(text: str) -> Scenario:
     planner = planner_table(data.get("planner", {}))
     faults = _array_of_tables(FaultConfig, data, "faults") if "faults" in data else ()
     no_fly = _array_of_tables(NoFlyZone, data, "no_fly") if "no_fly" in data else ()
-    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults, no_fly)
+    energy = load_table(EnergyParams, data.get("energy", {}), "energy")
+    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults, no_fly, energy)
     _cross_check(scenario)
     return scenario
 
@@ -452,6 +455,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "planner": planner,
         **({"faults": [table_of(f) for f in s.faults]} if s.faults else {}),
         **({"no_fly": [table_of(z) for z in s.no_fly]} if s.no_fly else {}),
+        # written when set: a scenario without [energy] keeps its hash
+        **({"energy": table_of(s.energy)} if s.energy != EnergyParams() else {}),
     }
 
 

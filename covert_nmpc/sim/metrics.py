@@ -18,11 +18,13 @@ import numpy as np
 
 from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
+from covert_nmpc.model.energy import EnergyParams, flight_energy
 from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Layer, Scope
 from covert_nmpc.planners.base import PlanStatus
 from covert_nmpc.sim.log import GIVEN_UP_UNKNOWN, SimLog
 from covert_nmpc.sim.metrics_record import (
     ConstraintCount,
+    EnergyUse,
     EstimationErrors,
     FirstMessage,
     FrozenMap,
@@ -204,6 +206,18 @@ def _inverted(log: SimLog, tau: float) -> list[InvertedFlight]:
     return [InvertedFlight(float(np.sum(beyond[:, h])), float(tau * np.sum(flying[:, h]))) for h in range(theta.shape[1])]
 
 
+def _energy(log: SimLog, params: ModelParams) -> list[EnergyUse] | None:
+    """Per UAV: its propulsion energy on the true states over the slots it flew from start
+    to end, with the constants the log records (None: a log older than them)."""
+    if "energy" not in log.meta:
+        return None
+    constants = EnergyParams(**log.meta["energy"])
+    K = log.slots_done
+    flying = log.alive[:K] & log.alive[1 : K + 1]  # (K, N)
+    joules = flight_energy(log.uav_states[:K, :, 3], log.commands[:K], flying, params.tau, constants, params.g)
+    return [EnergyUse(float(joules[h]), float(params.tau * np.sum(flying[:, h]))) for h in range(flying.shape[1])]
+
+
 def compute_metrics(log: SimLog) -> RunMetrics:
     """The metrics of a run (its :meth:`~RunMetrics.to_dict` is the file ``metrics.json``)."""
     params = ModelParams(**log.meta["params"])
@@ -217,6 +231,7 @@ def compute_metrics(log: SimLog) -> RunMetrics:
     counts, judged_per_uav = _judged_counts(verdicts, n)
     status = log.status[:K]
     inverted = _inverted(log, params.tau)
+    energy = _energy(log, params)
     names = log.meta["uav_names"]
     disguise = s.disguise  # (K, N, M)
     per_uav = tuple(
@@ -234,6 +249,7 @@ def compute_metrics(log: SimLog) -> RunMetrics:
             estimation_error_m=_estimation_errors(log, h),
             solve_time=_time_stats(log.solve_time[:K, h]),
             inverted=inverted[h],
+            energy=None if energy is None else energy[h],
         )
         for h in range(n)
     )

@@ -251,6 +251,7 @@ class UavMetrics:
     estimation_error_m: EstimationErrors | None  #: None: not measured by the version that wrote the file
     solve_time: TimeStats
     inverted: InvertedFlight | None = None  #: None: not measured by the version that wrote the file
+    energy: EnergyUse | None = None  #: None: a log that does not record the energy constants
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -262,6 +263,8 @@ class UavMetrics:
         _counts_to_dict(self.truth, out, per_uav=True)
         if self.inverted is not None:
             out.update(self.inverted.to_dict())
+        if self.energy is not None:
+            out.update(self.energy.to_dict())
         out["disguise_mean_per_slot_per_node"] = list(self.disguise_mean_per_slot_per_node)
         out["disguise_cumulative_per_node"] = list(self.disguise_cumulative_per_node)
         if self.estimation_error_m is not None:
@@ -283,7 +286,31 @@ class UavMetrics:
             estimation_error_m=None if errors is None else EstimationErrors.from_dict(errors),
             solve_time=TimeStats.from_dict(d["solve_time"]),
             inverted=InvertedFlight.from_dict(d),
+            energy=EnergyUse.from_dict(d),
         )
+
+
+@dataclass(frozen=True)
+class EnergyUse:
+    """A UAV's propulsion energy over the slots it flew, on the true states
+    (:func:`covert_nmpc.model.energy.flight_energy`, the clipped power and the speed steps)."""
+
+    joules: float
+    flight_s: float
+
+    @property
+    def mean_power_w(self) -> float | None:
+        return self.joules / self.flight_s if self.flight_s > 0 else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"energy_J": self.joules, "mean_power_W": self.mean_power_w}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "EnergyUse | None":
+        if "energy_J" not in d:
+            return None
+        power = d.get("mean_power_W")
+        return cls(d["energy_J"], d["energy_J"] / power if power else 0.0)
 
 
 @dataclass(frozen=True)

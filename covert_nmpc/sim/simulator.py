@@ -95,6 +95,7 @@ class Simulation:
             "params": s.model.to_dict(),
             "uav_S": [u.S for u in s.uavs],
             "no_fly": [z.to_dict() for z in s.no_fly],
+            "energy": s.energy.to_dict(),
             "scenario_toml": scenario_to_toml(s),
             "version": covert_nmpc.__version__,
             "partial": True,
