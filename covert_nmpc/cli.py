@@ -597,12 +597,15 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     if not args.quiet:
         import numpy as np
 
-        print(f"shadow directory: {outcome.out_dir} ({data.slots_done} slots; tables in shadow.md)")
+        from comparisons.reporting.shadow_report import lane_title, per_slot_objective
+
+        print(f"shadow directory: {outcome.out_dir} ({data.slots_done} slots; tables in shadow.md; J/L: J (13) per planned slot)")
+        per_slot = per_slot_objective(data)
         for i, name in enumerate(data.meta["uav_names"]):
             parts = [
-                f"{label}: agrees {100 * np.mean(data.agrees[:, i, b]):.0f}%, mean J {np.mean(data.objective[:, i, b]):.3f}, "
+                f"{lane_title(data, b)}: agrees {100 * np.mean(data.agrees[:, i, b]):.0f}%, mean J/L {np.mean(per_slot[:, i, b]):.3f}, "
                 f"median {1e3 * np.median(data.solve_time[:, i, b]):.1f} ms"
-                for b, label in enumerate(data.lanes)
+                for b in range(len(data.lanes))
             ] if data.slots_done else ["no slot flown"]
             print(f"{name}: " + "; ".join(parts))
     if outcome.interrupted:

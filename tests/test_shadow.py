@@ -70,8 +70,8 @@ def test_outputs_are_tidy_and_redrawn(exact_run, capsys):
     assert float(first["objective"]) == pytest.approx(exact_run.data.objective[0, 0, 0], rel=1e-15)
     assert "worst_snr_dB" in first and "worst_collision_m" in first
     md = (out / "shadow.md").read_text()
-    assert md.count("| lane | slots | first command agrees (%)") == 2
-    assert f"| tree-exact | {SLOTS} | 100.0 |" in md
+    assert md.count("| lane | horizon L (slots) | slots | first command agrees (%)") == 2
+    assert f"| tree-exact | 3 | {SLOTS} | 100.0 |" in md
     for name in ("shadow_objective.png", "shadow_solve_time.png"):
         assert (out / "figures" / name).stat().st_size > 1000
     again = ShadowData.load(out / "shadow.npz")
@@ -122,7 +122,7 @@ def test_shadow_cli(tmp_path, capsys):
     args = ["shadow", "paper-case2", "--fly", "random", "--shadow", "tree-paper", "--slots", "3", "--out", str(out), "--no-plots"]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "UAV1: random (flying): agrees 100%" in text and "tree-paper: agrees" in text
+    assert "UAV1: random (flying) (L = 3): agrees 100%, mean J/L" in text and "tree-paper (L = 3): agrees" in text
     assert main(args + ["--quiet"]) == 2
     assert "pass --force" in capsys.readouterr().err
     assert main(args + ["--quiet", "--force"]) == 0
@@ -159,10 +159,33 @@ def test_fallback_slots_are_marked_and_the_legend_is_outside(exact_run, tmp_path
     assert crosses(top) == [] and crosses(bottom) == [(3 * tau, data.objective[3, 1, 2])]
     texts = legend_texts(fig)
     assert "flying lane flew the fallback plan" in texts and "a shadow lane returned the fallback plan" in texts
-    assert texts[: len(d.lanes)] == d.lanes
+    assert texts[: len(d.lanes)] == [f"{lane} (L = 3)" for lane in d.lanes]
     assert_legends_outside(fig)
     plt.close(fig)
     # every PNG has a PDF beside it
     paths = write_shadow_outputs(data, tmp_path / "s")
     pngs = [p for p in paths if p.suffix == ".png"]
     assert len(pngs) == 2 and all(p.with_suffix(".pdf") in paths and p.with_suffix(".pdf").exists() for p in pngs)
+
+
+def test_lanes_of_other_horizons_are_compared_per_planned_slot(tmp_path):
+    # J (13) sums one term per planned slot: a lane of 6 slots is compared on J/L, and
+    # every lane's horizon is in shadow.md, its figure's legend and shadow.csv
+    from comparisons.reporting.shadow_report import lanes_figure, per_slot_objective, uav_summary
+
+    scenario = load_scenario("paper-case2").with_run(slots=3)
+    out = tmp_path / "h"
+    d = run_shadow(scenario, "random", ["random@L=6"], out, outputs=write_shadow_outputs).data
+    assert d.meta["horizons"] == [3, 6]
+    np.testing.assert_allclose(per_slot_objective(d), d.objective / np.array([3.0, 6.0]), rtol=0, atol=0)
+    row = uav_summary(d, 0)[1]
+    JL = d.objective[:, 0, 1] / 6.0
+    assert row[:2] == ["random@L=6", "6"]
+    assert row[5] == f"{np.mean(JL):.3f}" and row[6] == f"{np.mean(JL - d.objective[:, 0, 0] / 3.0):.3f}"
+    md = (out / "shadow.md").read_text()
+    assert "random (flying) L = 3, random@L=6 L = 6" in md and "is not comparable between them" in md
+    with open(out / "shadow.csv", newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if r["lane"] == "1" and r["slot"] == "0" and r["uav"] == "0"]
+    assert float(rows[0]["objective_per_slot"]) == pytest.approx(d.objective[0, 0, 1] / 6.0, rel=1e-12)
+    fig = lanes_figure(d, per_slot_objective(d), "J/L")
+    assert legend_texts(fig)[:2] == ["random (flying) (L = 3)", "random@L=6 (L = 6)"]

@@ -4,6 +4,11 @@
 table per UAV (one row per lane), ``figures/shadow_objective.png`` and
 ``figures/shadow_solve_time.png`` (each with a PDF beside it) plot J and plan time over
 the run per lane, with the fallback slots marked.
+
+Lanes may plan over different horizons, and J (13) sums one term per planned slot: a
+lane of 10 slots has a larger J than one of 3 on the same instance without planning any
+better. Every comparison of J between lanes is therefore made per planned slot, J / L
+(:func:`per_slot_objective`), and each lane is shown with its horizon L.
 """
 
 from __future__ import annotations
@@ -27,13 +32,36 @@ FALLBACK_COLOUR = "#F4A582"
 #: column per constraint follows).
 ROW_COLUMNS = (
     "slot", "t_s", "uav", "uav_name", "lane", "backend", "horizon", "role", "status", "feasible", "fallback",
-    "objective", "objective_minus_flying", "total_violation", "solve_time_s",
+    "objective", "objective_per_slot", "objective_per_slot_minus_flying", "total_violation", "solve_time_s",
     "first_v", "first_mu", "first_phi", "command_distance", "agrees",
 )
 
 
 def _backend(label: str) -> str:
     return Lane.parse(label.removesuffix(" (flying)"), "lane").backend
+
+
+def lane_horizons(data: ShadowData) -> list[int] | None:
+    """The planning horizon of every lane (slots), None for a shadow file written before
+    horizons were recorded."""
+    horizons = data.meta.get("horizons")
+    return [int(h) for h in horizons] if horizons else None
+
+
+def per_slot_objective(data: ShadowData) -> np.ndarray:
+    """``(K, N, B)`` J of each lane's plan divided by the lane's horizon L: the one
+    measure of J compared between lanes (NaN everywhere when the horizons are unknown)."""
+    horizons = lane_horizons(data)
+    if horizons is None:
+        return np.full(data.objective.shape, np.nan)
+    return data.objective / np.asarray(horizons, float)
+
+
+def lane_title(data: ShadowData, b: int) -> str:
+    """Lane ``b``'s label with its horizon: ``nmpc (L = 10)``."""
+    horizons = lane_horizons(data)
+    label = data.lanes[b]
+    return label if horizons is None else f"{label} (L = {horizons[b]})"
 
 
 def _worst_columns(data: ShadowData) -> list[str]:
@@ -48,7 +76,8 @@ def _num(x) -> float | None:
 def shadow_table(data: ShadowData) -> Table:
     """The tidy table of a shadow run (``shadow.csv``)."""
     names = data.meta["status_names"]
-    horizons = data.meta.get("horizons")  # shadow files of versions before horizons have none
+    horizons = lane_horizons(data)  # shadow files of versions before horizons have none
+    per_slot = per_slot_objective(data)
     worst_cols = _worst_columns(data)
     tau = float(data.meta["tau"])
     rows = []
@@ -61,7 +90,8 @@ def shadow_table(data: ShadowData) -> Table:
                     "backend": _backend(label), "horizon": horizons[b] if horizons else None, "role": "fly" if b == 0 else "shadow",
                     "status": names[data.status[k, i, b]], "feasible": bool(data.feasible[k, i, b]),
                     "fallback": bool(data.fallback[k, i, b]), "objective": _num(data.objective[k, i, b]),
-                    "objective_minus_flying": _num(data.objective[k, i, b] - data.objective[k, i, 0]),
+                    "objective_per_slot": _num(per_slot[k, i, b]),
+                    "objective_per_slot_minus_flying": _num(per_slot[k, i, b] - per_slot[k, i, 0]),
                     "total_violation": _num(data.total_violation[k, i, b]), "solve_time_s": _num(data.solve_time[k, i, b]),
                     "first_v": _num(data.first_command[k, i, b, 0]), "first_mu": _num(data.first_command[k, i, b, 1]),
                     "first_phi": _num(data.first_command[k, i, b, 2]),
@@ -73,7 +103,8 @@ def shadow_table(data: ShadowData) -> Table:
 
 
 SUMMARY_HEADER = [
-    "lane", "slots", "first command agrees (%)", "mean J", "mean J - J(flying)", "J >= J(flying) (%)",
+    "lane", "horizon L (slots)", "slots", "first command agrees (%)", "mean J", "mean J/L",
+    "mean J/L - J/L(flying)", "J/L >= J/L(flying) (%)",
     "feasible (%)", "optimal / feasible / infeasible / failed", "fallback slots", "min SNR margin (dB)",
     "min collision margin (m)", "min avg-distance margin (m)", "min altitude margin (m)",
     "median plan (ms)", "p95 plan (ms)", "max plan (ms)",
@@ -95,9 +126,12 @@ def uav_summary(data: ShadowData, uav: int) -> list[list[str]]:
     names = data.meta["constraint_names"]
     col = {c: names.index(c) for c in ("snr", "collision", "avg_distance", "altitude")}
     rows = []
-    J0 = data.objective[:, uav, 0]
+    horizons = lane_horizons(data)
+    per_slot = per_slot_objective(data)[:, uav]
+    J0 = per_slot[:, 0]
     for b, label in enumerate(data.lanes):
         J = data.objective[:, uav, b]
+        JL = per_slot[:, b]
         t = data.solve_time[:, uav, b] * 1e3
         status = data.status[:, uav, b]
         counts = " / ".join(str(int(np.sum(status == code))) for code in range(len(data.meta["status_names"])))
@@ -111,8 +145,9 @@ def uav_summary(data: ShadowData, uav: int) -> list[list[str]]:
 
         rows.append(
             [
-                label, str(len(J)), _fmt(pct(data.agrees[:, uav, b]), 1), _fmt(_stat(np.mean, J), 3),
-                _fmt(_stat(np.mean, J - J0), 3), _fmt(pct(J >= J0 - 1e-9), 1),
+                label, "unknown" if horizons is None else str(horizons[b]), str(len(J)), _fmt(pct(data.agrees[:, uav, b]), 1),
+                _fmt(_stat(np.mean, J), 3), _fmt(_stat(np.mean, JL), 3), _fmt(_stat(np.mean, JL - J0), 3),
+                "n/a" if horizons is None else _fmt(pct(JL >= J0 - 1e-9), 1),
                 _fmt(pct(data.feasible[:, uav, b]), 1), counts, str(int(np.sum(data.fallback[:, uav, b]))),
                 _fmt(wmin("snr")), _fmt(wmin("collision"), 1), _fmt(wmin("avg_distance"), 1), _fmt(wmin("altitude"), 1),
                 _fmt(_stat(np.median, t)), _fmt(_stat(np.percentile, t, 95)), _fmt(_stat(np.max, t)),
@@ -144,7 +179,8 @@ def lanes_figure(data: ShadowData, values: np.ndarray, ylabel: str, log: bool = 
                 st = ps.backend_style(_backend(label))
                 style = dict(lw=1.2, color=st.colour, marker=st.marker, ms=3.5, zorder=st.zorder,
                              markevery=(int(st.phase * max(K // 10, 1)), max(K // 10, 1)))
-            handles.setdefault(label, ax.plot(t, values[:, i, b], label=label, **style)[0])
+            title = lane_title(data, b)
+            handles.setdefault(title, ax.plot(t, values[:, i, b], label=title, **style)[0])
         for k in np.flatnonzero(data.fallback[:, i, 0]):
             span = ax.axvspan(t[k] - 0.5 * (t[1] - t[0] if K > 1 else 1.0), t[k] + 0.5 * (t[1] - t[0] if K > 1 else 1.0),
                               color=FALLBACK_COLOUR, alpha=0.35, lw=0, zorder=0, label="flying lane flew the fallback plan")
@@ -167,6 +203,15 @@ def lanes_figure(data: ShadowData, values: np.ndarray, ylabel: str, log: bool = 
     return fig
 
 
+def _objective_plotted(data: ShadowData) -> np.ndarray:
+    """J per planned slot, or J itself for a file without horizons."""
+    return data.objective if lane_horizons(data) is None else per_slot_objective(data)
+
+
+def _objective_label(data: ShadowData) -> str:
+    return r"exact $J$ (13)" if lane_horizons(data) is None else r"exact $J$ (13) per planned slot, $J/L$"
+
+
 def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) -> list[Path]:
     """``shadow.csv`` (and ``.parquet``), ``shadow.md``, ``shadow.html`` and, with
     ``figures``, the two figures."""
@@ -174,7 +219,7 @@ def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) 
     paths, parquet = write_tables([shadow_table(data)], out_dir)
     fig_dir = out_dir / "figures"
     if figures:
-        paths += plot_lanes(data, data.objective, r"exact $J$ (13)", fig_dir / "shadow_objective.png")
+        paths += plot_lanes(data, _objective_plotted(data), _objective_label(data), fig_dir / "shadow_objective.png")
         paths += plot_lanes(data, np.maximum(data.solve_time, 1e-6), "plan time [s]", fig_dir / "shadow_solve_time.png", log=True)
     m = data.meta
     doc = Document(f"Shadow run: {m['scenario']}, {m['fly']} flies")
@@ -185,6 +230,16 @@ def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) 
         f"when each component is within {m['agree_tol']:g} of its bound of the flying backend's. Margins are the "
         "smallest over the run (negative: violated on the UAV's estimates). Plan times are wall-clock per call."
     )
+    horizons = lane_horizons(data)
+    if horizons is None:
+        doc.para("This shadow file does not record the lanes' horizons: J is over each lane's own horizon and is not compared per slot.")
+    else:
+        doc.para(
+            "Horizons: " + ", ".join(f"{label} L = {h}" for label, h in zip(data.lanes, horizons)) + ". J (13) sums one term per "
+            "planned slot, so a lane of a longer horizon has a larger J without planning better: lanes are compared on J/L, "
+            "the mean J per planned slot" + (" (all lanes plan the same horizon here)." if len(set(horizons)) == 1 else
+            "; J itself is over each lane's own horizon and is not comparable between them.")
+        )
     doc.para(
         "Data: shadow.csv (one row per slot, UAV and lane)" + (", shadow.parquet" if parquet else " (Parquet skipped: pyarrow not installed)")
         + ", shadow.npz (the arrays). Flight: run/ (an ordinary run directory)."
@@ -195,7 +250,8 @@ def write_shadow_outputs(data: ShadowData, out_dir: Path, figures: bool = True) 
     if figures:
         doc.heading("Over the run")
         marks = "shaded: the flying lane flew the fallback plan; crosses: a shadow lane returned it"
-        doc.image("figures/shadow_objective.png", f"exact J of each lane's plan on the same instance, per UAV ({marks}; PDF beside it)")
+        what = "exact J of each lane's plan" if horizons is None else "exact J per planned slot (J/L) of each lane's plan, its horizon in the legend,"
+        doc.image("figures/shadow_objective.png", f"{what} on the same instance, per UAV ({marks}; PDF beside it)")
         doc.image("figures/shadow_solve_time.png", f"plan time per call, per UAV, log scale ({marks}; PDF beside it)")
     atomic_write_text(out_dir / "shadow.md", doc.markdown())
     atomic_write_text(out_dir / "shadow.html", doc.html())
