@@ -185,3 +185,32 @@ def test_truth_table_has_every_constraint_and_the_inverted_flight():
     assert col["infeasible UAV-slots (%)"].startswith("10.0 [0.0, ")  # 0, 10, 20 of 100
     assert col["fallback UAV-slots (%)"].startswith("5.0 [0.0, ")
     assert col["abs(theta) > pi/2 (% of flight time)"].startswith("20.0 [0.0, ")  # 0, 20, 40 s of 100 s
+
+
+def test_verdicts_from_few_seeds_or_short_missions_are_marked_tentative():
+    from comparisons.reporting.own_claims import all_claims, claims_sample
+    from covert_nmpc.config.scenario import load_scenario
+
+    mission = load_scenario("paper-case2").run.slots
+
+    def runs(seeds: int, slots: int) -> list[RunMetrics]:
+        return [
+            run_metrics("paper-case2", backend, mode, seed=s, below=below, slots=slots)
+            for s in range(seeds) for backend, mode, below in (("tree-paper", "robust", 0), ("tree-paper", "nominal", 2), ("random", "robust", 3))
+        ]
+
+    short = claims_sample(runs(2, 30))
+    assert (short.seeds, short.slots, short.shortened) == (2, 30, True) and short.mark() == "tentative (2 seeds, 30 slots)"
+    rows = {r.label: r for r in all_claims(runs(2, 30))}
+    assert rows[NOMINAL].verdict == HELD and rows[NOMINAL].shown_verdict == "held, tentative (2 seeds, 30 slots)"
+    assert rows[NOMINAL].line().startswith("nominal: (7) violated several times: held, tentative (2 seeds, 30 slots) (")
+    assert rows[CASES].tentative == ""  # not measured: nothing to mark
+    assert rows["ours vs do-mpc and rockit"].tentative == ""  # the peers' benchmark is not drawn from the runs
+    # 3 seeds of a shortened mission, 2 seeds of the whole one: still tentative; 3 seeds of the whole: not
+    assert claims_sample(runs(3, 30)).mark() == "tentative (3 seeds, 30 slots)"
+    assert claims_sample(runs(2, mission)).mark() == f"tentative (2 seeds, {mission} slots)"
+    whole = claims_sample(runs(3, mission))
+    assert not whole.tentative and whole.mark() == ""
+    assert all(r.tentative == "" for r in all_claims(runs(3, mission)))
+    # one cell with fewer seeds than the others marks the verdicts too
+    assert claims_sample(runs(3, mission) + [run_metrics("paper-case2", "hybrid", "robust", seed=0, slots=mission)]).seeds == 1

@@ -295,7 +295,9 @@ def test_compare_prints_the_claims_verdicts(tmp_path, capsys):
     assert "  ours vs do-mpc and rockit: not measured (n/a)" in lines  # no peers/peers.json beside the runs
     below = json.loads((out / "runs" / "paper-case2__random__robust__seed0__k3" / "metrics.json").read_text())["slots_below_C"]
     verdict = "held" if below >= 1 else "not held"
-    assert f"  random baseline fails (7): {verdict} (slots below C: paper-case2 {below:.1f})" in lines
+    # 1 seed of a 3-slot mission: every verdict drawn from the runs is tentative
+    assert f"  random baseline fails (7): {verdict}, tentative (1 seed, 3 slots) (slots below C: paper-case2 {below:.1f})" in lines
+    assert "verdicts are tentative (1 seed, 3 slots)" in (out / "report.md").read_text()
     assert "  robust: (7) holds at every slot: not measured (slots below C: n/a)" in lines
 
 

@@ -6,10 +6,10 @@ differs / not measured) is computed from the numbers, never written in advance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import Callable, Mapping
 
-from comparisons.reporting.stats import DISGUISE, SLOTS_BELOW_C, Interval, Metric
+from comparisons.reporting.stats import DISGUISE, MIN_SEEDS_FOR_INTERVAL, SLOTS_BELOW_C, Interval, Metric
 from covert_nmpc.planners.registry import capabilities_of, paper_method
 from covert_nmpc.sim.metrics_record import RunMetrics, count_label, in_flight
 
@@ -25,10 +25,69 @@ class ClaimRow:
     verdict: str
     label: str = ""  #: the claim in a few words (the line printed by ``compare``)
     short: str = ""  #: the measured means in a few words
+    #: "tentative (n seeds, k slots)" when the verdict rests on a short sample (:class:`Sample`), else ""
+    tentative: str = ""
+
+    @property
+    def shown_verdict(self) -> str:
+        """The verdict as printed: with its tentative mark, if any."""
+        return f"{self.verdict}, {self.tentative}" if self.tentative else self.verdict
 
     def line(self) -> str:
         """One line: the claim in short, the verdict, the measured means."""
-        return f"{self.label or self.claim}: {self.verdict} ({self.short or self.measured})"
+        return f"{self.label or self.claim}: {self.shown_verdict} ({self.short or self.measured})"
+
+
+#: Fewer seeds per cell than this make every verdict drawn from the runs tentative (as
+#: intervals, shown from this many seeds on).
+MIN_SEEDS = MIN_SEEDS_FOR_INTERVAL
+
+
+@dataclass(frozen=True)
+class Sample:
+    """How much the runs behind a verdict hold: the fewest seeds of any cell (scenario,
+    backend, horizon, constraints), the fewest slots of any run, and whether some run
+    flew fewer slots than its scenario's mission (or was cut short)."""
+
+    seeds: int
+    slots: int
+    shortened: bool
+
+    @classmethod
+    def of(cls, metrics: list[RunMetrics], mission_slots: Mapping[str, int]) -> "Sample | None":
+        """``mission_slots``: scenario -> its mission's slots (a scenario not in it: the
+        longest run of it). None without runs."""
+        if not metrics:
+            return None
+        cells: dict[tuple, set[int]] = {}
+        longest: dict[str, int] = {}
+        for m in metrics:
+            cells.setdefault((m.scenario, m.backend, m.horizon, m.constraints), set()).add(m.seed)
+            longest[m.scenario] = max(longest.get(m.scenario, 0), m.slots)
+        mission = {s: mission_slots.get(s, k) for s, k in longest.items()}
+        shortened = any(m.slots < mission[m.scenario] or not m.complete for m in metrics)
+        return cls(min(len(seeds) for seeds in cells.values()), min(m.slots for m in metrics), shortened)
+
+    @property
+    def tentative(self) -> bool:
+        return self.seeds < MIN_SEEDS or self.shortened
+
+    def mark(self) -> str:
+        """``tentative (2 seeds, 30 slots)`` for a short sample, else ""."""
+        if not self.tentative:
+            return ""
+        return f"tentative ({count_label_n(self.seeds, 'seed')}, {count_label_n(self.slots, 'slot')})"
+
+
+def count_label_n(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def mark_tentative(rows: list[ClaimRow], sample: "Sample | None") -> list[ClaimRow]:
+    """``rows`` with the sample's tentative mark on every measured verdict."""
+    if sample is None or not sample.tentative:
+        return rows
+    return [r if r.verdict == NOT_MEASURED else replace(r, tentative=sample.mark()) for r in rows]
 
 
 def _select(metrics: list[RunMetrics], **where) -> list[RunMetrics]:

@@ -7,7 +7,9 @@ never written in advance; a reference that is not there is "not measured".
 
 from __future__ import annotations
 
-from comparisons.reporting.claims import NOT_MEASURED, ClaimRow, _bool_verdict, _select, at_shortest_horizon, evaluate_claims
+from comparisons.reporting.claims import (
+    NOT_MEASURED, ClaimRow, Sample, _bool_verdict, _select, at_shortest_horizon, evaluate_claims, mark_tentative,
+)
 from comparisons.reporting.references_report import Ceiling, ceiling_shares, peer_ratios
 from comparisons.reporting.stats import DISGUISE, INFEASIBLE_PERCENT
 from covert_nmpc.planners.horizon import Lane
@@ -30,6 +32,21 @@ def own_horizons(metrics: list[RunMetrics]) -> dict[tuple[str, str], int]:
     presets = set(preset_names())
     loaded = {scen: load_scenario(scen) for scen in sorted({m.scenario for m in metrics}) if scen in presets}
     return {(m.scenario, m.backend): loaded[m.scenario].with_backend(m.backend).horizon for m in metrics if m.scenario in loaded}
+
+
+def mission_slots(metrics: list[RunMetrics]) -> dict[str, int]:
+    """scenario -> the slots of its mission, for every preset scenario of ``metrics``
+    (a scenario file's stem is not loaded: :class:`~comparisons.reporting.claims.Sample`
+    then takes its longest run)."""
+    from covert_nmpc.config.scenario import load_scenario, preset_names
+
+    presets = set(preset_names())
+    return {scen: load_scenario(scen).run.slots for scen in sorted({m.scenario for m in metrics}) if scen in presets}
+
+
+def claims_sample(metrics: list[RunMetrics]) -> Sample | None:
+    """The sample behind the verdicts of :func:`all_claims` (None: no runs)."""
+    return Sample.of(metrics, mission_slots(metrics))
 
 
 def recommended_runs(metrics: list[RunMetrics], scenario: str, backend: str = RECOMMENDED, own: dict | None = None) -> list[RunMetrics]:
@@ -116,9 +133,11 @@ def peers_claim(peers: dict | None) -> ClaimRow:
 
 
 def all_claims(metrics: list[RunMetrics], method: str | None = None, ceilings: dict[str, Ceiling] | None = None, peers: dict | None = None) -> list[ClaimRow]:
-    """The paper's claims (:func:`~comparisons.reporting.claims.evaluate_claims`), then ours."""
+    """The paper's claims (:func:`~comparisons.reporting.claims.evaluate_claims`), then ours;
+    every verdict drawn from the runs is marked "tentative (n seeds, k slots)" when they
+    hold fewer than 3 seeds per cell or a shortened mission (the peers' benchmark is not
+    drawn from the runs)."""
     method = method or paper_method()
     own = own_horizons(metrics)
-    return evaluate_claims(metrics, method) + [
-        recommended_claim(metrics, method, own), ceiling_claim(metrics, own, ceilings or {}), peers_claim(peers),
-    ]
+    from_runs = evaluate_claims(metrics, method) + [recommended_claim(metrics, method, own), ceiling_claim(metrics, own, ceilings or {})]
+    return mark_tentative(from_runs, claims_sample(metrics)) + [peers_claim(peers)]

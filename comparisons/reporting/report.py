@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from comparisons.reporting.own_claims import all_claims, own_horizons
+from comparisons.reporting.claims import MIN_SEEDS
+from comparisons.reporting.own_claims import all_claims, claims_sample, own_horizons
 from comparisons.reporting.references_report import ceiling_section, load_ceilings, load_peers, peers_section
 from comparisons.reporting.document import Document
 from comparisons.reporting.horizon_report import horizon_cells, horizon_section
@@ -181,9 +182,15 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
     )
     doc.heading("The paper's claims beside our measurements")
     ceilings, peers = load_ceilings(root), load_peers(root)
+    sample = claims_sample(metrics)
+    if sample is not None and sample.tentative:
+        doc.para(
+            f"These verdicts are {sample.mark()}: a verdict drawn from fewer than {MIN_SEEDS} seeds per cell, or from "
+            "missions shorter than the scenario's, may flip on a longer run (the full comparison flies 20 seeds of the whole mission)."
+        )
     doc.table(
         ["claim (docs/model.md section 8; ours: docs/comparisons.md)", "measured", "verdict"],
-        [[r.claim, r.measured, r.verdict] for r in all_claims(metrics, method, ceilings, peers)],
+        [[r.claim, r.measured, r.shown_verdict] for r in all_claims(metrics, method, ceilings, peers)],
     )
     doc.heading("All runs")
     doc.table(SUMMARY_HEADER, summary_rows(metrics))
