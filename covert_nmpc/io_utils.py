@@ -8,6 +8,8 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -113,7 +115,8 @@ def load_npz(
     path: Path, fmt: str, names: Iterable[str], optional: Iterable[str] = ()
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read what :func:`save_npz` wrote: the arrays ``names`` and those of ``optional``
-    the file has; a wrong format or a broken file is an InputError."""
+    the file has; a wrong format or a damaged file (truncated, not a zip archive, a
+    broken member) is an InputError naming the file."""
     from covert_nmpc.errors import InputError
 
     path = Path(path)
@@ -126,6 +129,8 @@ def load_npz(
             arrays.update({name: data[name] for name in optional if name in data.files})
     except InputError:
         raise
-    except (OSError, KeyError, ValueError) as err:
-        raise InputError(str(path), f"cannot read {fmt} file: {err}") from None
+    except FileNotFoundError:
+        raise InputError(str(path), f"no such {fmt} file") from None
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise InputError(str(path), f"damaged {fmt} file, cannot read it ({type(err).__name__}: {err})") from None
     return meta, arrays

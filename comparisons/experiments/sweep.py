@@ -160,25 +160,36 @@ def _read_json(path: Path) -> object:
 
 
 def _read_metrics(path: Path) -> RunMetrics | None:
-    """The metrics in ``path``; None if it is missing, broken or not a run's metrics."""
-    data = _read_json(path)
-    if not isinstance(data, dict):
-        return None
+    """The metrics in ``path``; None if it is missing, damaged or not a run's metrics."""
     try:
-        return RunMetrics.from_dict(data, str(path))
+        return RunMetrics.load(path)
     except InputError:
         return None
 
 
+def _log_readable(directory: Path) -> bool:
+    """The cell's ``log.npz`` reads whole (a truncated or damaged log does not)."""
+    from covert_nmpc.sim.log import SimLog
+
+    try:
+        SimLog.load(directory / "log.npz")
+    except InputError:
+        return False
+    return True
+
+
 def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> RunMetrics | None:
-    """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
-    of another identity (its :data:`PROVENANCE_FILE` does not name ``identity``: other
-    code, or an edited scenario file)."""
+    """The metrics of a finished cell, or None if it must (re)run: missing, partial,
+    damaged (its metrics.json or log.npz does not read whole), or of another identity
+    (its :data:`PROVENANCE_FILE` does not name ``identity``: other code, or an edited
+    scenario file)."""
     directory = cell_dir(root, cell)
     if _read_json(directory / PROVENANCE_FILE) != identity:
         return None
     metrics = _read_metrics(directory / "metrics.json")
-    return metrics if metrics is not None and metrics.complete else None
+    if metrics is None or not metrics.complete or not _log_readable(directory):
+        return None
+    return metrics
 
 
 def run_cell(cell: Cell, scenario: Scenario, root: str) -> RunMetrics:
@@ -257,9 +268,8 @@ def reported_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
     if isinstance(sweep, dict) and sweep.get("format") == SWEEP_FORMAT:
         for cell_id, identity in sorted(sweep["cells"].items()):
             directory = root / "runs" / cell_id
-            metrics = _read_metrics(directory / "metrics.json")
-            if metrics is not None and _read_json(directory / PROVENANCE_FILE) == identity:
-                out.append((directory, metrics))
+            if _read_json(directory / PROVENANCE_FILE) == identity and (directory / "metrics.json").exists():
+                out.append((directory, RunMetrics.load(directory / "metrics.json")))  # damaged: InputError naming it
         return out
     for path in sorted((root / "runs").glob("*/metrics.json")):
         metrics = _read_metrics(path)

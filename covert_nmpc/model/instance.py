@@ -327,15 +327,19 @@ class PlanningInstance:
     def load(cls, path: str | Path) -> "PlanningInstance":
         path = Path(path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as err:
             raise InputError(str(path), f"cannot read instance file: {err.strerror}") from None
+        except UnicodeDecodeError as err:
+            raise InputError(str(path), f"damaged instance file (not UTF-8 text: {err.reason} at byte {err.start})") from None
+        if not text.strip():
+            raise InputError(str(path), "the instance file is empty")
         try:
             # NaN and +-Infinity (not JSON, but Python writes them) are read as floats so
             # that the field checks below reject them with the name of the field.
             data = json.loads(text, parse_constant=float)
         except json.JSONDecodeError as err:
-            raise InputError(str(path), f"not valid JSON: {err}") from None
+            raise InputError(str(path), f"damaged instance file (not valid JSON: {err})") from None
         return cls.from_dict(data)
 
 

@@ -18,8 +18,10 @@ does not know are not kept.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Generic, Iterable, Iterator, TypeVar
 
 from covert_nmpc.errors import InputError
@@ -394,6 +396,21 @@ class RunMetrics:
         out["solve_time"] = self.solve_time.to_dict()
         out["per_uav"] = [u.to_dict() for u in self.per_uav]
         return out
+
+    @classmethod
+    def load(cls, path: str | Path) -> "RunMetrics":
+        """The record in the ``metrics.json`` file ``path``: InputError naming the file
+        when it cannot be read, is damaged (not JSON) or is not a run's metrics."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except OSError as err:
+            raise InputError(str(path), f"cannot read metrics file: {err.strerror or err}") from None
+        except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
+            raise InputError(str(path), f"damaged metrics file (not JSON: {err})") from None
+        if not isinstance(data, dict):
+            raise InputError(str(path), f"damaged metrics file (a JSON {type(data).__name__}, not an object)")
+        return cls.from_dict(data, str(path))
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], source: str = "metrics.json") -> "RunMetrics":
