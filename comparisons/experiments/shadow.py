@@ -83,7 +83,7 @@ class ShadowRecorder:
             "constraints": s.planner.constraints.value,
             "seed": s.run.seed,
             "tau": p.tau,
-            "uav_names": [u.name or f"UAV{h + 1}" for h, u in enumerate(s.uavs)],
+            "uav_names": s.uav_names,
             "status_names": [st.value for st in PlanStatus],
             "constraint_names": [c.value for c in CONSTRAINTS],
             "constraint_units": [c.unit for c in CONSTRAINTS],

@@ -30,7 +30,7 @@ from covert_nmpc.model.zones import NoFlyZone
 from covert_nmpc.planners.horizon import PlannerOptions, horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
-from covert_nmpc.world.roads import RoadConfig
+from covert_nmpc.world.roads import Road, RoadConfig
 
 
 #: Largest position, length or error bound accepted in a scenario (m): a sanity bound.
@@ -202,6 +202,16 @@ class Scenario:
     def n_nodes(self) -> int:
         return len(self.nodes)
 
+    @property
+    def uav_names(self) -> list[str]:
+        """Each UAV's name as logs and summaries give it: its ``name``, else ``UAV<h+1>``."""
+        return [u.name or f"UAV{h + 1}" for h, u in enumerate(self.uavs)]
+
+    @property
+    def node_names(self) -> list[str]:
+        """Each node's name as logs give it: its ``name``, else ``node<j+1>``."""
+        return [nd.name or f"node{j + 1}" for j, nd in enumerate(self.nodes)]
+
     def uav_bounds(self) -> np.ndarray:
         """Delta^u as an (N, N) array with a zero diagonal."""
         D = np.array(self.estimation.uav_bounds, dtype=float).reshape(self.n_uavs, self.n_uavs)
@@ -306,8 +316,12 @@ def source_text(name_or_path: str | Path) -> str:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a preset by name or a scenario TOML file by path."""
-    return parse_scenario(source_text(name_or_path))
+    """Load a preset by name or a scenario TOML file by path; a file without any table
+    or key (empty, or only comments) is refused as empty, naming it."""
+    data = parse_toml(source_text(name_or_path))
+    if not data:
+        raise InputError(str(name_or_path), "the scenario file is empty (no table, no key): start from 'covert-nmpc scenarios paper-case1'")
+    return scenario_from_dict(data)
 
 
 def parse_toml(text: str) -> dict[str, Any]:
@@ -320,7 +334,11 @@ def parse_toml(text: str) -> dict[str, Any]:
 
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate scenario TOML text."""
-    data = parse_toml(text)
+    return scenario_from_dict(parse_toml(text))
+
+
+def scenario_from_dict(data: dict[str, Any]) -> Scenario:
+    """Validate the parsed TOML of a scenario (:func:`parse_toml`) and build it."""
     known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly"}
     for key in data:
         if key not in known:
@@ -398,6 +416,9 @@ def _cross_check(s: Scenario) -> None:
     for k, node in enumerate(s.nodes):
         if node.road not in road_names:
             raise InputError(f"nodes[{k}].road", f"unknown road {node.road!r} (roads: {', '.join(road_names)})")
+    _check_starts(s)
+    for table, names in (("uavs", s.uav_names), ("nodes", s.node_names)):
+        _check_unique_names(table, names)
     for k, fault in enumerate(s.faults):
         if fault.uav >= n:
             raise InputError(f"faults[{k}].uav", f"must be in 0..{n - 1} (N = {n} UAVs), got {fault.uav}")
@@ -419,6 +440,31 @@ def _cross_check(s: Scenario) -> None:
             raise InputError(f"estimation.{name}", f"error bounds must be >= 0, got {values.tolist()}")
         if values.size and np.any(values > MAX_DISTANCE):
             raise InputError(f"estimation.{name}", f"error bounds beyond {MAX_DISTANCE:g} m are not supported, got {values.tolist()}")
+
+
+def _check_starts(s: Scenario) -> None:
+    """A node on an open road starts on it: 0 <= start <= the road's length (its arc
+    length as sampled); before, a start beyond the end was clamped to it in silence. On
+    a closed road any start goes round."""
+    roads = {r.name: r for r in s.roads}
+    lengths: dict[str, Road] = {}
+    for k, node in enumerate(s.nodes):
+        config = roads[node.road]
+        road = lengths.setdefault(node.road, Road(config))
+        if not road.closed and not 0.0 <= node.start <= road.length:
+            raise InputError(
+                f"nodes[{k}].start",
+                f"must be in [0, {road.length:.1f}] m, the length of the open road {node.road!r}, got {node.start:g}",
+            )
+
+
+def _check_unique_names(table: str, names: list[str]) -> None:
+    """No two [[uavs]] (or [[nodes]]) of one name, given or default (``UAV2``)."""
+    seen: dict[str, int] = {}
+    for k, name in enumerate(names):
+        if name in seen:
+            raise InputError(f"{table}[{k}].name", f"{name!r} is the name of {table}[{seen[name]}] too: names must be unique")
+        seen[name] = k
 
 
 def _check_matrix(matrix: tuple, field: str, rows: int, cols: int, why: str) -> None:
