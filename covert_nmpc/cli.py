@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--dump-instances", action="store_true", help="save every planning step as an instance file")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    _add_set(run)
 
     solve = sub.add_parser("solve", help="solve one planning-instance file")
     solve.add_argument("instance", type=Path)
@@ -76,10 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="options of the backend and the fallback: its [planner.<backend>] and [planner.fallback] tables in a planner-only file, a scenario file or a preset",
     )
     solve.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    _add_set(solve, "one planner option, planner.<backend>.<key>=VALUE or planner.fallback.<key>=VALUE (over --config)")
 
     check = sub.add_parser("check", help="closed-form feasibility check of a scenario (docs/model.md section 9)")
     check.add_argument("scenario")
     check.add_argument("--constraints", choices=_constraints_choices())
+    _add_set(check)
 
     scen = sub.add_parser("scenarios", help="list the built-in presets, or print one as TOML")
     scen.add_argument("name", nargs="?", help="a preset (with --full also a scenario .toml file)")
@@ -116,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     comp.add_argument("--scaling-backends", default=None, help="comma-separated (default: --backends and the backends marked is_reference; as shipped: tree-brute)")
     comp.add_argument("--quiet", action="store_true")
+    _add_set(comp, "one option of every scenario compared")
 
     rep = sub.add_parser("report", help="redraw the report of a compare, shadow or run directory")
     rep.add_argument("directory", type=Path)
@@ -148,7 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--force", action="store_true", help="replace an existing directory")
     sh.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sh.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    _add_set(sh)
     return parser
+
+
+def _add_set(parser: argparse.ArgumentParser, what: str = "one option of the scenario") -> None:
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help=f"set {what}: its dotted TOML key and a TOML value (a bare word is a string), an array of tables by index "
+        "(uavs.0.S=150); repeatable; checked like the file, recorded in the run's scenario.toml and its hash",
+    )
 
 
 def _version() -> str:
@@ -157,10 +170,12 @@ def _version() -> str:
     return f"covert-nmpc {covert_nmpc.__version__}"
 
 
-def _load(name: str, backend: str | None = None, constraints: str | None = None, horizon: str | None = None):
+def _load(name: str, backend: str | None = None, constraints: str | None = None, horizon: str | None = None, sets: Sequence[str] = ()):
+    """The scenario ``name`` with its ``--set`` overrides, then the flags (a flag wins over a --set of the same option)."""
+    from covert_nmpc.config.overrides import parse_overrides
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
 
-    scenario = load_scenario(name)
+    scenario = load_scenario(name, parse_overrides(sets))
     if backend or constraints:
         scenario = scenario.with_backend(
             backend or scenario.planner.backend, ConstraintMode(constraints) if constraints else None
@@ -187,18 +202,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from covert_nmpc.model.history import AvgConstraint
     from covert_nmpc.runs import default_run_dir, run_scenario
 
-    scenario = _load(args.scenario, args.backend, args.constraints, args.horizon)
-    if args.formulation or args.terminal:
-        scenario = scenario.with_formulation(
-            Formulation(args.formulation) if args.formulation else None, TerminalSet(args.terminal) if args.terminal else None
-        )
-    changes = {}
-    if args.slots is not None:
-        changes["slots"] = args.slots
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if changes:
-        scenario = scenario.with_run(**changes)
+    def flown(sets: Sequence[str]):
+        scenario = _load(args.scenario, args.backend, args.constraints, args.horizon, sets)
+        if args.formulation or args.terminal:
+            scenario = scenario.with_formulation(
+                Formulation(args.formulation) if args.formulation else None, TerminalSet(args.terminal) if args.terminal else None
+            )
+        changes = {k: v for k, v in (("slots", args.slots), ("seed", args.seed)) if v is not None}
+        return scenario.with_run(**changes) if changes else scenario
+
+    scenario = flown(args.set)
     out = args.out or default_run_dir(scenario, Path(args.scenario).stem)
     p, r = scenario.planner, scenario.run
     windows = f", rolling average-distance windows of {_count(scenario.model.W, 'slot')}" if scenario.avg_rule is AvgConstraint.ROLLING else ""
@@ -207,6 +220,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     formulation = "" if scenario.formulation is Formulation.PAPER else f", {scenario.formulation.value} formulation"
     formulation += "" if scenario.terminal is TerminalSet.NONE else f", {scenario.terminal.value} terminal set"
     flies = f"{r.name}: backend {p.backend}, horizon {scenario.horizon}, {p.constraints.value} constraints{formulation}{windows}, {_count(r.slots, 'slot')}, seed {r.seed}"
+    flies += _set_note(flown(()), scenario) if args.set else ""
     bar = tqdm(total=scenario.run.slots, unit="slot", delay=1.0, disable=args.quiet, desc=scenario.run.name, file=sys.stderr)
     try:
         outcome = run_scenario(
@@ -222,6 +236,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"covert-nmpc: {_stopped(outcome, plots=not args.no_plots)}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _set_note(before, after) -> str:
+    """``; set: model.C_db = 5 (was 6.0), ...``: every option of the scenario flown that
+    differs from the scenario without its --set overrides (the flags applied to both)."""
+    from covert_nmpc.config.overrides import changed_options, toml_value
+    from covert_nmpc.config.scenario import scenario_to_dict
+
+    changed = changed_options(scenario_to_dict(before), scenario_to_dict(after))
+    if not changed:
+        return "; set: nothing differs from the scenario"
+    shown = (f"{key} = {toml_value(new)} (was {'unset' if old is None else toml_value(old)})" if new is not None else f"{key} unset"
+             for key, old, new in changed)
+    return "; set: " + ", ".join(shown)
 
 
 def _figure_writer(no_plots: bool):
@@ -346,11 +374,13 @@ def _solve(args: argparse.Namespace) -> int:
 
     instance = PlanningInstance.load(args.instance)
     options, weights = None, ViolationWeights()
-    if args.config:
+    if args.config or args.set:
+        from covert_nmpc.config.overrides import parse_overrides
         from covert_nmpc.config.planner_file import load_fallback_weights, load_planner_options
 
-        options = load_planner_options(args.config, args.backend)
-        weights = load_fallback_weights(args.config)
+        sets = parse_overrides(args.set)
+        options = load_planner_options(args.config, args.backend, sets)
+        weights = load_fallback_weights(args.config, sets)
     solved = solve_instance(instance, args.backend, options, weights)
     result, out = solved.result, solved.to_json_dict()
     if args.json:
@@ -367,7 +397,7 @@ def _solve(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from covert_nmpc.feasibility import check_scenario, other_backends_memory
 
-    scenario = _load(args.scenario, None, args.constraints)
+    scenario = _load(args.scenario, None, args.constraints, sets=args.set)
     report = check_scenario(scenario)
     verdict = "feasible as far as the closed-form check can tell" if report.feasible else "REFUSED"
     print(f"{scenario.run.name}: {verdict}")
@@ -433,6 +463,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from comparisons.reporting.own_claims import all_claims
     from comparisons.reporting.references_report import load_ceilings, load_peers
     from comparisons.reporting.report import write_report
+    from covert_nmpc.config.overrides import parse_overrides
     from covert_nmpc.config.scenario import ConstraintMode, load_scenario
     from covert_nmpc.planners.horizon import Lane, parse_horizons
     from covert_nmpc.planners.registry import backend_names, default_comparison
@@ -441,8 +472,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     backends = _lanes(args.backends, "--backends", known) if args.backends else default_comparison()
     horizons = parse_horizons(args.horizon) if args.horizon is not None else ()
     scenarios = _csv(args.scenarios, "--scenarios")
+    overrides = parse_overrides(args.set)
     for name in scenarios:
-        load_scenario(name)  # bad names fail before any work
+        load_scenario(name, overrides)  # bad names and bad --set values fail before any work
     modes = tuple(ConstraintMode(c) for c in _csv(args.constraints, "--constraints", _constraints_choices()))
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 20)
     slots = args.slots if args.slots is not None else (30 if args.quick else None)
@@ -453,7 +485,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if slots is not None and slots < 1:
         raise InputError("--slots", f"must be >= 1, got {slots}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    spec = SweepSpec(scenarios, backends, modes, tuple(range(args.first_seed, args.first_seed + n_seeds)), slots, horizons)
+    spec = SweepSpec(scenarios, backends, modes, tuple(range(args.first_seed, args.first_seed + n_seeds)), slots, horizons, overrides)
     plain = tuple(dict.fromkeys(Lane.parse(b, "--backends").backend for b in backends))
     scaling = _scaling_spec(args, plain, known) if args.scaling else None  # bad names fail before any work
     cells = spec.cells()
@@ -465,7 +497,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     command = "covert-nmpc compare " + " ".join(
         [f"--scenarios {','.join(scenarios)}", f"--backends {','.join(backends)}", f"--constraints {','.join(m.value for m in modes)}",
          f"--seeds {n_seeds}"] + ([f"--first-seed {args.first_seed}"] if args.first_seed else []) + ([f"--horizon {','.join(map(str, horizons))}"] if horizons else [])
-        + ([f"--slots {slots}"] if slots else []) + [f"--out {args.out}"]
+        + ([f"--slots {slots}"] if slots else []) + [f"--set '{o.text}'" for o in overrides] + [f"--out {args.out}"]
     )
     if scaling is not None:
         command += f" --scaling-backends {','.join(scaling.backends)}"
@@ -581,7 +613,7 @@ def cmd_shadow(args: argparse.Namespace) -> int:
     from comparisons.reporting.shadow_report import write_shadow_outputs
 
     shadows = _csv(args.shadow, "--shadow")
-    scenario = _load(args.scenario, args.fly, args.constraints, args.horizon)
+    scenario = _load(args.scenario, args.fly, args.constraints, args.horizon, args.set)
     changes = {k: v for k, v in (("slots", args.slots), ("seed", args.seed)) if v is not None}
     if changes:
         scenario = scenario.with_run(**changes)

@@ -7,8 +7,9 @@ turns it into a one-line message and exit code 2, without a traceback.
 
 from __future__ import annotations
 
+import difflib
 import enum
-from typing import TypeVar
+from typing import Iterable, TypeVar
 
 E = TypeVar("E", bound=enum.Enum)
 
@@ -33,6 +34,16 @@ class InputError(ValueError):
         """Pickled with its two arguments, so that it crosses a process pool (a cell of
         ``compare`` refused in a worker broke the pool before)."""
         return type(self), (self.field, self.message)
+
+
+def unknown_key(field: str, key: str, known: Iterable[str], what: str = "key") -> InputError:
+    """The error of an unknown ``key`` at ``field``: the known ones, and the nearest of
+    them ("did you mean ...?") when one is close. One message for the files and for
+    ``--set``."""
+    names = sorted(known)
+    close = difflib.get_close_matches(key, names, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return InputError(field, f"unknown {what} (known: {', '.join(names) or 'none'}){hint}")
 
 
 def enum_value(value: object, enum_type: type[E], field: str) -> E:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
+from covert_nmpc.config.overrides import Override
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.horizon import Lane
@@ -69,6 +70,12 @@ class SweepSpec:
     slots: int | None = None  #: None: each scenario's own
     #: every backend named without its own ``@L=N`` is flown at each of these (empty: at its own)
     horizons: tuple[int, ...] = ()
+    #: ``--set KEY=VALUE`` applied to every scenario before it is built (they enter each cell's identity)
+    overrides: tuple[Override, ...] = ()
+
+    def base(self, scenario: str) -> Scenario:
+        """The scenario ``scenario`` as the sweep loads it: with its overrides."""
+        return load_scenario(scenario, self.overrides)
 
     def lanes(self) -> list[Lane]:
         """The backends at their horizons, in the order given (``backends`` may hold lane
@@ -95,7 +102,7 @@ class SweepSpec:
         out = []
         lanes = self.lanes()
         for scen in self.scenarios:
-            base = load_scenario(scen)
+            base = self.base(scen)
             slots = self.slots or base.run.slots
             flown: dict[tuple[str, int], str] = {}
             for lane in lanes:
@@ -222,7 +229,7 @@ def run_sweep(
     which decides what the report shows (:func:`reported_cells`)."""
     root = Path(root)
     cells = spec.cells()
-    bases = {name: load_scenario(name) for name in spec.scenarios}
+    bases = {name: spec.base(name) for name in spec.scenarios}
     flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
     for cell in cells:  # a cell beyond its backend's memory limit is refused before any work
         check_flyable(cell, flown[cell.id])

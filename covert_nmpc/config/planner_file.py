@@ -19,24 +19,32 @@ included) are those of the fallback rule (:func:`load_fallback_weights`).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
-from covert_nmpc.config.scenario import backend_options, parse_scenario, parse_toml, planner_table, source_text
+from covert_nmpc.config.overrides import Override, apply_overrides
+from covert_nmpc.config.scenario import backend_options, parse_toml, planner_table, scenario_from_dict, source_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ViolationWeights
 
 
-def load_planner_options(source: str | Path, backend: str) -> Any:
+def _read(source: str | Path | None, overrides: Sequence[Override]) -> tuple[dict[str, Any], bool]:
+    """The parsed TOML of ``source`` (None: no file, an empty planner-only one) with
+    ``overrides`` (``--set planner.*``) applied, and whether it is a whole scenario."""
+    data = parse_toml(source_text(source)) if source is not None else {}
+    return apply_overrides(data, overrides, only="planner"), bool(set(data) - {"planner"})
+
+
+def load_planner_options(source: str | Path | None, backend: str, overrides: Sequence[Override] = ()) -> Any:
     """The options dataclass of ``backend`` from ``source``: a preset name, a scenario
     file or a planner-only file (its ``[planner.<backend>]`` table; defaults for keys it
-    leaves out)."""
-    text = source_text(source)
-    data = parse_toml(text)
-    if set(data) - {"planner"}:
-        return parse_scenario(text).with_backend(backend).planner.options
+    leaves out), with ``overrides`` set (``--set planner.<backend>.<key>=VALUE``);
+    None: the defaults with the overrides."""
+    data, whole = _read(source, overrides)
+    if whole:
+        return scenario_from_dict(data).with_backend(backend).planner.options
     table = data.get("planner", {})
     planner_table(table)  # validates [planner] and every [planner.<backend>] table in it
-    if not isinstance(table.get(backend), dict) and "fallback" not in table:
+    if source is not None and not isinstance(table.get(backend), dict) and "fallback" not in table:
         given = [f"[planner.{k}]" for k, v in table.items() if isinstance(v, dict) and k != "fallback"]
         raise InputError(
             f"planner.{backend}",
@@ -46,11 +54,10 @@ def load_planner_options(source: str | Path, backend: str) -> Any:
     return backend_options(backend, table.get(backend, {}), f"planner.{backend}")
 
 
-def load_fallback_weights(source: str | Path) -> ViolationWeights:
+def load_fallback_weights(source: str | Path | None, overrides: Sequence[Override] = ()) -> ViolationWeights:
     """The ``[planner.fallback]`` weights of ``source`` (a preset, a scenario file or a
-    planner-only file); the defaults for keys it leaves out."""
-    text = source_text(source)
-    data = parse_toml(text)
-    if set(data) - {"planner"}:
-        return parse_scenario(text).planner.fallback
+    planner-only file; None: none) with ``overrides``; the defaults for keys left out."""
+    data, whole = _read(source, overrides)
+    if whole:
+        return scenario_from_dict(data).planner.fallback
     return planner_table(data.get("planner", {})).fallback

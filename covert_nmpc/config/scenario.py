@@ -15,14 +15,15 @@ import tomllib
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from covert_nmpc.config.docfield import internal, option
+from covert_nmpc.config.overrides import Override, apply_overrides
 from covert_nmpc.config.faults import FaultConfig, FaultSchedule, TargetKind
 from covert_nmpc.config.tables import convert, load_table, table_of
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, unknown_key
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.formulation import Formulation, TerminalSet
@@ -315,13 +316,14 @@ def source_text(name_or_path: str | Path) -> str:
     raise InputError("scenario", f"{name_or_path!r} is neither a preset ({', '.join(preset_names())}) nor a file")
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a preset by name or a scenario TOML file by path; a file without any table
-    or key (empty, or only comments) is refused as empty, naming it."""
+def load_scenario(name_or_path: str | Path, overrides: Sequence[Override] = ()) -> Scenario:
+    """Load a preset by name or a scenario TOML file by path, with ``overrides``
+    (``--set KEY=VALUE``) applied to its TOML before it is built and checked; a file
+    without any table or key (empty, or only comments) is refused as empty, naming it."""
     data = parse_toml(source_text(name_or_path))
     if not data:
         raise InputError(str(name_or_path), "the scenario file is empty (no table, no key): start from 'covert-nmpc scenarios paper-case1'")
-    return scenario_from_dict(data)
+    return scenario_from_dict(apply_overrides(data, overrides) if overrides else data)
 
 
 def parse_toml(text: str) -> dict[str, Any]:
@@ -342,7 +344,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly"}
     for key in data:
         if key not in known:
-            raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
+            raise unknown_key(key, key, known, "table")
     run = load_table(RunConfig, data.get("scenario", {}), "scenario")
     model = ModelParams.from_dict(data.get("model", {}), "model")
     uavs = _array_of_tables(UavConfig, data, "uavs")
@@ -379,6 +381,10 @@ def check_backend_name(name: str, field: str) -> None:
     raise InputError(field, f"{name!r} is not a known backend (known: {', '.join(known)}){hint}")
 
 
+#: The keys of ``[planner]`` itself (beside its ``[planner.<backend>]`` tables).
+PLANNER_KEYS = ("backend", "constraints", "first_step_safe", "avg_constraint", "formulation", "terminal", "fallback")
+
+
 def planner_table(table: Any) -> PlannerConfig:
     """The ``[planner]`` table with its ``[planner.<backend>]`` tables, validated."""
     if not isinstance(table, dict):
@@ -393,13 +399,11 @@ def planner_table(table: Any) -> PlannerConfig:
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint", "formulation", "terminal"):
+        if key in PLANNER_KEYS:
             continue
         if not isinstance(value, dict):
-            raise InputError(
-                f"planner.{key}",
-                "unknown key (known: backend, constraints, first_step_safe, avg_constraint, formulation, terminal, fallback, or a [planner.<backend>] table)",
-            )
+            err = unknown_key(f"planner.{key}", key, PLANNER_KEYS)
+            raise InputError(err.field, err.message.replace(")", ", or a [planner.<backend>] table)", 1))
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value

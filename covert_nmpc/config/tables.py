@@ -28,7 +28,7 @@ import types
 import typing
 from typing import Any
 
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, unknown_key
 
 
 def _type_name(tp: Any) -> str:
@@ -114,8 +114,7 @@ def load_table(cls: type, table: Any, path: str, base: Any = None) -> Any:
                 where = " or ".join(f"{path}.{m}" if path else m for m in moved)
                 raise InputError(key_path, f"moved to {where} (the options are grouped in sub-tables: docs/configuration.md)")
         if key not in fields:
-            known = ", ".join(sorted(fields)) or "none"
-            raise InputError(key_path, f"unknown key (known: {known})")
+            raise unknown_key(key_path, key, fields)
     kwargs = {}
     for name, f in fields.items():
         key_path = f"{path}.{name}" if path else name

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError
+from covert_nmpc.errors import InputError, unknown_key
 
 GRAVITY = 9.81
 #: Upper limit of L and of the grid sizes n_v, n_mu, n_phi (a sanity bound on input).
@@ -169,7 +169,7 @@ class ModelParams:
         known = {f.name for f in fields(cls)}
         for key in data:
             if key not in known:
-                raise InputError(f"{prefix}.{key}", f"unknown key (known: {', '.join(sorted(known))})")
+                raise unknown_key(f"{prefix}.{key}", key, known)
         if complete:
             for f in fields(cls):
                 if f.name not in data and f.name not in INSTANCE_OPTIONAL:
