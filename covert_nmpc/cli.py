@@ -277,7 +277,7 @@ def _print_run_summary(outcome) -> None:
     print(
         f"{_count(m.slots, 'slot')}{'' if m.complete else ' (partial)'}: min F = {_fmt(m.min_snr_db)} dB "
         f"(C = {m.C_db:g} dB), min separation {_fmt(m.min_separation_m)} m (S0 = {m.S0_m:g} m), "
-        f"disguise {_fmt(m.disguise_mean_per_uav_per_node_per_slot)} per UAV per node per slot, "
+        f"disguise {_fmt(m.disguise_mean_per_uav_per_node_per_slot)} m per UAV per node per slot, "
         f"median plan {1e3 * m.solve_time.median_s:.2f} ms"
     )
     for line in _truth_lines(m):

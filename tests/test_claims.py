@@ -214,3 +214,8 @@ def test_verdicts_from_few_seeds_or_short_missions_are_marked_tentative():
     assert all(r.tentative == "" for r in all_claims(runs(3, mission)))
     # one cell with fewer seeds than the others marks the verdicts too
     assert claims_sample(runs(3, mission) + [run_metrics("paper-case2", "hybrid", "robust", seed=0, slots=mission)]).seeds == 1
+
+
+def test_the_disguise_column_has_its_unit():
+    # g (10) = kappa |d gamma| + |d d|: kappa in m/rad, so the disguise is in metres
+    assert "disguise / UAV / node / slot (m)" in SUMMARY_HEADER

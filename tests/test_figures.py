@@ -212,3 +212,50 @@ def test_save_figure_wants_a_png_path(tmp_path, ps):
     with pytest.raises(ValueError, match="png"):
         ps.save_figure(fig, tmp_path / "x.jpg")
     plt.close(fig)
+
+
+def test_time_labels_stay_apart_where_a_track_folds_back(compare_dir):
+    import dataclasses
+
+    log = _logs(compare_dir, "tree-paper", "robust")[0]
+    states = log.uav_states.copy()
+    out_and_back = np.array([0.0, 100.0, 200.0, 300.0, 200.0, 100.0, 0.0])  # UAV1 flies out and back along one line
+    states[: SLOTS + 1, 0, 0], states[: SLOTS + 1, 0, 1] = out_and_back, 0.0
+    folded = dataclasses.replace(log, uav_states=states)
+    fig = figs.run_figure(folded, "tracks")
+    ax = fig.axes[0]
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    gap = 0.05 * max(x1 - x0, y1 - y0)
+    at = [np.array(a.xy) for a in ax.texts]
+    assert len(at) >= 3
+    assert all(np.hypot(*(p - q)) >= gap for i, p in enumerate(at) for q in at[:i])  # no two labels piled up
+    mine = sorted(float(a.xy[0]) for a in ax.texts if np.isclose(a.xy[1], 0.0))
+    assert mine == [100.0, 200.0, 300.0]  # the way back is not labelled again
+    plt.close(fig)
+
+
+def test_node_tracks_are_drawn_above_hollow_start_and_end_markers(compare_dir, ps):
+    log = _logs(compare_dir, "tree-paper", "robust")[0]
+    fig = figs.run_figure(log, "tracks")
+    ax = fig.axes[0]
+    grey = [line for line in ax.get_lines() if line.get_color() == ps.NODE_COLOUR]
+    tracks = [line for line in grey if line.get_marker() in ("None", "", None)]
+    markers = [line for line in grey if line.get_marker() in ("o", "s")]
+    assert len(tracks) == 3 and len(markers) == 6
+    assert all(m.get_markerfacecolor() == "none" for m in markers)
+    assert min(t.get_zorder() for t in tracks) > max(m.get_zorder() for m in markers)
+    plt.close(fig)
+
+
+def test_the_report_tracks_panels_share_one_range(compare_dir, tmp_path, ps):
+    other = SimLog.load(_fly(tmp_path, "random", "robust", 0, scenario="paper-case2") / "log.npz")
+    runs = [("case1", _logs(compare_dir, "tree-paper", "robust")[0]), ("case2", other)]
+    fig = figs.tracks_figure(runs, "x")
+    tracks = [ax for ax in fig.axes if ax.get_xlabel() == ps.X_LABEL]
+    assert len(tracks) == 2
+    assert tracks[0].get_xlim() == tracks[1].get_xlim() and tracks[0].get_ylim() == tracks[1].get_ylim()
+    assert figs.track_limits([log for _, log in runs]) == (tracks[0].get_xlim(), tracks[0].get_ylim())
+    altitudes = [ax for ax in fig.axes if ax.get_ylabel() == ps.Z_LABEL]
+    assert len(altitudes) == 2 and altitudes[0].get_ylim() == altitudes[1].get_ylim() and altitudes[0].get_xlim() == altitudes[1].get_xlim()
+    plt.close(fig)
+

@@ -182,7 +182,20 @@ def test_scaling_figure_marks_cells_without_a_time_and_has_no_empty_panel():
     legend = spare.get_legend()
     assert min(t.get_fontsize() for t in legend.get_texts()) >= 8
     assert_legends_outside(fig)
+    _assert_one_encoding_per_legend(fig)
     plt.close(fig)
+
+
+def _assert_one_encoding_per_legend(fig) -> None:
+    """The colours of N and those of the backends are in legends of their own."""
+    from tests.support.figure_checks import legends
+
+    found = legends(fig)
+    assert len(found) == 2
+    by_n, by_backend = ([t.get_text() for t in legend.get_texts()] for legend in found)
+    assert by_n and all(text.startswith("$N$ = ") for text in by_n)
+    assert not any(text.startswith("$N$") for text in by_backend) and "tree-brute" in by_backend
+    assert found[0].get_title().get_text().startswith("UAVs $N$") and found[1].get_title().get_text().startswith("backends")
 
 
 def test_scaling_figure_with_every_slot_used_has_its_legend_below(tmp_path):
@@ -194,8 +207,9 @@ def test_scaling_figure_with_every_slot_used_has_its_legend_below(tmp_path):
 
     result = _study(("tree-paper", "tree-exact", "tree-brute", "random"))
     fig = scaling_figure(result)
-    assert len(fig.axes) == 6 and len(fig.legends) == 1
+    assert len(fig.axes) == 6 and len(fig.legends) == 2
     assert_legends_outside(fig)
+    _assert_one_encoding_per_legend(fig)
     plt.close(fig)
     png = plot_scaling(result, tmp_path / "fig8_scaling.png")
     assert png.with_suffix(".pdf").exists()

@@ -115,33 +115,48 @@ def _node_label(name: str) -> str:
     return name if "node" in name.lower() else f"node {name}"
 
 
-def _spaced(xy: np.ndarray, marks: Sequence[int], gap: float) -> list[int]:
-    """The marks at least ``gap`` away from the start and from the last one kept (their
-    labels would overlap otherwise)."""
-    kept, last = [], xy[0]
+def _spaced(xy: np.ndarray, marks: Sequence[int], gap: float, taken: list[np.ndarray]) -> list[int]:
+    """The marks at least ``gap`` away from every point of ``taken`` (the labels kept
+    so far in the panel, of any track, and the start and end markers) and from each
+    other: where a track folds back or crosses another, its labels would pile up
+    otherwise. The positions of the kept labels are added to ``taken``."""
+    kept = []
     for k in marks:
-        if np.all(np.isfinite(xy[k])) and np.hypot(*(xy[k] - last)) >= gap:
+        p = xy[k]
+        if np.all(np.isfinite(p)) and all(np.hypot(*(p - q)) >= gap for q in taken):
             kept.append(k)
-            last = xy[k]
+            taken.append(p)
     return kept
+
+
+#: Node tracks are drawn above the markers of every start and end (hollow for the
+#: nodes), so that a node track shorter than a marker still shows.
+NODE_TRACK_ZORDER, NODE_MARKER_ZORDER = 3.5, 2.5
 
 
 def plot_tracks(ax, log: SimLog, title: str | None = None, limits=None) -> list:
     """Horizontal tracks of the UAVs (a colour each) and the nodes (grey, a dash
-    pattern each), start and end markers, time marks with their times; equal aspect on
-    the data's bounding box. Returns the legend handles (every UAV and node, the markers)."""
+    pattern each, above the hollow start and end markers), time marks with their times
+    (labels kept apart, :func:`_spaced`); equal aspect on ``limits`` (default the
+    data's bounding box). Returns the legend handles (every UAV and node, the markers)."""
     K = log.slots_done
     t = log.t[: K + 1]
     handles = []
+    taken: list[np.ndarray] = []
     for j, name in enumerate(log.meta["node_names"]):
         xy = log.node_positions[: K + 1, j]
-        handles.append(ax.plot(xy[:, 0], xy[:, 1], color=ps.NODE_COLOUR, ls=ps.node_linestyle(j), lw=1.1, label=_node_label(name))[0])
-        ax.plot(xy[:1, 0], xy[:1, 1], color=ps.NODE_COLOUR, **ps.START_MARKER)
-        ax.plot(xy[-1:, 0], xy[-1:, 1], color=ps.NODE_COLOUR, **ps.END_MARKER)
+        handles.append(ax.plot(xy[:, 0], xy[:, 1], color=ps.NODE_COLOUR, ls=ps.node_linestyle(j), lw=1.1, label=_node_label(name),
+                               zorder=NODE_TRACK_ZORDER)[0])
+        ax.plot(xy[:1, 0], xy[:1, 1], color=ps.NODE_COLOUR, zorder=NODE_MARKER_ZORDER, **dict(ps.START_MARKER, mfc="none"))
+        ax.plot(xy[-1:, 0], xy[-1:, 1], color=ps.NODE_COLOUR, zorder=NODE_MARKER_ZORDER, **dict(ps.END_MARKER, mfc="none"))
+        taken += [xy[0, :2], xy[-1, :2]]
     (x0, x1), (y0, y1) = limits or track_limits([log])
     span = max(x1 - x0, y1 - y0)
     step = time_mark_step(float(t[-1] - t[0]))
     marks = [k for k in range(1, K) if abs((t[k] - t[0]) / step - round((t[k] - t[0]) / step)) < 1e-9]
+    for h in range(len(log.meta["uav_names"])):
+        xy = log.uav_states[: K + 1, h, :2]
+        taken += [xy[0], xy[-1]]
     for h, name in enumerate(log.meta["uav_names"]):
         xy = log.uav_states[: K + 1, h]
         colour = ps.uav_colour(h)
@@ -149,7 +164,7 @@ def plot_tracks(ax, log: SimLog, title: str | None = None, limits=None) -> list:
         ax.plot(xy[:1, 0], xy[:1, 1], color=colour, zorder=4, **ps.START_MARKER)
         ax.plot(xy[-1:, 0], xy[-1:, 1], color=colour, zorder=4, **ps.END_MARKER)
         ax.plot(xy[marks, 0], xy[marks, 1], "o", color=colour, ms=2.6, zorder=4)
-        for k in _spaced(xy[:, :2], marks, 0.05 * span):
+        for k in _spaced(xy[:, :2], marks, 0.05 * span, taken):
             ax.annotate(f"{t[k]:g}", xy[k, :2], xytext=(3, 3), textcoords="offset points", fontsize=ps.NOTE_FONTSIZE, color=colour)
     handles += ps.marker_handles()
     handles.append(Line2D([], [], color="k", marker="o", ms=2.6, ls="none", label=f"every {step:g} s (labels: $t$ [s])"))
@@ -287,11 +302,13 @@ def series_figure(groups: Sequence[RunGroup], draw, title: str) -> Figure:
 
 
 def tracks_figure(runs: Sequence[tuple[str, SimLog]], title: str = "") -> Figure:
-    """A column per (label, log): horizontal tracks above, altitudes below; one legend
-    below the figure."""
-    limits = [track_limits([log]) for _, log in runs]
+    """A column per (label, log): horizontal tracks above, altitudes below, every
+    column on one range (the bounding box of all the runs, the altitudes sharing their
+    axis too) so that the panels compare at a glance; one legend below the figure."""
+    common = track_limits([log for _, log in runs])
+    limits = [common] * len(runs)
     width = 2.9  # per column; the axes get about 1 in less (tick labels, the altitude band's labels)
-    top = min(max(max((width - 1.0) * _aspect(lim) for lim in limits), 1.2), 4.2)
+    top = min(max((width - 1.0) * _aspect(common), 1.2), 4.2)
     fig, axes = ps.new_figure(
         width * len(runs), top + 1.75 + 1.9, nrows=2, ncols=len(runs), squeeze=False,
         gridspec_kw={"height_ratios": [top, 1.75]},
@@ -300,6 +317,11 @@ def tracks_figure(runs: Sequence[tuple[str, SimLog]], title: str = "") -> Figure
     for col, ((label, log), lim) in enumerate(zip(runs, limits)):
         handles = plot_tracks(axes[0, col], log, label, lim)
         plot_altitudes(axes[1, col], log, "")
+    below = axes[1, :]
+    for get, put in (("get_ylim", "set_ylim"), ("get_xlim", "set_xlim")):
+        ranges = [getattr(ax, get)() for ax in below]
+        for ax in below:
+            getattr(ax, put)(min(r[0] for r in ranges), max(r[1] for r in ranges))
     if title:
         fig.suptitle(title, fontsize=10)
     ps.legend_below(fig, handles, ncol=min(len(handles), 5))

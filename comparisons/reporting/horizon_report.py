@@ -149,7 +149,7 @@ def recommend(study: list[HorizonCell]) -> list[Recommendation]:
 
 
 STUDY_HEADER = [
-    "scenario", "lane", "seeds", "disguise / UAV / node / slot", "truth violations per run", "runs with a violation",
+    "scenario", "lane", "seeds", "disguise / UAV / node / slot (m)", "truth violations per run", "runs with a violation",
     "infeasible UAV-slots (%)", "median plan (ms)", "p95 plan (ms)",
 ]
 
@@ -202,7 +202,7 @@ def horizon_figure(study: list[HorizonCell]) -> Figure:
         top.set_title(scen, fontsize=9)
         bottom.set_xlabel("horizon L [slots]")
         if col == 0:
-            top.set_ylabel("disguise / UAV / node / slot")
+            top.set_ylabel("disguise / UAV / node / slot (m)")
             bottom.set_ylabel("plan time [s]: median, p95 (dashed)")
         for ax in (top, bottom):
             ax.grid(True, alpha=0.3)

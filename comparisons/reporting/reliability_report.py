@@ -57,7 +57,7 @@ def build_report(quick: bool) -> Document:
             "t_k+1 whatever grid command each other UAV takes. Its cost, tree-exact with robust constraints:"
         )
         doc.table(
-            ["scenario", "first-step safety", "runs", "disguise / UAV / node / slot", "infeasible UAV-slots (%)", "slots below C or S0", "first commands differing (%)"],
+            ["scenario", "first-step safety", "runs", "disguise / UAV / node / slot (m)", "infeasible UAV-slots (%)", "slots below C or S0", "first commands differing (%)"],
             first_step_rows(cfg),
         )
         doc.heading("Bad input, fuzzed")

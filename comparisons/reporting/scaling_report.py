@@ -188,20 +188,27 @@ def scaling_figure(result: ScalingResult) -> Figure:
             states.update(state for _, state in missing)
         ax.set_xlabel(r"nodes $M$")
         ax.set_xticks(M)
-    entries = [h for key, h in handles.items() if key != "tau"] + [handles["tau"]]
-    entries += [
+    by_n = [h for key, h in handles.items() if key.startswith("$N$")]
+    marks = [handles["tau"]] + [
         Line2D([], [], color="0.3", label=STATE_LABELS[state].format(timeout=spec.plan_timeout_s, slow=spec.slow_limit_s), **STATE_MARKERS[state])
         for state in STATE_MARKERS if state in states
     ]
     if states:
-        entries.append(Rectangle((0, 0), 1, 1, color="0.93", label="shaded: cells without a time"))
+        marks.append(Rectangle((0, 0), 1, 1, color="0.93", label="shaded: cells without a time"))
+    by_backend = [h for key, h in handles.items() if key != "tau" and not key.startswith("$N$")] + marks
     spare = [axes[k // ncols, k % ncols] for k in range(len(panels), nrows * ncols)]
     for ax in spare:
         ax.axis("off")
-    if spare:  # the unused slot holds the legend: no empty panel
-        spare[0].legend(handles=entries, loc="center", fontsize=ps.LEGEND_FONTSIZE, frameon=False, ncol=1 if len(spare) == 1 else 2)
+    # two legends, one per encoding: the colours of N (viridis) never sit beside the backends' colours
+    titles = (f"UAVs $N$: panels against $M$ and {panels[-1]}", "backends: the panel against $N$")
+    style = dict(fontsize=ps.LEGEND_FONTSIZE, title_fontsize=ps.LEGEND_FONTSIZE, frameon=False)
+    if spare:  # the unused slot holds the legends: no empty panel
+        first = spare[0].legend(handles=by_n, loc="upper center", title=titles[0], ncol=min(len(by_n), 3), **style)
+        spare[0].add_artist(first)
+        spare[0].legend(handles=by_backend, loc="lower center", title=titles[1], ncol=1 if len(spare) == 1 else 2, **style)
     else:
-        ps.legend_below(fig, entries, ncol=min(len(entries), 4))
+        fig.legend(by_n, [h.get_label() for h in by_n], loc="outside lower left", title=titles[0], ncol=min(len(by_n), 3), **style)
+        fig.legend(by_backend, [h.get_label() for h in by_backend], loc="outside lower right", title=titles[1], ncol=2, **style)
     return fig
 
 

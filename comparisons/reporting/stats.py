@@ -120,7 +120,8 @@ ALTITUDE_VIOLATIONS = Metric("altitude viol.", NONNEGATIVE, 1, lambda m: m.viola
 INFEASIBLE_PERCENT = Metric("infeasible UAV-slots (%)", PERCENT, 1, _infeasible_percent)
 FALLBACK_PERCENT = Metric("fallback UAV-slots (%)", PERCENT, 1, _fallback_percent)
 INVERTED_PERCENT = Metric("abs(theta) > pi/2 (% of flight time)", PERCENT, 1, _inverted_percent)
-DISGUISE = Metric("disguise / UAV / node / slot", NONNEGATIVE, 2, lambda m: m.disguise_mean_per_uav_per_node_per_slot)
+#: g (10) is in metres: kappa (m/rad) times a bearing change (rad) plus a range change (m)
+DISGUISE = Metric("disguise / UAV / node / slot (m)", NONNEGATIVE, 2, lambda m: m.disguise_mean_per_uav_per_node_per_slot)
 
 #: The metrics of the report's table of all runs, in column order.
 SUMMARY_METRICS = (SLOTS_BELOW_C, MIN_SNR_DB, SLOTS_BELOW_S0, ALTITUDE_VIOLATIONS, INFEASIBLE_PERCENT, DISGUISE)
