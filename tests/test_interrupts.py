@@ -180,3 +180,23 @@ def test_holding_lets_the_block_finish():
         finished = sum(range(100))
     assert held.received and finished == 4950
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+#: The line CasADi 3.8 wrote on stderr when Ctrl-C stopped IPOPT in a run (seen by hand)
+CASADI_LINE = 'CasADi - 2026-12-21 18:30:52 WARNING("KeyboardInterruptException") [.../casadi/interfaces/ipopt/ipopt_nlp.cpp:132]\n'
+
+
+def test_casadis_interrupt_warning_is_dropped_from_stderr(capsys):
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job may start with SIGINT ignored
+    try:
+        with surfacing_interrupts():
+            import sys
+
+            sys.stderr.write("before\n")
+            for piece in (CASADI_LINE[:4], CASADI_LINE[4:30], CASADI_LINE[30:]):  # written in pieces, as a logger may
+                sys.stderr.write(piece)
+            sys.stderr.write("CasADi - 2026-12-21 18:30:53 WARNING(\"other\") [x.cpp:1]\nCas")
+            sys.stderr.write("cade\nafter")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert capsys.readouterr().err == 'before\nCasADi - 2026-12-21 18:30:53 WARNING("other") [x.cpp:1]\nCascade\nafter'
