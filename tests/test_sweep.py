@@ -317,3 +317,33 @@ def test_two_scenario_files_with_one_name_are_refused(tmp_path):
     with pytest.raises(InputError, match="rename one") as err:
         SweepSpec(("a/x.toml", "b/x.toml"), ("random",), (ConstraintMode.ROBUST,), (0,), 3)
     assert err.value.field == "--scenarios" and "a/x.toml" in str(err.value) and "b/x.toml" in str(err.value)
+
+
+def test_a_cell_queued_after_an_interrupt_starts_no_flight(tmp_path):
+    from comparisons.experiments.sweep import run_cell, stop_marker
+
+    (cell,) = SweepSpec(("paper-case2",), ("random",), (ConstraintMode.ROBUST,), (0,), slots=2).cells()
+    stop = stop_marker(tmp_path, 12345)
+    stop.touch()
+    with pytest.raises(KeyboardInterrupt, match="not flown: the sweep was interrupted"):
+        run_cell(cell, flown_scenario(cell), str(tmp_path), str(stop))
+    assert not (tmp_path / "runs").exists()
+    assert run_cell(cell, flown_scenario(cell), str(tmp_path), None).slots == 2  # no marker: it flies
+
+
+def test_an_interrupted_pool_sweep_cancels_the_cells_not_begun(tmp_path):
+    # Ctrl-C while the pool runs: the cells not begun are not flown (before, every queued
+    # cell was flown before compare stopped), and the stop marker is removed
+    from comparisons.experiments.sweep import stop_marker
+
+    spec = SweepSpec(("paper-case2",), ("random",), (ConstraintMode.ROBUST,), tuple(range(30)), slots=2)
+
+    def interrupt(cell, metrics):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, workers=2, on_done=interrupt)
+    flown = [d for d in (tmp_path / "runs").iterdir() if (d / "metrics.json").exists()]
+    assert 1 <= len(flown) < 30
+    assert not stop_marker(tmp_path, os.getpid()).exists()
+    assert not [p.name for p in (tmp_path / "runs").iterdir() if p.name.startswith(".")]  # no half-written directory

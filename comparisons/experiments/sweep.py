@@ -19,6 +19,7 @@ several cells side by side, filed under ``<scenario>__nmpc@L=10__...``.
 from __future__ import annotations
 
 import json
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -199,11 +200,21 @@ def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> RunMetrics | 
     return metrics
 
 
-def run_cell(cell: Cell, scenario: Scenario, root: str) -> RunMetrics:
+def stop_marker(root: Path, sweep_pid: int) -> Path:
+    """The file whose presence tells the workers of the sweep run by process
+    ``sweep_pid`` that it was interrupted: a cell queued to a worker then starts no flight."""
+    return Path(root) / f".compare-interrupted-{sweep_pid}"
+
+
+def run_cell(cell: Cell, scenario: Scenario, root: str, stop: str | None = None) -> RunMetrics:
     """Run one cell flying ``scenario`` (:func:`flown_scenario`; in a worker process)
-    and return its metrics. A directory of another identity is replaced."""
+    and return its metrics. A directory of another identity is replaced. ``stop``: a
+    :func:`stop_marker`; when it exists the sweep was interrupted and the cell raises
+    KeyboardInterrupt at once instead of flying."""
     from covert_nmpc.runs import run_scenario
 
+    if stop is not None and Path(stop).exists():
+        raise KeyboardInterrupt(f"cell {cell.id} not flown: the sweep was interrupted")
     root_path = Path(root)
     identity = cell_identity(scenario)
     done = cell_done(root_path, cell, identity)
@@ -254,14 +265,33 @@ def run_sweep(
             if on_done:
                 on_done(cell, results[cell.id])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_cell, cell, flown[cell.id], str(root)): cell for cell in todo}
-            for fut in as_completed(futures):
-                cell = futures[fut]
-                results[cell.id] = fut.result()
-                if on_done:
-                    on_done(cell, results[cell.id])
+        _run_pool(todo, flown, root, workers, results, on_done)
     return {c.id: results[c.id] for c in cells}
+
+
+def _run_pool(todo: list[Cell], flown: dict[str, Scenario], root: Path, workers: int, results: dict, on_done) -> None:
+    """The cells on a local process pool. On Ctrl-C (which a terminal sends to the
+    workers too: each stops its flight within a second and keeps its partial log) the
+    cells not begun are cancelled, and those already handed to a worker start no flight
+    (:func:`stop_marker`), so the sweep stops as soon as the flights in progress have
+    saved their logs, instead of flying every queued cell first."""
+    stop = stop_marker(root, os.getpid())
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        futures = {pool.submit(run_cell, cell, flown[cell.id], str(root), str(stop)): cell for cell in todo}
+        for fut in as_completed(futures):
+            cell = futures[fut]
+            results[cell.id] = fut.result()
+            if on_done:
+                on_done(cell, results[cell.id])
+    except BaseException:
+        stop.touch()
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+        finally:
+            stop.unlink(missing_ok=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def reported_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
