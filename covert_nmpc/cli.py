@@ -45,7 +45,13 @@ def _terminal_choices() -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     from covert_nmpc.planners.registry import backend_names
 
-    parser = _Parser(prog="covert-nmpc", description="Decentralised MPC for covert UAV eavesdropping.")
+    parser = _Parser(
+        prog="covert-nmpc", description="Decentralised MPC for covert UAV eavesdropping.",
+        epilog="run, shadow, compare and check take --set KEY=VALUE (repeatable) to change one option of the scenario "
+        "(solve: the planner.* keys), e.g. --set planner.first_step_safe=true --set uavs.0.S=150. Exit codes: 0 success, "
+        "1 a run failed or was interrupted, 2 bad input (one line naming the field, or the file: a damaged log.npz, "
+        "metrics.json, shadow.npz or instance file).",
+    )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
 

@@ -231,6 +231,7 @@ def test_time_labels_stay_apart_where_a_track_folds_back(compare_dir):
     assert all(np.hypot(*(p - q)) >= gap for i, p in enumerate(at) for q in at[:i])  # no two labels piled up
     mine = sorted(float(a.xy[0]) for a in ax.texts if np.isclose(a.xy[1], 0.0))
     assert mine == [100.0, 200.0, 300.0]  # the way back is not labelled again
+    assert all(a.get_path_effects() for a in ax.texts)  # a white halo keeps a label legible over a track
     plt.close(fig)
 
 

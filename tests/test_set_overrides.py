@@ -130,3 +130,14 @@ def test_changed_options_lists_every_differing_key():
     b = scenario_to_dict(load_scenario("paper-case1", parse_overrides(["uavs.1.S=150", "planner.first_step_safe=true"])))
     assert changed_options(a, b) == [("planner.first_step_safe", False, True), ("uavs.1.S", a["uavs"][1]["S"], 150)]
     assert changed_options(a, a) == []
+
+
+def test_the_help_says_it(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--set KEY=VALUE" in text and "a damaged log.npz, metrics.json, shadow.npz or instance file" in text
+    for command in ("run", "shadow", "compare", "check", "solve"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "--set KEY=VALUE" in capsys.readouterr().out

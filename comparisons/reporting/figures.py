@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
@@ -165,7 +166,8 @@ def plot_tracks(ax, log: SimLog, title: str | None = None, limits=None) -> list:
         ax.plot(xy[-1:, 0], xy[-1:, 1], color=colour, zorder=4, **ps.END_MARKER)
         ax.plot(xy[marks, 0], xy[marks, 1], "o", color=colour, ms=2.6, zorder=4)
         for k in _spaced(xy[:, :2], marks, 0.05 * span, taken):
-            ax.annotate(f"{t[k]:g}", xy[k, :2], xytext=(3, 3), textcoords="offset points", fontsize=ps.NOTE_FONTSIZE, color=colour)
+            ax.annotate(f"{t[k]:g}", xy[k, :2], xytext=(3, 3), textcoords="offset points", fontsize=ps.NOTE_FONTSIZE, color=colour,
+                        zorder=5, path_effects=[patheffects.withStroke(linewidth=2.0, foreground="white")])  # legible over a track
     handles += ps.marker_handles()
     handles.append(Line2D([], [], color="k", marker="o", ms=2.6, ls="none", label=f"every {step:g} s (labels: $t$ [s])"))
     ax.set_xlim(x0, x1)
