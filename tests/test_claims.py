@@ -204,3 +204,37 @@ def test_cause_table_shows_the_causes_and_the_violations_between_instants():
     old = [run_metrics("a", "nmpc", "robust", seed=k) for k in range(3)]  # files written before the causes
     assert cause_rows(old)[0][5:] == ["n/a"] * 7
     assert col["rogue: UAV-slots without a safe command"] == "n/a"  # no rogue flew
+
+
+def test_verdicts_from_few_seeds_or_short_missions_are_marked_tentative():
+    from comparisons.reporting.own_claims import all_claims, claims_sample
+    from covert_nmpc.config.scenario import load_scenario
+
+    mission = load_scenario("paper-case2").run.slots
+
+    def runs(seeds: int, slots: int) -> list[RunMetrics]:
+        return [
+            run_metrics("paper-case2", backend, mode, seed=s, below=below, slots=slots)
+            for s in range(seeds) for backend, mode, below in (("tree-paper", "robust", 0), ("tree-paper", "nominal", 2), ("random", "robust", 3))
+        ]
+
+    short = claims_sample(runs(2, 30))
+    assert (short.seeds, short.slots, short.shortened) == (2, 30, True) and short.mark() == "tentative (2 seeds, 30 slots)"
+    rows = {r.label: r for r in all_claims(runs(2, 30))}
+    assert rows[NOMINAL].verdict == HELD and rows[NOMINAL].shown_verdict == "held, tentative (2 seeds, 30 slots)"
+    assert rows[NOMINAL].line().startswith("nominal: (7) violated several times: held, tentative (2 seeds, 30 slots) (")
+    assert rows[CASES].tentative == ""  # not measured: nothing to mark
+    assert rows["ours vs do-mpc and rockit"].tentative == ""  # the peers' benchmark is not drawn from the runs
+    # 3 seeds of a shortened mission, 2 seeds of the whole one: still tentative; 3 seeds of the whole: not
+    assert claims_sample(runs(3, 30)).mark() == "tentative (3 seeds, 30 slots)"
+    assert claims_sample(runs(2, mission)).mark() == f"tentative (2 seeds, {mission} slots)"
+    whole = claims_sample(runs(3, mission))
+    assert not whole.tentative and whole.mark() == ""
+    assert all(r.tentative == "" for r in all_claims(runs(3, mission)))
+    # one cell with fewer seeds than the others marks the verdicts too
+    assert claims_sample(runs(3, mission) + [run_metrics("paper-case2", "hybrid", "robust", seed=0, slots=mission)]).seeds == 1
+
+
+def test_the_disguise_column_has_its_unit():
+    # g (10) = kappa |d gamma| + |d d|: kappa in m/rad, so the disguise is in metres
+    assert "disguise / UAV / node / slot (m)" in SUMMARY_HEADER

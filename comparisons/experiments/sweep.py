@@ -19,12 +19,14 @@ several cells side by side, filed under ``<scenario>__nmpc@L=10__...``.
 from __future__ import annotations
 
 import json
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
 from covert_nmpc.config.scenario import ConstraintMode, Scenario, load_scenario
+from covert_nmpc.config.overrides import Override
 from covert_nmpc.errors import InputError
 from covert_nmpc.io_utils import atomic_write_text
 from covert_nmpc.planners.horizon import Lane
@@ -69,6 +71,12 @@ class SweepSpec:
     slots: int | None = None  #: None: each scenario's own
     #: every backend named without its own ``@L=N`` is flown at each of these (empty: at its own)
     horizons: tuple[int, ...] = ()
+    #: ``--set KEY=VALUE`` applied to every scenario before it is built (they enter each cell's identity)
+    overrides: tuple[Override, ...] = ()
+
+    def base(self, scenario: str) -> Scenario:
+        """The scenario ``scenario`` as the sweep loads it: with its overrides."""
+        return load_scenario(scenario, self.overrides)
 
     def lanes(self) -> list[Lane]:
         """The backends at their horizons, in the order given (``backends`` may hold lane
@@ -95,7 +103,7 @@ class SweepSpec:
         out = []
         lanes = self.lanes()
         for scen in self.scenarios:
-            base = load_scenario(scen)
+            base = self.base(scen)
             slots = self.slots or base.run.slots
             flown: dict[tuple[str, int], str] = {}
             for lane in lanes:
@@ -160,32 +168,53 @@ def _read_json(path: Path) -> object:
 
 
 def _read_metrics(path: Path) -> RunMetrics | None:
-    """The metrics in ``path``; None if it is missing, broken or not a run's metrics."""
-    data = _read_json(path)
-    if not isinstance(data, dict):
-        return None
+    """The metrics in ``path``; None if it is missing, damaged or not a run's metrics."""
     try:
-        return RunMetrics.from_dict(data, str(path))
+        return RunMetrics.load(path)
     except InputError:
         return None
 
 
+def _log_readable(directory: Path) -> bool:
+    """The cell's ``log.npz`` reads whole (a truncated or damaged log does not)."""
+    from covert_nmpc.sim.log import SimLog
+
+    try:
+        SimLog.load(directory / "log.npz")
+    except InputError:
+        return False
+    return True
+
+
 def cell_done(root: Path, cell: Cell, identity: dict[str, str]) -> RunMetrics | None:
-    """The metrics of a finished cell, or None if it must (re)run: missing, partial, or
-    of another identity (its :data:`PROVENANCE_FILE` does not name ``identity``: other
-    code, or an edited scenario file)."""
+    """The metrics of a finished cell, or None if it must (re)run: missing, partial,
+    damaged (its metrics.json or log.npz does not read whole), or of another identity
+    (its :data:`PROVENANCE_FILE` does not name ``identity``: other code, or an edited
+    scenario file)."""
     directory = cell_dir(root, cell)
     if _read_json(directory / PROVENANCE_FILE) != identity:
         return None
     metrics = _read_metrics(directory / "metrics.json")
-    return metrics if metrics is not None and metrics.complete else None
+    if metrics is None or not metrics.complete or not _log_readable(directory):
+        return None
+    return metrics
 
 
-def run_cell(cell: Cell, scenario: Scenario, root: str) -> RunMetrics:
+def stop_marker(root: Path, sweep_pid: int) -> Path:
+    """The file whose presence tells the workers of the sweep run by process
+    ``sweep_pid`` that it was interrupted: a cell queued to a worker then starts no flight."""
+    return Path(root) / f".compare-interrupted-{sweep_pid}"
+
+
+def run_cell(cell: Cell, scenario: Scenario, root: str, stop: str | None = None) -> RunMetrics:
     """Run one cell flying ``scenario`` (:func:`flown_scenario`; in a worker process)
-    and return its metrics. A directory of another identity is replaced."""
+    and return its metrics. A directory of another identity is replaced. ``stop``: a
+    :func:`stop_marker`; when it exists the sweep was interrupted and the cell raises
+    KeyboardInterrupt at once instead of flying."""
     from covert_nmpc.runs import run_scenario
 
+    if stop is not None and Path(stop).exists():
+        raise KeyboardInterrupt(f"cell {cell.id} not flown: the sweep was interrupted")
     root_path = Path(root)
     identity = cell_identity(scenario)
     done = cell_done(root_path, cell, identity)
@@ -211,7 +240,7 @@ def run_sweep(
     which decides what the report shows (:func:`reported_cells`)."""
     root = Path(root)
     cells = spec.cells()
-    bases = {name: load_scenario(name) for name in spec.scenarios}
+    bases = {name: spec.base(name) for name in spec.scenarios}
     flown = {cell.id: flown_scenario(cell, bases[cell.scenario]) for cell in cells}
     for cell in cells:  # a cell beyond its backend's memory limit is refused before any work
         check_flyable(cell, flown[cell.id])
@@ -236,14 +265,33 @@ def run_sweep(
             if on_done:
                 on_done(cell, results[cell.id])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_cell, cell, flown[cell.id], str(root)): cell for cell in todo}
-            for fut in as_completed(futures):
-                cell = futures[fut]
-                results[cell.id] = fut.result()
-                if on_done:
-                    on_done(cell, results[cell.id])
+        _run_pool(todo, flown, root, workers, results, on_done)
     return {c.id: results[c.id] for c in cells}
+
+
+def _run_pool(todo: list[Cell], flown: dict[str, Scenario], root: Path, workers: int, results: dict, on_done) -> None:
+    """The cells on a local process pool. On Ctrl-C (which a terminal sends to the
+    workers too: each stops its flight within a second and keeps its partial log) the
+    cells not begun are cancelled, and those already handed to a worker start no flight
+    (:func:`stop_marker`), so the sweep stops as soon as the flights in progress have
+    saved their logs, instead of flying every queued cell first."""
+    stop = stop_marker(root, os.getpid())
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        futures = {pool.submit(run_cell, cell, flown[cell.id], str(root), str(stop)): cell for cell in todo}
+        for fut in as_completed(futures):
+            cell = futures[fut]
+            results[cell.id] = fut.result()
+            if on_done:
+                on_done(cell, results[cell.id])
+    except BaseException:
+        stop.touch()
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+        finally:
+            stop.unlink(missing_ok=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def reported_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
@@ -257,9 +305,8 @@ def reported_cells(root: Path) -> list[tuple[Path, RunMetrics]]:
     if isinstance(sweep, dict) and sweep.get("format") == SWEEP_FORMAT:
         for cell_id, identity in sorted(sweep["cells"].items()):
             directory = root / "runs" / cell_id
-            metrics = _read_metrics(directory / "metrics.json")
-            if metrics is not None and _read_json(directory / PROVENANCE_FILE) == identity:
-                out.append((directory, metrics))
+            if _read_json(directory / PROVENANCE_FILE) == identity and (directory / "metrics.json").exists():
+                out.append((directory, RunMetrics.load(directory / "metrics.json")))  # damaged: InputError naming it
         return out
     for path in sorted((root / "runs").glob("*/metrics.json")):
         metrics = _read_metrics(path)
