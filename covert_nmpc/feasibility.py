@@ -111,7 +111,7 @@ def start_instance(s: Scenario) -> PlanningInstance:
     nodes = world.positions(np.arange(p.L + 1) * p.tau).transpose(1, 0, 2)  # (L+1, M, 3)
     schedule = world.schedule(np.arange(p.L + 1)).T if world.has_schedule else np.ones((p.L + 1, s.n_nodes))
     states = np.repeat(np.array([u.state for u in s.uavs], dtype=float)[None], p.L + 1, axis=0)  # only l = 0 is read
-    return truth(p, states, nodes, schedule, np.array([u.S for u in s.uavs]), s.no_fly).instance
+    return truth(p, states, nodes, schedule, np.array([u.S for u in s.uavs]), s.no_fly, s.keep_in).instance
 
 
 def check_scenario(s: Scenario) -> FeasibilityReport:

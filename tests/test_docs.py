@@ -93,7 +93,7 @@ def test_instances_md_example_solves_as_documented() -> None:
     blocks = _json_blocks(INSTANCES_MD.read_text())
     example = next(b for b in blocks if "format" in b)
     outputs = [b for b in blocks if "status" in b]
-    assert set(example["params"]) == set(ModelParams().to_dict()) - {"avg_window"}  # written when set only
+    assert set(example["params"]) == set(ModelParams().to_dict()) - {"avg_window", "notice_range"}  # written when set only
     instance = PlanningInstance.from_dict(example)
     result = make_planner("tree-exact", PlannerContext(uav=instance.planner)).plan(instance)
     got = result.to_json_dict(instance.planner)

@@ -37,6 +37,8 @@ RUNS = Path(__file__).parent / "data" / "runs"
 NEW_KEYS = {"given_up_slots", "horizon", "window_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 NEW_UAV_KEYS = {"given_up_slots", "inverted_flight_s", "flight_time_s", "inverted_flight_share"}
 JUDGED_SINCE = {"flight_path_violations", "no_fly_violations"}
+#: judged since both versions (the operating areas and the sensing constraint)
+AREAS_SINCE = {"keep_in_violations", "sensing_range_violations"}
 
 
 def _stored(name: str) -> tuple[str, dict]:
@@ -75,7 +77,7 @@ def test_todays_metrics_of_a_stored_log_keep_every_stored_value(name):
     has its value, and the keys added since are exactly the documented ones."""
     _, old = _stored(name)
     new = compute_metrics(SimLog.load(RUNS / name / "log.npz")).to_dict()
-    added = JUDGED_SINCE if name == "before_flight_path" else set()
+    added = (JUDGED_SINCE if name == "before_flight_path" else set()) | AREAS_SINCE
     assert set(new) - set(old) == NEW_KEYS | added and not set(old) - set(new)
     assert {k: new[k] for k in old if k != "per_uav"} == {k: v for k, v in old.items() if k != "per_uav"}
     for u_new, u_old in zip(new["per_uav"], old["per_uav"], strict=True):

@@ -259,9 +259,10 @@ def test_an_instance_without_a_parameter_is_refused(key: str) -> None:
 
 
 def test_only_the_formats_additions_may_be_left_out() -> None:
-    assert INSTANCE_OPTIONAL == {"g", "avg_window"}  # the format's params (the example) may lack g and avg_window
+    # the format's params (the example) may lack g, avg_window and notice_range
+    assert INSTANCE_OPTIONAL == {"g", "avg_window", "notice_range"}
     inst = PlanningInstance.from_dict(example())  # no g, theta_max null
-    assert inst.params.g == ModelParams().g and inst.params.theta_max is None
+    assert inst.params.g == ModelParams().g and inst.params.theta_max is None and inst.params.notice_range is None
     data = mutate(["params", "theta_max"], 0.5)
     assert PlanningInstance.from_dict(data).params.theta_max == 0.5
     # a scenario's [model] keeps its defaults

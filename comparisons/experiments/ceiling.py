@@ -199,6 +199,8 @@ def mission_instance(scenario: Scenario, slots: int | None = None) -> PlanningIn
         weights=weights,
         meta={"scenario": scenario.run.name, "ceiling": True},
         no_fly=scenario.no_fly,
+        keep_in=scenario.keep_in,
+        keep_in_sensing_range=scenario.keep_in_sensing_range,
         avg_constraint=AvgConstraint.ROLLING,
     )
 

@@ -173,7 +173,7 @@ def format_text(rows: list[OptionRow]) -> str:
         out.append("")
     out.append(f"{UNSET}: leave the key out (TOML has no null).")
     if any(r.table == "scenario" for r in rows):
-        out.append("The arrays of tables [[uavs]], [[roads]], [[nodes]], [[faults]] and [[no_fly]]: docs/configuration.md.")
+        out.append("The arrays of tables [[uavs]], [[roads]], [[nodes]], [[faults]], [[no_fly]] and [[keep_in]]: docs/configuration.md.")
     return "\n".join(out) + "\n"
 
 

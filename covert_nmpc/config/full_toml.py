@@ -66,7 +66,7 @@ def scenario_to_full_toml(s: Scenario, title: str = "") -> str:
         _table("[scenario]", s.run),
         _table("[model]", s.model),
     ]
-    for array, items in (("uavs", s.uavs), ("roads", s.roads), ("nodes", s.nodes), ("faults", s.faults), ("no_fly", s.no_fly)):
+    for array, items in (("uavs", s.uavs), ("roads", s.roads), ("nodes", s.nodes), ("faults", s.faults), ("no_fly", s.no_fly), ("keep_in", s.keep_in)):
         parts += [_table(f"[[{array}]]", item) for item in items]
     parts.append(_table("[estimation]", s.estimation, skip=("kalman",)))
     parts.append(_table("[estimation.kalman]", s.estimation.kalman))

@@ -26,7 +26,7 @@ from covert_nmpc.errors import InputError
 from covert_nmpc.model import ModelParams, ViolationWeights
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.model.formulation import Formulation, TerminalSet
-from covert_nmpc.model.zones import NoFlyZone
+from covert_nmpc.model.zones import KeepInArea, NoFlyZone
 from covert_nmpc.planners.horizon import PlannerOptions, horizon_of, planning_params, with_horizon
 from covert_nmpc.planners.registry import backend_names, get_backend
 from covert_nmpc.world.nodes import NodeConfig
@@ -136,6 +136,7 @@ class EstimationConfig:
         None, "added to a UAV's margin per slot without a measurement of it", "m/slot", default_text="V_max tau"
     )
     lost_track_slots: int = option(1, "a UAV not measured for this many slots is taken as gone and left out of the plans", "slots")
+    sensing_range: float | None = option(None, "slant range beyond which a UAV gets no measurement of a node (unset: always measured)", "m")
 
     def __post_init__(self) -> None:
         if self.node_margin_growth < 0:
@@ -144,6 +145,8 @@ class EstimationConfig:
             raise InputError("uav_margin_growth", f"must be >= 0, got {self.uav_margin_growth}")
         if self.lost_track_slots < 1:
             raise InputError("lost_track_slots", f"must be >= 1, got {self.lost_track_slots}")
+        if self.sensing_range is not None and not 0 < self.sensing_range <= MAX_DISTANCE:
+            raise InputError("sensing_range", f"must be in (0, {MAX_DISTANCE:g}] m or unset, got {self.sensing_range}")
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,9 @@ class PlannerConfig:
     terminal: TerminalSet = option(
         TerminalSet.NONE, "none: no terminal condition (the paper); level-off: each plan ends where one slot levels off inside the altitude band (docs/model.md section 14)"
     )
+    keep_in_sensing_range: bool = option(
+        False, "every UAV keeps at least one node within [estimation] sensing_range at every instant of its plan, robustly (docs/model.md section 5)"
+    )
 
 
 @dataclass(frozen=True)
@@ -189,6 +195,13 @@ class Scenario:
     planner: PlannerConfig
     faults: tuple[FaultConfig, ...] = ()
     no_fly: tuple[NoFlyZone, ...] = ()
+    keep_in: tuple[KeepInArea, ...] = ()
+
+    @property
+    def keep_in_sensing_range(self) -> float | None:
+        """The range of the sensing constraint of the planning instances: ``[estimation]
+        sensing_range`` with ``[planner] keep_in_sensing_range``, else None (not kept)."""
+        return self.estimation.sensing_range if self.planner.keep_in_sensing_range else None
 
     @property
     def fault_schedule(self) -> FaultSchedule:
@@ -321,7 +334,7 @@ def parse_toml(text: str) -> dict[str, Any]:
 def parse_scenario(text: str) -> Scenario:
     """Parse and validate scenario TOML text."""
     data = parse_toml(text)
-    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly"}
+    known = {"scenario", "model", "uavs", "roads", "nodes", "estimation", "planner", "faults", "no_fly", "keep_in"}
     for key in data:
         if key not in known:
             raise InputError(key, f"unknown table (known: {', '.join(sorted(known))})")
@@ -334,7 +347,8 @@ def parse_scenario(text: str) -> Scenario:
     planner = planner_table(data.get("planner", {}))
     faults = _array_of_tables(FaultConfig, data, "faults") if "faults" in data else ()
     no_fly = _array_of_tables(NoFlyZone, data, "no_fly") if "no_fly" in data else ()
-    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults, no_fly)
+    keep_in = _array_of_tables(KeepInArea, data, "keep_in") if "keep_in" in data else ()
+    scenario = Scenario(run, model, uavs, roads, nodes, estimation, planner, faults, no_fly, keep_in)
     _cross_check(scenario)
     return scenario
 
@@ -372,22 +386,23 @@ def planner_table(table: Any) -> PlannerConfig:
     avg_constraint = convert(table.get("avg_constraint", AvgConstraint.HORIZON.value), AvgConstraint, "planner.avg_constraint")
     formulation = convert(table.get("formulation", Formulation.PAPER.value), Formulation, "planner.formulation")
     terminal = convert(table.get("terminal", TerminalSet.NONE.value), TerminalSet, "planner.terminal")
+    keep_in_sensing_range = convert(table.get("keep_in_sensing_range", False), bool, "planner.keep_in_sensing_range")
     fallback = load_table(ViolationWeights, table.get("fallback", {}), "planner.fallback")
     others = {}
     for key, value in table.items():
-        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint", "formulation", "terminal"):
+        if key in ("backend", "constraints", "fallback", "first_step_safe", "avg_constraint", "formulation", "terminal", "keep_in_sensing_range"):
             continue
         if not isinstance(value, dict):
             raise InputError(
                 f"planner.{key}",
-                "unknown key (known: backend, constraints, first_step_safe, avg_constraint, formulation, terminal, fallback, or a [planner.<backend>] table)",
+                "unknown key (known: backend, constraints, first_step_safe, avg_constraint, formulation, terminal, keep_in_sensing_range, fallback, or a [planner.<backend>] table)",
             )
         check_backend_name(key, f"planner.{key}")
         backend_options(key, value, f"planner.{key}")  # validate even if not flown
         others[key] = value
     options = backend_options(backend, others.get(backend, {}), f"planner.{backend}")
     others[backend] = table_of(options)  # invariant: the flown backend's full table is kept
-    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, avg_constraint, formulation, terminal)
+    return PlannerConfig(backend, constraints, options, others, fallback, first_step_safe, avg_constraint, formulation, terminal, keep_in_sensing_range)
 
 
 def _cross_check(s: Scenario) -> None:
@@ -406,6 +421,8 @@ def _cross_check(s: Scenario) -> None:
             if fault.index >= limit:
                 raise InputError(f"faults[{k}].index", f"must be in 0..{limit - 1}, got {fault.index}")
     est = s.estimation
+    if s.planner.keep_in_sensing_range and est.sensing_range is None:
+        raise InputError("planner.keep_in_sensing_range", "is true but [estimation] sensing_range is unset: give the range the UAVs keep a node within")
     _check_matrix(est.uav_bounds, "estimation.uav_bounds", n, n, f"N = {n} [[uavs]] tables")
     _check_matrix(est.node_bounds, "estimation.node_bounds", n, m, f"N = {n} [[uavs]], M = {m} [[nodes]] tables")
     if est.angle_bounds is not None:
@@ -433,7 +450,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     planner: dict[str, Any] = {
         "backend": s.planner.backend,
         "constraints": s.planner.constraints.value,
-        "fallback": table_of(s.planner.fallback),
+        "fallback": s.planner.fallback.table(),
         "first_step_safe": s.planner.first_step_safe,
         "avg_constraint": s.planner.avg_constraint.value,
     }
@@ -441,6 +458,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         planner["formulation"] = s.planner.formulation.value
     if s.planner.terminal is not TerminalSet.NONE:
         planner["terminal"] = s.planner.terminal.value
+    if s.planner.keep_in_sensing_range:
+        planner["keep_in_sensing_range"] = True
     planner.update(s.planner.other_options)
     return {
         "scenario": table_of(s.run),
@@ -452,6 +471,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "planner": planner,
         **({"faults": [table_of(f) for f in s.faults]} if s.faults else {}),
         **({"no_fly": [table_of(z) for z in s.no_fly]} if s.no_fly else {}),
+        **({"keep_in": [table_of(a) for a in s.keep_in]} if s.keep_in else {}),
     }
 
 

@@ -21,7 +21,7 @@ this module is the shared checker over the registered specs.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -72,6 +72,20 @@ class ViolationWeights:
     avg_distance_per_m: float = 1.0
     flight_path_per_rad: float = 100.0
     no_fly_per_m: float = 1.0
+    keep_in_per_m: float = 1.0
+    sensing_range_per_m: float = 0.1
+
+    #: keys added after scenario hashes were first kept: a scenario writes them only
+    #: when set away from their default, so that older scenarios keep their hash
+    LATER_KEYS = ("keep_in_per_m", "sensing_range_per_m")
+
+    def table(self) -> dict:
+        """The ``[planner.fallback]`` table a scenario writes (:data:`LATER_KEYS` only when set)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key in self.LATER_KEYS:
+            if out[key] == getattr(ViolationWeights, key):
+                del out[key]
+        return out
 
 
 @dataclass(frozen=True, eq=False)

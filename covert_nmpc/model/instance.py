@@ -18,8 +18,8 @@ import numpy as np
 from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.formulation import Formulation, TerminalSet
-from covert_nmpc.model.params import ModelParams
-from covert_nmpc.model.zones import NoFlyZone, zones_from_list
+from covert_nmpc.model.params import INSTANCE_OPTIONAL, ModelParams
+from covert_nmpc.model.zones import KeepInArea, NoFlyZone, areas_from_list, zones_from_list
 
 FORMAT = "covert-instance/2"
 #: Formats read: version 1 lacks ``avg_constraint``, ``history``, ``formulation``,
@@ -62,6 +62,10 @@ class PlanningInstance:
     formulation: the paper's robust constraints or the consistent tube
         (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
     terminal: the terminal set on the planner's state at l = L (none: the paper's).
+    keep_in: operating areas (:mod:`covert_nmpc.model.specs.keep_in`), none by default:
+        every UAV stays inside one of them.
+    keep_in_sensing_range: the slant range (m) within which every UAV keeps at least one
+        node (:mod:`covert_nmpc.model.specs.sensing`); None: not kept (the paper).
     """
 
     params: ModelParams
@@ -80,9 +84,12 @@ class PlanningInstance:
     history: AvgHistory | None = None
     formulation: Formulation = Formulation.PAPER
     terminal: TerminalSet = TerminalSet.NONE
+    keep_in: tuple[KeepInArea, ...] = ()
+    keep_in_sensing_range: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
+        object.__setattr__(self, "keep_in", areas_from_list(self.keep_in))
         for name, enum_type in (("avg_constraint", AvgConstraint), ("formulation", Formulation), ("terminal", TerminalSet)):
             object.__setattr__(self, name, enum_value(getattr(self, name), enum_type, name))
         for name in ("uav_states", "uav_S", "uav_margins", "node_trajectories", "node_margins"):
@@ -198,6 +205,11 @@ class PlanningInstance:
                 raise InputError("uavs[].weight", f"need {n} finite values >= 0")
         elif np.any(self.uav_S <= 0):
             raise InputError("uavs[].S", "must be > 0 when the objective weights default to 1/S")
+        if self.keep_in_sensing_range is not None:
+            R = self.keep_in_sensing_range
+            if isinstance(R, bool) or not isinstance(R, (int, float, np.integer, np.floating)) or not (math.isfinite(R) and 0 < R <= MAX_DISTANCE):
+                raise InputError("keep_in_sensing_range", f"must be a slant range in (0, {MAX_DISTANCE:g}] m or null, got {R!r}")
+            object.__setattr__(self, "keep_in_sensing_range", float(R))
         if self.history is not None:
             if self.avg_constraint is not AvgConstraint.ROLLING:
                 raise InputError("history", "the flown instants are kept by rolling windows only: give avg_constraint = \"rolling\" or no history")
@@ -224,7 +236,7 @@ class PlanningInstance:
         out: dict[str, Any] = {
             "format": FORMAT,
             # avg_window is written when set (unset: W = L, as in version 1)
-            "params": {k: v for k, v in self.params.to_dict().items() if k != "avg_window" or v is not None},
+            "params": {k: v for k, v in self.params.to_dict().items() if k not in INSTANCE_OPTIONAL or v is not None},
             "planner": int(self.planner),
             "uavs": uavs,
             "nodes": nodes,
@@ -241,6 +253,10 @@ class PlanningInstance:
             out["formulation"] = self.formulation.value
         if self.terminal is not TerminalSet.NONE:
             out["terminal"] = self.terminal.value
+        if self.keep_in:
+            out["keep_in"] = [a.to_dict() for a in self.keep_in]
+        if self.keep_in_sensing_range is not None:
+            out["keep_in_sensing_range"] = self.keep_in_sensing_range
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -249,7 +265,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal", "keep_in", "keep_in_sensing_range"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -259,7 +275,7 @@ class PlanningInstance:
         if data["format"] not in READ_FORMATS:
             raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            for key in ("avg_constraint", "history", "formulation", "terminal"):
+            for key in ("avg_constraint", "history", "formulation", "terminal", "keep_in", "keep_in_sensing_range"):
                 if key in data:
                     raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
@@ -315,6 +331,8 @@ class PlanningInstance:
             history=history,
             formulation=data.get("formulation", Formulation.PAPER.value),
             terminal=data.get("terminal", TerminalSet.NONE.value),
+            keep_in=areas_from_list(data.get("keep_in", [])),
+            keep_in_sensing_range=data.get("keep_in_sensing_range"),
         )
 
     def save(self, path: str | Path) -> None:

@@ -20,6 +20,8 @@ GRAVITY = 9.81
 MAX_GRID_LEVELS = 100
 #: Largest magnitude of a power level in dB or dBm (a sanity bound on input).
 MAX_DB = 300.0
+#: Largest notice range accepted (m): a sanity bound on input.
+MAX_NOTICE_RANGE = 1e7
 
 
 def db_to_linear(db: float) -> float:
@@ -68,12 +70,15 @@ class ModelParams:
     )
     fading: float = option(1.0, "fading factor lambda of the objective, in (0, 1] (section III-A)")
     g: float = option(GRAVITY, "gravitational acceleration g", "m/s^2")
+    notice_range: float | None = option(
+        None, "slant range within which the people at a node notice a UAV: the metrics count the disguise within and beyond it apart (unset: everywhere, as in the paper)", "m"
+    )
 
     def __post_init__(self) -> None:
         prefix = "params"
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("theta_max", "avg_window") and value is None:
+            if f.name in ("theta_max", "avg_window", "notice_range") and value is None:
                 continue
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise InputError(f"{prefix}.{f.name}", f"must be a number, got {value!r}")
@@ -110,6 +115,8 @@ class ModelParams:
             )
         if not 0 < self.fading <= 1:
             raise InputError(f"{prefix}.fading", f"must be in (0, 1], got {self.fading!r}")
+        if self.notice_range is not None and not 0 < self.notice_range <= MAX_NOTICE_RANGE:
+            raise InputError(f"{prefix}.notice_range", f"must be in (0, {MAX_NOTICE_RANGE:g}] m or unset, got {self.notice_range!r}")
         if self.theta_max is not None and not 0 < self.theta_max <= math.pi / 2:
             raise InputError(
                 f"{prefix}.theta_max", f"must be in (0, pi/2] rad or null, got {self.theta_max!r}"
@@ -183,4 +190,4 @@ class ModelParams:
 
 #: Keys of an instance's ``params`` that may be left out (then the default): the
 #: project's additions to the instance format, which files of other tools lack.
-INSTANCE_OPTIONAL = frozenset({"g", "avg_window"})
+INSTANCE_OPTIONAL = frozenset({"g", "avg_window", "notice_range"})

@@ -27,7 +27,7 @@ import numpy as np
 from covert_nmpc.model import ConstraintMargins, ModelParams, PlanningInstance, constraint_margins
 from covert_nmpc.model.params import MAX_GRID_LEVELS
 from covert_nmpc.model.specs import ConstraintSpec, Judged, active_constraints
-from covert_nmpc.model.zones import NoFlyZone, zones_from_list
+from covert_nmpc.model.zones import KeepInArea, NoFlyZone, areas_from_list, zones_from_list
 from covert_nmpc.sim.log import SimLog
 
 
@@ -52,10 +52,13 @@ def truth(
     transmitting: np.ndarray,
     S: np.ndarray,
     no_fly: tuple[NoFlyZone, ...] = (),
+    keep_in: tuple[KeepInArea, ...] = (),
+    sensing_range: float | None = None,
 ) -> Truth:
     """True ``states (T, n, 5)`` of n UAVs at T consecutive instants, with nodes
     ``(T, M, 3)`` and schedule ``(T, M)`` there, as a :class:`Truth` (whose average
-    distance is the mean over its instants 1..T-1: the paper's rule, window = horizon)."""
+    distance is the mean over its instants 1..T-1: the paper's rule, window = horizon);
+    ``sensing_range``: the range of the sensing constraint when the run kept it."""
     tracks = np.asarray(states, dtype=float).transpose(1, 0, 2)  # (n, T, 5)
     n, T = tracks.shape[:2]
     nodes = np.asarray(nodes, dtype=float)
@@ -69,6 +72,8 @@ def truth(
         node_margins=np.zeros(nodes.shape[1]),
         schedule=(np.asarray(transmitting) > 0).astype(float).T,
         no_fly=tuple(no_fly),
+        keep_in=tuple(keep_in),
+        keep_in_sensing_range=sensing_range,
     )
     return Truth(instance, tracks)
 
@@ -124,11 +129,12 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
     0..K-W), keyed by spec in registry order."""
     params = ModelParams(**log.meta["params"])
     S = np.asarray(log.meta["uav_S"], dtype=float)
-    zones = zones_from_list(log.meta.get("no_fly", []))  # logs written before zones existed have none
+    # logs written before zones, areas or the sensing constraint existed have none
+    rules = (zones_from_list(log.meta.get("no_fly", [])), areas_from_list(log.meta.get("keep_in", [])), log.meta.get("keep_in_sensing_range"))
     K, n, W = log.slots_done, log.uav_states.shape[1], params.W
     windows = max(K + 1 - W, 0)
     # which constraints apply, and their shapes, from the whole team at the first slot
-    probe = truth(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, zones).margins()
+    probe = truth(params, log.uav_states[:2], log.node_positions[:2], log.transmitting[:2], S, *rules).margins()
     verdicts: dict = {}
     for spec in active_constraints(probe.instance):
         if spec.judged is Judged.PLAN:
@@ -147,14 +153,14 @@ def judge_run(log: SimLog, tol: float) -> dict[ConstraintSpec, SpecVerdict]:
         if ids.size == 0:
             continue
         sl = slice(a - 1, b + 1)
-        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
+        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], *rules).margins()
         _record(verdicts, margins, Judged.INSTANT, ids, np.arange(a, b + 1), tol)
     for w in range(windows):
         ids = np.flatnonzero(np.all(alive[w : w + W + 1], axis=0))
         if ids.size == 0:
             continue
         sl = slice(w, w + W + 1)
-        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], zones).margins()
+        margins = truth(params, log.uav_states[sl, ids], log.node_positions[sl], log.transmitting[sl], S[ids], *rules).margins()
         _record(verdicts, margins, Judged.WINDOW, ids, np.array([w]), tol)
     out = {}
     for spec, v in verdicts.items():

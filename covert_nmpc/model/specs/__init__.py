@@ -18,6 +18,7 @@ from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
+from covert_nmpc.model.specs.keep_in import KEEP_IN, TERMINAL_KEEP_IN
 from covert_nmpc.model.specs.no_fly import NO_FLY
 from covert_nmpc.model.specs.objective import ObjectiveTerm
 from covert_nmpc.model.specs.registry import (
@@ -31,6 +32,7 @@ from covert_nmpc.model.specs.registry import (
     registered_constraints,
     registered_terms,
 )
+from covert_nmpc.model.specs.sensing import SENSING_RANGE
 from covert_nmpc.model.specs.snr import SNR
 from covert_nmpc.model.specs.terminal import TERMINAL_ALTITUDE, TERMINAL_THETA
 
@@ -42,6 +44,9 @@ __all__ = [
     "FIRST_STEP_COLLISION",
     "FIRST_STEP_SNR",
     "FLIGHT_PATH",
+    "KEEP_IN",
+    "SENSING_RANGE",
+    "TERMINAL_KEEP_IN",
     "NO_FLY",
     "SNR",
     "TERMINAL_ALTITUDE",

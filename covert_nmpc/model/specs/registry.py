@@ -14,8 +14,10 @@ from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
+from covert_nmpc.model.specs.keep_in import KEEP_IN, TERMINAL_KEEP_IN
 from covert_nmpc.model.specs.no_fly import NO_FLY
 from covert_nmpc.model.specs.objective import ObjectiveTerm, combine, raw_share
+from covert_nmpc.model.specs.sensing import SENSING_RANGE
 from covert_nmpc.model.specs.snr import SNR
 from covert_nmpc.model.specs.terminal import TERMINAL_ALTITUDE, TERMINAL_THETA
 
@@ -31,6 +33,9 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
     NO_FLY,
     TERMINAL_THETA,
     TERMINAL_ALTITUDE,
+    KEEP_IN,
+    SENSING_RANGE,
+    TERMINAL_KEEP_IN,
 )
 
 #: Every objective term, in the order their weighted shares are added.
