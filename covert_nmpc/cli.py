@@ -288,7 +288,30 @@ def _truth_lines(m) -> list[str]:
     if inv is not None:
         share = "" if inv.share is None else f" ({100 * inv.share:.1f} % of flight time)"
         lines.append(f"  inverted flight (abs(theta) > pi/2): {inv.seconds:.1f} of {inv.flight_s:.1f} UAV-s{share}")
+    return lines + _covertness_lines(m)
+
+
+def _covertness_lines(m) -> list[str]:
+    """Each UAV's flight beyond the sensing range and the disguise split by the notice
+    range, when the scenario sets them (docs/log_format.md)."""
+    lines = []
+    if m.sensing is not None:
+        parts = [
+            f"{u.name} {u.sensing.beyond_s:.0f} s ({_percent(u.sensing.share)}, farthest {_fmt(u.sensing.farthest_m)} m from the nearest node)"
+            for u in m.per_uav
+        ]
+        lines.append(f"  beyond the sensing range ({m.sensing_range_m:g} m): " + ", ".join(parts))
+    split = m.disguise_split
+    if split is not None:
+        lines.append(
+            f"  disguise within the notice range ({m.notice_range_m:g} m) {_fmt(split.mean(split.within))}, beyond it {_fmt(split.mean(split.beyond))} "
+            f"per UAV per node per slot; earned where no node could see the UAV: {_fmt(split.mean(split.unseen))}"
+        )
     return lines
+
+
+def _percent(share: float | None) -> str:
+    return "n/a" if share is None else f"{100 * share:.1f} %"
 
 
 def _warn_fallback(plans, backend: str) -> None:

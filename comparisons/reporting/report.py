@@ -14,7 +14,7 @@ from comparisons.reporting.figures import RunGroup, plot_cumulative_disguise, pl
 from comparisons.reporting.plot_style import DISGUISE_NOTE, save_figure
 from comparisons.experiments.scaling import ScalingResult
 from comparisons.reporting.scaling_report import scaling_section
-from comparisons.reporting.stats import MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS, truth_metrics
+from comparisons.reporting.stats import COVERTNESS_METRICS, MIN_SEEDS_FOR_INTERVAL, SUMMARY_METRICS, truth_metrics
 from comparisons.experiments.sweep import reported_cells
 from comparisons.reporting.tidy import metrics_tables, write_tables
 from covert_nmpc.io_utils import atomic_write_text
@@ -64,6 +64,24 @@ def truth_rows(metrics: list[RunMetrics]) -> list[list[str]]:
         [scen, backend, _shown(horizon), mode, str(len(ms))] + [metric.fmt(ms) for metric in truth_metrics()]
         for (scen, backend, horizon, mode), ms in _groups(metrics)
     ]
+
+
+COVERTNESS_HEADER = ["scenario", "backend", "horizon", "constraints", "seeds", "sensing range (m)", "notice range (m)"] + [
+    m.label for m in COVERTNESS_METRICS
+]
+
+
+def covertness_rows(metrics: list[RunMetrics]) -> list[list[str]]:
+    """Per (scenario, backend, horizon, constraints) whose runs set a sensing or a notice
+    range: the flight beyond the sensing range and the disguise split by the notice range
+    (per UAV per node per slot), the mean over seeds."""
+    rows = []
+    for (scen, backend, horizon, mode), ms in _groups(metrics):
+        if all(m.sensing is None and m.disguise_split is None for m in ms):
+            continue
+        ranges = [", ".join(sorted({f"{v:g}" for v in values if v is not None})) or "unset" for values in ([m.sensing_range_m for m in ms], [m.notice_range_m for m in ms])]
+        rows.append([scen, backend, _shown(horizon), mode, str(len(ms)), *ranges] + [metric.fmt(ms) for metric in COVERTNESS_METRICS])
+    return rows
 
 
 def _pick(cells: list[tuple[Path, RunMetrics]], scenario: str, backend: str, constraints: str | None = None) -> Path | None:
@@ -194,6 +212,17 @@ def write_report(root: Path, title: str = "covert-nmpc comparison", command: str
         "the fallback, and the share of the flight time with abs(theta) > pi/2 (past the vertical: inverted or looping)."
     )
     doc.table(truth_header(), truth_rows(metrics))
+    covertness = covertness_rows(metrics)
+    if covertness:
+        doc.heading("What covertness is counted on")
+        doc.para(
+            "Per run, the mean over seeds, on the true positions at the end of every flown slot (docs/log_format.md): the share "
+            "of the flight time with no node within the sensing range ([estimation] sensing_range) and the farthest a UAV was "
+            "from its nearest node; the disguise per UAV per node per slot earned within a node's notice range ([model] "
+            "notice_range) and beyond it (the two add up to the run's disguise), and the part of the latter earned where the UAV "
+            "was beyond the notice range of every node: a score that rests on it rests on fleeing, not on covertness."
+        )
+        doc.table(COVERTNESS_HEADER, covertness)
     extra_tables = horizon_section(doc, horizon_cells(cells), fig_dir, own_horizons(metrics))
     for sub in horizon_studies(root):  # studies of their own beside the report's runs
         sub_cells = reported_cells(sub)

@@ -108,6 +108,24 @@ def _inverted_percent(m: RunMetrics) -> float | None:
     return None if inv is None else _percent(inv.seconds, inv.flight_s)
 
 
+def _beyond_sensing_percent(m: RunMetrics) -> float | None:
+    sensing = m.sensing
+    return None if sensing is None else _percent(sensing.beyond_s, sensing.flight_s)
+
+
+def _farthest(m: RunMetrics) -> float | None:
+    sensing = m.sensing
+    return None if sensing is None else sensing.farthest_m
+
+
+def _split_mean(part: str) -> Callable[[RunMetrics], float | None]:
+    def read(m: RunMetrics) -> float | None:
+        split = m.disguise_split
+        return None if split is None else split.mean(getattr(split, part))
+
+    return read
+
+
 def violations_metric(spec: ConstraintSpec) -> Metric:
     """The run's count of ``spec`` on the truth (None where the writer did not judge it)."""
     return Metric(count_label(spec), NONNEGATIVE, 1, lambda m: m.violations(spec))
@@ -121,6 +139,14 @@ INFEASIBLE_PERCENT = Metric("infeasible UAV-slots (%)", PERCENT, 1, _infeasible_
 FALLBACK_PERCENT = Metric("fallback UAV-slots (%)", PERCENT, 1, _fallback_percent)
 INVERTED_PERCENT = Metric("abs(theta) > pi/2 (% of flight time)", PERCENT, 1, _inverted_percent)
 DISGUISE = Metric("disguise / UAV / node / slot", NONNEGATIVE, 2, lambda m: m.disguise_mean_per_uav_per_node_per_slot)
+
+BEYOND_SENSING_PERCENT = Metric("beyond sensing range (% of flight time)", PERCENT, 1, _beyond_sensing_percent)
+FARTHEST_FROM_NODES = Metric("farthest from the nearest node (m)", NONNEGATIVE, 0, _farthest)
+DISGUISE_WITHIN = Metric("disguise within notice range", NONNEGATIVE, 2, _split_mean("within"))
+DISGUISE_BEYOND = Metric("disguise beyond notice range", NONNEGATIVE, 2, _split_mean("beyond"))
+DISGUISE_UNSEEN = Metric("of it unseen by every node", NONNEGATIVE, 2, _split_mean("unseen"))
+#: The metrics of the report's covertness table (runs with a sensing or a notice range), in column order.
+COVERTNESS_METRICS = (BEYOND_SENSING_PERCENT, FARTHEST_FROM_NODES, DISGUISE_WITHIN, DISGUISE_BEYOND, DISGUISE_UNSEEN)
 
 #: The metrics of the report's table of all runs, in column order.
 SUMMARY_METRICS = (SLOTS_BELOW_C, MIN_SNR_DB, SLOTS_BELOW_S0, ALTITUDE_VIOLATIONS, INFEASIBLE_PERCENT, DISGUISE)

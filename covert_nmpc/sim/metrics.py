@@ -20,6 +20,7 @@ from covert_nmpc.model import FEASIBILITY_TOL, ModelParams, pair_list, snr
 from covert_nmpc.model.disguise import disguise_terms, track_distances
 from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Layer, Scope
 from covert_nmpc.planners.base import PlanStatus
+from covert_nmpc.sim.covertness import closing_distances, disguise_split, sensing_time
 from covert_nmpc.sim.log import GIVEN_UP_UNKNOWN, SimLog
 from covert_nmpc.sim.metrics_record import (
     ConstraintCount,
@@ -219,6 +220,10 @@ def compute_metrics(log: SimLog) -> RunMetrics:
     inverted = _inverted(log, params.tau)
     names = log.meta["uav_names"]
     disguise = s.disguise  # (K, N, M)
+    sensing_range = log.meta.get("sensing_range")  # logs written before the key have none
+    distances, flying = closing_distances(log)
+    sensing = sensing_time(distances, flying, sensing_range, params.tau) if sensing_range is not None else [None] * n
+    split = disguise_split(disguise, distances, params.notice_range) if params.notice_range is not None else [None] * n
     per_uav = tuple(
         UavMetrics(
             name=names[h],
@@ -234,6 +239,8 @@ def compute_metrics(log: SimLog) -> RunMetrics:
             estimation_error_m=_estimation_errors(log, h),
             solve_time=_time_stats(log.solve_time[:K, h]),
             inverted=inverted[h],
+            sensing=sensing[h],
+            disguise_split=split[h],
         )
         for h in range(n)
     )
@@ -258,4 +265,6 @@ def compute_metrics(log: SimLog) -> RunMetrics:
         uavs_lost=int(np.sum(~log.alive[K])),
         first_messages=_first_messages(log),
         window_slots=params.W,  # judge_run judges every flown window of W slots
+        sensing_range_m=sensing_range,
+        notice_range_m=params.notice_range,
     )

@@ -19,7 +19,7 @@ does not know are not kept.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Generic, Iterable, Iterator, TypeVar
 
 from covert_nmpc.errors import InputError
@@ -182,6 +182,84 @@ class InvertedFlight:
         return cls(d["inverted_flight_s"], d["flight_time_s"])
 
 
+@dataclass(frozen=True)
+class SensingTime:
+    """Flight beyond the sensing range R (``[estimation] sensing_range``): the UAV-seconds
+    whose closing instant finds no node within R (slant, on the truth), of ``flight_s``
+    UAV-seconds flown, and the largest distance to the nearest node at those instants (m;
+    None: nothing flown)."""
+
+    beyond_s: float
+    flight_s: float
+    farthest_m: float | None
+
+    @property
+    def share(self) -> float | None:
+        """Share of the flight time beyond the range (None: nothing flown)."""
+        return self.beyond_s / self.flight_s if self.flight_s > 0 else None
+
+    def __add__(self, other: "SensingTime") -> "SensingTime":
+        far = [v for v in (self.farthest_m, other.farthest_m) if v is not None]
+        return SensingTime(self.beyond_s + other.beyond_s, self.flight_s + other.flight_s, max(far) if far else None)
+
+    def to_dict(self) -> dict[str, float | None]:
+        return {"beyond_sensing_s": self.beyond_s, "sensing_flight_s": self.flight_s, "beyond_sensing_share": self.share, "farthest_from_nodes_m": self.farthest_m}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "SensingTime | None":
+        if "beyond_sensing_s" not in d:
+            return None  # no sensing range, or written before it was measured
+        return cls(d["beyond_sensing_s"], d["sensing_flight_s"], d["farthest_from_nodes_m"])
+
+
+@dataclass(frozen=True)
+class DisguiseSplit:
+    """The disguise g_hj (10) of the flown slots split by ``[model] notice_range``: the
+    UAV-node-slots whose closing instant has the UAV within the range of the node
+    (``within``) and beyond it (``beyond``); ``unseen`` is the part of ``beyond`` earned
+    in slots where the UAV was beyond the range of every node (nobody could see it).
+    Sums over ``pair_slots`` UAV-node-slots (the count the disguise mean divides by)."""
+
+    within: float
+    beyond: float
+    unseen: float
+    pair_slots: int
+
+    def mean(self, part: float) -> float | None:
+        """``part`` per UAV per node per slot (so that the within and beyond means add up
+        to the run's disguise mean); None: no slot flown."""
+        return part / self.pair_slots if self.pair_slots else None
+
+    def __add__(self, other: "DisguiseSplit") -> "DisguiseSplit":
+        return DisguiseSplit(self.within + other.within, self.beyond + other.beyond, self.unseen + other.unseen, self.pair_slots + other.pair_slots)
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        return {
+            "disguise_within_notice": self.within,
+            "disguise_beyond_notice": self.beyond,
+            "disguise_unseen": self.unseen,
+            "disguise_pair_slots": self.pair_slots,
+            "disguise_within_notice_mean": self.mean(self.within),
+            "disguise_unseen_mean": self.mean(self.unseen),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "DisguiseSplit | None":
+        if "disguise_within_notice" not in d:
+            return None  # no notice range, or written before it was measured
+        return cls(d["disguise_within_notice"], d["disguise_beyond_notice"], d["disguise_unseen"], d["disguise_pair_slots"])
+
+
+def _sum_parts(parts: list) -> Any:
+    """The sum of the UAVs' parts (None when a UAV has none: not measured)."""
+    if not parts or any(p is None for p in parts):
+        return None
+    total = parts[0]
+    for p in parts[1:]:
+        total = total + p
+    return total
+
+
 #: Plan statuses counted as "infeasible" UAV-slots (the plan broke a constraint, or failed).
 INFEASIBLE_STATUSES = (PlanStatus.INFEASIBLE, PlanStatus.FAILED)
 
@@ -251,6 +329,8 @@ class UavMetrics:
     estimation_error_m: EstimationErrors | None  #: None: not measured by the version that wrote the file
     solve_time: TimeStats
     inverted: InvertedFlight | None = None  #: None: not measured by the version that wrote the file
+    sensing: SensingTime | None = None  #: None: no sensing range, or not measured by the writer
+    disguise_split: DisguiseSplit | None = None  #: None: no notice range, or not measured by the writer
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -262,8 +342,12 @@ class UavMetrics:
         _counts_to_dict(self.truth, out, per_uav=True)
         if self.inverted is not None:
             out.update(self.inverted.to_dict())
+        if self.sensing is not None:
+            out.update(self.sensing.to_dict())
         out["disguise_mean_per_slot_per_node"] = list(self.disguise_mean_per_slot_per_node)
         out["disguise_cumulative_per_node"] = list(self.disguise_cumulative_per_node)
+        if self.disguise_split is not None:
+            out.update(self.disguise_split.to_dict())
         if self.estimation_error_m is not None:
             out["estimation_error_m"] = self.estimation_error_m.to_dict()
         out["solve_time"] = self.solve_time.to_dict()
@@ -283,6 +367,8 @@ class UavMetrics:
             estimation_error_m=None if errors is None else EstimationErrors.from_dict(errors),
             solve_time=TimeStats.from_dict(d["solve_time"]),
             inverted=InvertedFlight.from_dict(d),
+            sensing=SensingTime.from_dict(d),
+            disguise_split=DisguiseSplit.from_dict(d),
         )
 
 
@@ -319,6 +405,10 @@ class RunMetrics:
     window_slots: int | None = None
     #: the planning horizon flown, in slots; None: not recorded (older files flew ``[model] L``)
     horizon: int | None = None
+    #: ``[estimation] sensing_range`` (m) the time beyond it was counted against; None: unset or not recorded
+    sensing_range_m: float | None = None
+    #: ``[model] notice_range`` (m) the disguise was split by; None: unset or not recorded
+    notice_range_m: float | None = None
 
     @property
     def plans(self) -> PlanCounts:
@@ -346,6 +436,16 @@ class RunMetrics:
                 return None
             total = total + u.inverted
         return total
+
+    @property
+    def sensing(self) -> SensingTime | None:
+        """The team's flight beyond the sensing range (None: no range, or not measured)."""
+        return _sum_parts([u.sensing for u in self.per_uav])
+
+    @property
+    def disguise_split(self) -> DisguiseSplit | None:
+        """The team's disguise split by the notice range (None: no range, or not measured)."""
+        return _sum_parts([u.disguise_split for u in self.per_uav])
 
     def violations(self, spec: ConstraintSpec) -> int | None:
         """The run's count of ``spec`` on the truth (None: not judged by the writer)."""
@@ -379,8 +479,16 @@ class RunMetrics:
         inverted = self.inverted
         if inverted is not None:
             out.update(inverted.to_dict())
+        sensing = self.sensing
+        if sensing is not None:
+            out["sensing_range_m"] = self.sensing_range_m
+            out.update(sensing.to_dict())
         out["disguise_mean_per_uav_per_node_per_slot"] = self.disguise_mean_per_uav_per_node_per_slot
         out["disguise_cumulative_total"] = self.disguise_cumulative_total
+        split = self.disguise_split
+        if split is not None:
+            out["notice_range_m"] = self.notice_range_m
+            out.update(split.to_dict())
         if self.uavs_lost is not None:
             out["uavs_lost"] = self.uavs_lost
         out["infeasible_slots"] = plans.infeasible
@@ -422,6 +530,8 @@ class RunMetrics:
                 first_messages=None if firsts is None else FrozenMap.of((PlanStatus(k), FirstMessage.from_dict(v)) for k, v in firsts.items()),
                 window_slots=d.get("window_slots"),
                 horizon=d.get("horizon"),
+                sensing_range_m=d.get("sensing_range_m"),
+                notice_range_m=d.get("notice_range_m"),
             )
         except KeyError as err:
             raise InputError(source, f"missing key {err.args[0]!r}: not the metrics.json of a run") from None
