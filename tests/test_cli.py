@@ -197,7 +197,8 @@ def test_run_summary_shows_every_constraint_on_the_truth(tmp_path, capsys):
     assert lines[block] == (
         f"on the truth: altitude violations {m['altitude_violations']}, slots below C {m['slots_below_C']}, "
         f"slots below S0 {m['slots_below_S0']}, avg-distance windows violated {m['avg_distance_windows_violated']} (W = 3 slots), "
-        f"theta-envelope violations {m['flight_path_violations']}, no-fly entries {m['no_fly_violations']}"
+        f"theta-envelope violations {m['flight_path_violations']}, no-fly entries {m['no_fly_violations']}, "
+        f"operating-area exits {m['keep_in_violations']}, instants beyond sensing range {m['sensing_range_violations']}"
     )
     assert m["flight_time_s"] == 60.0 and 0 < m["inverted_flight_s"] < 60.0
     assert lines[block + 1] == (
