@@ -132,18 +132,28 @@ def test_margins_by_hand_over_a_union_robust():
 
 
 def test_terminal_keep_in_by_hand():
-    """The square [-1000, 1000]^2, heading +x, R = V_max^2 / (g tan Phi_max) = 167.9 m."""
+    """The square [-1000, 1000]^2, heading +x, R = v_min^2 / (g tan Phi_max): 167.9 m at
+    30 m/s (n_v = 1), 41.98 m at 15 m/s (n_v = 2); a climbing state leaves room for the
+    levelling slot, v_min tau (1 - cos theta)."""
     R = turn_radius(P)
     assert R == pytest.approx(30.0**2 / (9.81 * math.tan(0.5))) and R == pytest.approx(167.9, abs=0.05)
     square = (KeepInArea(((-1000.0, -1000.0), (1000.0, -1000.0), (1000.0, 1000.0), (-1000.0, 1000.0))),)
-    margins = []
-    for xy in ([0.0, 500.0], [0.0, 900.0], [900.0, 0.0]):
-        tracks = np.repeat(states_at([xy])[:, None], P.L + 1, axis=1)  # (1, L+1, 5)
-        inst = hand_instance(P, tracks[:, 0], stationary_nodes(P, [[0.0, 0.0]]), keep_in=square, terminal=TerminalSet.LEVEL_OFF)
-        margins.append(float(constraint_margins(tracks, inst)[TERMINAL_KEEP_IN][0, 0]))
+
+    def margin(params, xy, theta=0.0):
+        tracks = np.repeat(states_at([xy])[:, None], params.L + 1, axis=1)  # (1, L+1, 5)
+        tracks[..., 3] = theta
+        inst = hand_instance(params, tracks[:, 0], stationary_nodes(params, [[0.0, 0.0]]), keep_in=square, terminal=TerminalSet.LEVEL_OFF)
+        return float(constraint_margins(tracks, inst)[TERMINAL_KEEP_IN][0, 0])
+
     # (0, 500): the right disc's centre (0, 500 - R) is 500 + R from the top: 500; (0, 900):
     # right centre 100 + R inside: 100; (900, 0): both centres 100 from the wall x = 1000: 100 - R
-    np.testing.assert_allclose(margins, [500.0, 100.0, 100.0 - R], atol=1e-9)
+    got = [margin(P, xy) for xy in ([0.0, 500.0], [0.0, 900.0], [900.0, 0.0])]
+    np.testing.assert_allclose(got, [500.0, 100.0, 100.0 - R], atol=1e-9)
+    slow = ModelParams(n_v=2, theta_max=0.35)
+    r = turn_radius(slow)
+    assert r == pytest.approx(15.0**2 / (9.81 * math.tan(0.5))) and r == pytest.approx(41.98, abs=0.01)
+    assert margin(slow, [900.0, 0.0]) == pytest.approx(100.0 - r)
+    assert margin(slow, [900.0, 0.0], 0.3) == pytest.approx(100.0 - r - 15.0 * (1 - math.cos(0.3)))
 
 
 # -- formats, feasibility, truth ---------------------------------------------------------------

@@ -26,17 +26,21 @@ metres, per UAV h and instant l: max_k sd_k(p_xy) - D_h (one row per UAV).
 
 **Terminal set** (``terminal_keep_in``, with ``[planner] terminal = "level-off"``): the
 planner's own state at l = L must be one from which it can circle inside an area for
-ever: one of its two turning discs, radius R = V_max^2 / (g tan Phi_max) (the tightest
-level turn at full speed; 168 m at 30 m/s and Phi_max = 0.5 rad), tangent to its heading
-psi at p, lies within one area:
+ever. With v_min = V_max / n_v, the slowest speed of the grid (14) and of the NMPC's box,
+the tightest level turn has the radius R = v_min^2 / (g tan Phi_max) (168 m at 30 m/s
+and Phi_max = 0.5 rad, 42 m at 15 m/s). One of the two turning discs of radius R tangent
+to the heading psi at p must lie within one area, with room for the levelling slot:
 
-    max over sides s = +-1 and areas k of  sd_k(p_xy + s R (-sin psi, cos psi)) - R  >= 0.
+    max over s = +-1 and areas k of  sd_k(p_xy + s R (-sin psi, cos psi)) - R - v_min tau (1 - cos theta)  >= 0.
 
-Flying that circle (v = V_max, phi = +-Phi_max) keeps the UAV inside; any slower turn at
-that bank is a smaller circle tangent at the same point, inside it. With the level-off
-set, the levelling slot turns at least as tightly (the horizontal curvature
-g tan(phi) / (v^2 cos theta) only grows with theta), so the terminal set is kept by the
-shifted plan as the level-off set is. Scope and layer as the other terminal rules
+After the plan the UAV flies v = v_min, phi = s Phi_max, levelling off in the first slot
+(mu = -theta / tau). Its horizontal path has curvature kappa = g tan(Phi_max) /
+(v_min^2 cos theta) >= 1/R, so the centre c = p + R n of its turning disc moves at
+(R kappa - 1) per metre of path, by at most v_min tau (1 - cos theta(L)) in the levelling
+slot (theta goes linearly to 0, the path is at most v_min tau long); after it the UAV is
+level and flies the circle of radius R round the final centre for ever. Every point of
+that flight is within R of a centre within v_min tau (1 - cos theta) of the first, so
+inside the area. Scope and layer as the other terminal rules
 (:mod:`covert_nmpc.model.specs.terminal`): a rule of one plan, not judged on the truth
 (the keep-in constraint is). NLP: the smooth lower bound over the two sides and the
 areas, scaled like the keep-in row.
@@ -74,9 +78,20 @@ def keep_in_margin(states: np.ndarray, instance, h) -> np.ndarray:
     return area_distance(states[..., :2], instance) - D
 
 
+def slowest_speed(params) -> float:
+    """v_min = V_max / n_v, the slowest speed of the grid (14) and of the NMPC's box (m/s)."""
+    return params.V_max / params.n_v
+
+
 def turn_radius(params) -> float:
-    """R = V_max^2 / (g tan Phi_max), the tightest level turn at full speed (m)."""
-    return params.V_max**2 / (params.g * math.tan(params.Phi_max))
+    """R = v_min^2 / (g tan Phi_max), the tightest level turn (m)."""
+    return slowest_speed(params) ** 2 / (params.g * math.tan(params.Phi_max))
+
+
+def levelling_drift(theta, params) -> np.ndarray:
+    """v_min tau (1 - cos theta): how far the turning disc's centre can move while the
+    levelling slot takes theta to 0 (m)."""
+    return slowest_speed(params) * params.tau * (1 - np.cos(theta))
 
 
 def turn_centres(states: np.ndarray, radius: float) -> np.ndarray:
@@ -172,22 +187,24 @@ class TerminalKeepIn(TerminalConstraint):
         return super().active(instance) and bool(instance.keep_in) and instance.params.Phi_max > 0
 
     def terminal_margins(self, states, instance):
-        R = turn_radius(instance.params)
-        return (np.max(area_distance(turn_centres(states, R), instance), axis=-1) - R)[..., None]
+        p = instance.params
+        R = turn_radius(p)
+        return (np.max(area_distance(turn_centres(states, R), instance), axis=-1) - R - levelling_drift(states[..., 3], p))[..., None]
 
     def nlp_key(self, instance):
         """The planner's index (the rows are on its state) and the areas' formulas' structures."""
         return (int(instance.planner), tuple(f.structure for f in _formulas(instance))) if self.active(instance) else None
 
-    # NLP: tki_planes (H, 3), tki_R () = R
+    # NLP: tki_planes (H, 3), tki_R () = R, tki_vt () = v_min tau
     def nlp_blocks(self, shape):
-        return ((self.PLANES, (sum(_count(s) for s in shape.key(self.name)[1]), 3)), ("tki_R", ()))
+        return ((self.PLANES, (sum(_count(s) for s in shape.key(self.name)[1]), 3)), ("tki_R", ()), ("tki_vt", ()))
 
     def nlp_values(self, instance, shape):
-        return {self.PLANES: _flat_planes(instance), "tki_R": np.array(turn_radius(instance.params))}
+        p = instance.params
+        return {self.PLANES: _flat_planes(instance), "tki_R": np.array(turn_radius(p)), "tki_vt": np.array(slowest_speed(p) * p.tau)}
 
     def nlp_path_rows(self, stage, P, shape):
-        """At l = L: (smooth max over the sides of F(centre) - R) / KEEP_IN_SCALE."""
+        """At l = L: (smooth max over the sides of F(centre) - R - v_min tau (1 - cos theta)) / KEEP_IN_SCALE."""
         import casadi as ca
 
         if stage.l != shape.L:
@@ -202,7 +219,8 @@ class TerminalKeepIn(TerminalConstraint):
             cx = state[0] - s * R * ca.sin(state[4])
             cy = state[1] + s * R * ca.cos(state[4])
             sides.append(union_value(structure, planes, cx, cy, ops, SMOOTH_WIDTH) - R)
-        return ca.vertcat(max_lower(sides, ops, SMOOTH_WIDTH) / KEEP_IN_SCALE)
+        drift = P.get("tki_vt") * (1 - ca.cos(state[3]))
+        return ca.vertcat((max_lower(sides, ops, SMOOTH_WIDTH) - drift) / KEEP_IN_SCALE)
 
 
 KEEP_IN = KeepIn()
