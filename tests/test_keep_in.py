@@ -73,8 +73,9 @@ def test_the_deficiency_tree_of_the_l_by_hand():
         np.array([[0, 0], [10, 0], [10, 10], [2, 10], [2, 4], [6, 4], [6, 6], [4, 6], [4, 8], [8, 8], [8, 2], [0, 2]], dtype=float) * 30,
         np.array([[0, 0], [300, 0], [300, 300], [150, 120], [0, 300]], dtype=float),  # a V with collinear hull points
         np.array([[0, 0], [100, 0], [200, 0], [200, 200], [0, 200]], dtype=float),
+        np.array([[0, 0], [400, 0], [400, 400], [300, 400], [200, 300], [0, 400]], dtype=float),  # the chain runs along the lid, then dips
     ],
-    ids=["L", "spiral", "V", "collinear"],
+    ids=["L", "spiral", "V", "collinear", "along-the-lid"],
 )
 def test_formula_has_the_sign_and_bounds_the_distance_and_the_smooth_row_bounds_it(vertices):
     rng = np.random.default_rng(0)
