@@ -203,13 +203,14 @@ class SensingTime:
         return SensingTime(self.beyond_s + other.beyond_s, self.flight_s + other.flight_s, max(far) if far else None)
 
     def to_dict(self) -> dict[str, float | None]:
-        return {"beyond_sensing_s": self.beyond_s, "sensing_flight_s": self.flight_s, "beyond_sensing_share": self.share, "farthest_from_nodes_m": self.farthest_m}
+        """Its keys; the flight time is the file's ``flight_time_s`` (the same slots)."""
+        return {"beyond_sensing_s": self.beyond_s, "beyond_sensing_share": self.share, "farthest_from_nodes_m": self.farthest_m}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "SensingTime | None":
         if "beyond_sensing_s" not in d:
             return None  # no sensing range, or written before it was measured
-        return cls(d["beyond_sensing_s"], d["sensing_flight_s"], d["farthest_from_nodes_m"])
+        return cls(d["beyond_sensing_s"], d["flight_time_s"], d["farthest_from_nodes_m"])
 
 
 @dataclass(frozen=True)
