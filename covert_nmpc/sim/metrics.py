@@ -21,6 +21,7 @@ from covert_nmpc.model.disguise import disguise_terms, track_distances
 from covert_nmpc.model.energy import EnergyParams, flight_energy
 from covert_nmpc.model.specs import AVG_DISTANCE, Judged, Layer, Scope
 from covert_nmpc.planners.base import PlanStatus
+from covert_nmpc.sim.covertness import closing_distances, disguise_split, sensing_time
 from covert_nmpc.sim.log import GIVEN_UP_UNKNOWN, SimLog
 from covert_nmpc.sim.metrics_record import (
     ConstraintCount,
@@ -235,6 +236,10 @@ def compute_metrics(log: SimLog) -> RunMetrics:
     energy = _energy(log, params)
     names = log.meta["uav_names"]
     disguise = s.disguise  # (K, N, M)
+    sensing_range = log.meta.get("sensing_range")  # logs written before the key have none
+    distances, flying = closing_distances(log)
+    sensing = sensing_time(distances, flying, sensing_range, params.tau) if sensing_range is not None else [None] * n
+    split = disguise_split(disguise, distances, params.notice_range) if params.notice_range is not None else [None] * n
     per_uav = tuple(
         UavMetrics(
             name=names[h],
@@ -251,6 +256,8 @@ def compute_metrics(log: SimLog) -> RunMetrics:
             solve_time=_time_stats(log.solve_time[:K, h]),
             inverted=inverted[h],
             energy=None if energy is None else energy[h],
+            sensing=sensing[h],
+            disguise_split=split[h],
         )
         for h in range(n)
     )
@@ -276,4 +283,6 @@ def compute_metrics(log: SimLog) -> RunMetrics:
         first_messages=_first_messages(log),
         window_slots=params.W,  # judge_run judges every flown window of W slots
         causes=classify(log, verdicts),
+        sensing_range_m=sensing_range,
+        notice_range_m=params.notice_range,
     )
