@@ -34,7 +34,8 @@ def test_presets_are_listed_and_load():
 
 @pytest.mark.parametrize("case", [1, 2, 3])
 def test_fixed_wing_presets_are_the_paper_worlds_with_the_envelope(case):
-    """Everything but the envelope, the window W, the formulation and the backend is the paper preset's."""
+    """Everything but the envelope, the window W, the formulation, the camera model and the backend is the paper preset's."""
+    from covert_nmpc.config.scenario import NodePredictor
     from covert_nmpc.model.formulation import Formulation, TerminalSet
     from covert_nmpc.model.history import AvgConstraint
 
@@ -42,7 +43,10 @@ def test_fixed_wing_presets_are_the_paper_worlds_with_the_envelope(case):
     m = wing.model
     assert (m.theta_max, m.U_max, m.V_max, m.n_v) == (0.35, 0.35, 30.0, 2)  # speeds 15 and 30 m/s
     assert m == replace(paper.model, theta_max=0.35, U_max=0.35, n_v=2, avg_window=3)
-    assert (wing.uavs, wing.roads, wing.nodes, wing.estimation) == (paper.uavs, paper.roads, paper.nodes, paper.estimation)
+    assert (wing.uavs, wing.roads, wing.nodes) == (paper.uavs, paper.roads, paper.nodes)
+    # the estimation is the paper's with the camera model of docs/scenarios.md
+    camera = dict(pointing_error=0.003, sensing_range=2000.0, node_prediction_growth=6.0, node_predictor=NodePredictor.CONSTANT_VELOCITY, velocity_window=8)
+    assert wing.estimation == replace(paper.estimation, **camera)
     assert replace(wing.run, name=paper.run.name, description=paper.run.description) == paper.run
     assert (wing.planner.formulation, wing.planner.terminal) == (Formulation.CONSISTENT, TerminalSet.LEVEL_OFF)
     assert (paper.planner.formulation, paper.planner.terminal) == (Formulation.PAPER, TerminalSet.NONE)

@@ -49,6 +49,11 @@ class EstimationMode(enum.Enum):
     KALMAN = "kalman"  #: a constant-velocity Kalman filter per tracked object
 
 
+class NodePredictor(enum.Enum):
+    PATH = "path"  #: the node's own future path shifted by the fix error (the paper's bounded mode)
+    CONSTANT_VELOCITY = "constant-velocity"  #: the last fix extended at the velocity of the UAV's own fixes
+
+
 class MarginSource(enum.Enum):
     CONFIG = "config"  #: the configured error bounds
     COVARIANCE = "covariance"  #: k standard deviations of the filter's predicted covariance
@@ -136,6 +141,22 @@ class EstimationConfig:
         None, "added to a UAV's margin per slot without a measurement of it", "m/slot", default_text="V_max tau"
     )
     lost_track_slots: int = option(1, "a UAV not measured for this many slots is taken as gone and left out of the plans", "slots")
+    sensing_range: float | None = option(None, "slant range beyond which a UAV gets no measurement of a node (unset: always measured)", "m")
+    pointing_error: float | None = option(
+        None, "pointing error bound rho of the cameras: fix errors Delta0 + rho d^2 / z for a node, Delta0 + rho d for a UAV (unset: the bounds alone)", "rad"
+    )
+    uav_sensing_range: float | None = option(None, "range beyond which a UAV gets no measurement of another UAV (unset: always measured)", "m")
+    node_prediction_growth: float | None = option(
+        None, "added to a node's margin per slot ahead in the plan (and, with the path predictor, to its prediction error)", "m/slot", default_text="0"
+    )
+    node_predictor: NodePredictor | None = option(
+        None,
+        "bounded mode: path (the node's future path shifted by the fix error, the paper's) or constant-velocity (the last fix extended at the velocity of the UAV's own fixes); kalman mode predicts with its filters",
+        default_text="path",
+    )
+    velocity_window: int | None = option(
+        None, "constant-velocity predictor: the velocity is the displacement from the oldest fix at most this many slots old to the newest", "slots", default_text="5"
+    )
 
     def __post_init__(self) -> None:
         if self.node_margin_growth < 0:
@@ -144,6 +165,28 @@ class EstimationConfig:
             raise InputError("uav_margin_growth", f"must be >= 0, got {self.uav_margin_growth}")
         if self.lost_track_slots < 1:
             raise InputError("lost_track_slots", f"must be >= 1, got {self.lost_track_slots}")
+        for name in ("sensing_range", "uav_sensing_range"):
+            value = getattr(self, name)
+            if value is not None and not 0 < value <= MAX_DISTANCE:
+                raise InputError(f"estimation.{name}", f"must be > 0 and <= {MAX_DISTANCE:g} m, got {value}")
+        if self.pointing_error is not None and not 0 <= self.pointing_error < 1:
+            raise InputError("estimation.pointing_error", f"must be >= 0 and < 1 rad (the margins divide by 1 - rho), got {self.pointing_error}")
+        if self.node_prediction_growth is not None and not 0 <= self.node_prediction_growth <= MAX_DISTANCE:
+            raise InputError("estimation.node_prediction_growth", f"must be >= 0 m per slot, got {self.node_prediction_growth}")
+        if self.velocity_window is not None and self.velocity_window < 1:
+            raise InputError("estimation.velocity_window", f"must be >= 1 slot, got {self.velocity_window}")
+        if self.mode is EstimationMode.KALMAN and self.node_predictor is not None:
+            raise InputError("estimation.node_predictor", f"bounded mode only (kalman mode predicts with its filters), got {self.node_predictor.value!r}")
+
+    @property
+    def predictor(self) -> NodePredictor:
+        """The node predictor of bounded mode (unset: the path)."""
+        return self.node_predictor or NodePredictor.PATH
+
+    @property
+    def prediction_growth(self) -> float:
+        """node_prediction_growth, 0 when unset."""
+        return self.node_prediction_growth or 0.0
 
 
 @dataclass(frozen=True)

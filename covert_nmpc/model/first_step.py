@@ -41,7 +41,7 @@ def others_worst_snr(instance: PlanningInstance, reachable: np.ndarray | None = 
     i = instance.planner
     node = instance.node_trajectories[:, 1, :]  # (M, 3)
     d = np.linalg.norm(reachable[:, :, None, :] - node[None, None, :, :], axis=-1)  # (N, K, M)
-    extra = instance.uav_margins[:, None, None] + instance.node_margins[None, None, :]
+    extra = instance.uav_margins[:, None, None] + instance.node_margins_ahead()[None, None, :, 1]
     worst = np.min(snr(d + extra, instance.params), axis=1)  # (N, M)
     others = np.ones(instance.n_uavs, dtype=bool)
     others[i] = False
@@ -72,7 +72,7 @@ def first_step_snr_margins(instance: PlanningInstance, own_position: np.ndarray,
     own = np.asarray(own_position, dtype=float)
     node = instance.node_trajectories[:, 1, :]
     d_own = np.linalg.norm(own[..., None, :] - node, axis=-1)  # (..., M)
-    F = snr(d_own + instance.node_margins, p) + others_worst_snr(instance, reachable)
+    F = snr(d_own + instance.node_margins_ahead()[:, 1], p) + others_worst_snr(instance, reachable)
     with np.errstate(divide="ignore"):
         snr_db = 10.0 * np.log10(F) - p.C_db
     return np.where(instance.transmitting[:, 1] > 0, snr_db, np.inf)

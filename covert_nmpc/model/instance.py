@@ -23,8 +23,8 @@ from covert_nmpc.model.zones import NoFlyZone, zones_from_list
 
 FORMAT = "covert-instance/2"
 #: Formats read: version 1 lacks ``avg_constraint``, ``history``, ``formulation``,
-#: ``terminal`` and ``params.avg_window`` (all optional in version 2), so a version-1
-#: file reads as it always did.
+#: ``terminal``, ``node_prediction_growth`` and ``params.avg_window`` (all optional in
+#: version 2), so a version-1 file reads as it always did.
 READ_FORMATS = ("covert-instance/1", FORMAT)
 #: Largest coordinate, threshold or margin accepted (m): a sanity bound on input.
 MAX_DISTANCE = 1e7
@@ -62,6 +62,8 @@ class PlanningInstance:
     formulation: the paper's robust constraints or the consistent tube
         (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
     terminal: the terminal set on the planner's state at l = L (none: the paper's).
+    node_prediction_growth: m per slot ahead added to every node margin: the margin of
+        node j at instant l is E_j + g l (:meth:`node_margins_ahead`); 0: E_j throughout.
     """
 
     params: ModelParams
@@ -80,6 +82,7 @@ class PlanningInstance:
     history: AvgHistory | None = None
     formulation: Formulation = Formulation.PAPER
     terminal: TerminalSet = TerminalSet.NONE
+    node_prediction_growth: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -123,6 +126,17 @@ class PlanningInstance:
             return np.ones((self.n_nodes, self.L + 1))
         return self.schedule
 
+    def node_margins_ahead(self) -> np.ndarray:
+        """``(M, L+1)``: node j's margin at instant l = 0..L, E_j + g l (g the
+        :attr:`node_prediction_growth`); the one place of the margins per instant."""
+        ahead = self.node_prediction_growth * np.arange(self.L + 1)
+        return self.node_margins[:, None] + ahead[None, :]
+
+    def node_margins_mean(self) -> np.ndarray:
+        """``(M,)``: the mean of node j's margins over l = 1..L, E_j + g (L + 1) / 2 (the
+        robust average distance (20) over the horizon)."""
+        return self.node_margins + self.node_prediction_growth * (self.L + 1) / 2.0
+
     def replace(self, **changes: Any) -> "PlanningInstance":
         """A copy with some fields changed (validated again)."""
         data = {name: getattr(self, name) for name in self.__dataclass_fields__}
@@ -147,7 +161,7 @@ class PlanningInstance:
         history = self.history
         if history is not None:
             history = AvgHistory(history.uav_positions, np.zeros_like(history.uav_margins), history.node_positions, np.zeros_like(history.node_margins))
-        return self.replace(uav_margins=np.zeros(self.n_uavs), node_margins=np.zeros(self.n_nodes), history=history)
+        return self.replace(uav_margins=np.zeros(self.n_uavs), node_margins=np.zeros(self.n_nodes), history=history, node_prediction_growth=0.0)
 
     def _validate(self) -> None:
         n, m, L = self.uav_states.shape[0] if self.uav_states.ndim == 2 else -1, None, self.params.L
@@ -186,6 +200,9 @@ class PlanningInstance:
             if np.any(arr < 0):
                 k = int(np.argmax(arr < 0))
                 raise InputError(f"{name}[{k}].margin", f"error bounds must be >= 0, got {arr[k]:g}")
+        growth = self.node_prediction_growth
+        if isinstance(growth, bool) or not isinstance(growth, (int, float)) or not math.isfinite(growth) or not 0 <= growth <= MAX_DISTANCE:
+            raise InputError("node_prediction_growth", f"must be a number in 0..{MAX_DISTANCE:g} m per slot, got {growth!r}")
         if self.uav_margins[self.planner] != 0:
             raise InputError(
                 f"uavs[{self.planner}].margin", f"the planner knows its own state: must be 0, got {self.uav_margins[self.planner]}"
@@ -241,6 +258,8 @@ class PlanningInstance:
             out["formulation"] = self.formulation.value
         if self.terminal is not TerminalSet.NONE:
             out["terminal"] = self.terminal.value
+        if self.node_prediction_growth:
+            out["node_prediction_growth"] = float(self.node_prediction_growth)
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -249,7 +268,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal", "node_prediction_growth"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -259,7 +278,7 @@ class PlanningInstance:
         if data["format"] not in READ_FORMATS:
             raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            for key in ("avg_constraint", "history", "formulation", "terminal"):
+            for key in ("avg_constraint", "history", "formulation", "terminal", "node_prediction_growth"):
                 if key in data:
                     raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
@@ -315,6 +334,7 @@ class PlanningInstance:
             history=history,
             formulation=data.get("formulation", Formulation.PAPER.value),
             terminal=data.get("terminal", TerminalSet.NONE.value),
+            node_prediction_growth=_number(data.get("node_prediction_growth", 0.0), "node_prediction_growth"),
         )
 
     def save(self, path: str | Path) -> None:

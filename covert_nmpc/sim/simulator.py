@@ -135,6 +135,7 @@ class Simulation:
             history=history,
             formulation=s.formulation,
             terminal=s.terminal,
+            node_prediction_growth=estimate.node_prediction_growth,
         )
 
     def new_log(self) -> SimLog:

@@ -43,7 +43,7 @@ def avg_distance_margin(d_future: np.ndarray, instance, h) -> np.ndarray:
     D = np.asarray(instance.uav_margins[h], dtype=float)[..., None]
     S = np.asarray(instance.uav_S[h], dtype=float)[..., None]
     sign = np.asarray(row_signs(instance)[h], dtype=float)[..., None]
-    return np.mean(d_future, axis=-1) - (S + sign * (D + instance.node_margins))
+    return np.mean(d_future, axis=-1) - (S + sign * (D + instance.node_margins_mean()))
 
 
 def window_ends(instance) -> range:
@@ -66,7 +66,7 @@ def rolling_margins(d_future: np.ndarray, instance, h) -> np.ndarray:
     D = np.asarray(instance.uav_margins[h], dtype=float)[..., None, None]
     S = np.asarray(instance.uav_S[h], dtype=float)[..., None, None]
     sign = np.asarray(signs[h], dtype=float)[..., None, None]
-    future = d_future - sign * (D + instance.node_margins[:, None])  # (..., M, L)
+    future = d_future - sign * (D + instance.node_margins_ahead()[:, 1:])  # (..., M, L)
     past = history.lower_bounds(signs)[h]  # (..., M, H)
     shape = np.broadcast_shapes(future.shape[:-1], past.shape[:-1])
     lower = np.concatenate([np.broadcast_to(past, shape + (H,)), np.broadcast_to(future, shape + (future.shape[-1],))], axis=-1)
@@ -119,7 +119,7 @@ class AvgDistance(UavHorizonConstraint):
     def nlp_values(self, instance, shape):
         signs = row_signs(instance)
         DE = signs[:, None] * (instance.uav_margins[:, None] + instance.node_margins[None, :])
-        thr = instance.uav_S[:, None] + DE
+        thr = instance.uav_S[:, None] + signs[:, None] * (instance.uav_margins[:, None] + instance.node_margins_mean()[None, :])
         inv = 1.0 / np.maximum(thr, MIN_SCALE)
         if shape.key(self.name) is None:
             return {"avg_thr": thr, "avg_inv": inv}
@@ -131,7 +131,10 @@ class AvgDistance(UavHorizonConstraint):
         for l in window_ends(instance):
             planned = min(l, W)  # instants max(1, l-W+1)..l of the plan
             flown = np.sum(past[..., H + l - W : H], axis=-1) if W > l else 0.0
-            const[..., l - 1] = (flown - planned * DE) / W - instance.uav_S[:, None]
+            margins = planned * DE
+            if instance.node_prediction_growth:  # E_j(t) = E_j + g t over the planned instants
+                margins = margins + signs[:, None] * instance.node_prediction_growth * sum(range(l - planned + 1, l + 1))
+            const[..., l - 1] = (flown - margins) / W - instance.uav_S[:, None]
         return {"avg_const": const, "avg_inv": inv}
 
     def nlp_horizon_rows(self, horizon, P, shape):

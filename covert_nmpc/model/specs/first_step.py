@@ -19,6 +19,7 @@ import numpy as np
 
 from covert_nmpc.model.channel import snr_casadi
 from covert_nmpc.model.control_grid import ControlGrid
+from covert_nmpc.model.specs.snr import snr_shift
 from covert_nmpc.model.first_step import first_step_collision_margins, first_step_snr_margins, others_worst_snr, reachable_first_positions
 from covert_nmpc.model.specs.base import MIN_SCALE, Layer, PlannerConstraint
 
@@ -102,7 +103,7 @@ class FirstStepSnr(FirstStep):
         i, _ = shape.key(self.name)
         gain, a, log_C = P.get("gain"), P.get("a"), P.get("log_C")
         d = stage.distances
-        return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + P.get("snr_shift", i, j), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
+        return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + snr_shift(P, shape, i, j, 1), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
 
     def nlp_bounds(self, instance, l, size, backoff):
         return np.where(instance.transmitting[:, 1] > 0, backoff, -np.inf), np.full(size, np.inf)
