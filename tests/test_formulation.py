@@ -17,6 +17,7 @@ from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.kinematics import rollout
 from covert_nmpc.model.plan import plan_tracks
 from covert_nmpc.model.specs import ALTITUDE, FLIGHT_PATH, TERMINAL_ALTITUDE, TERMINAL_THETA
+from covert_nmpc.model.specs.base import Layer
 from covert_nmpc.sim.log import SimLog
 from covert_nmpc.solve import solve_instance
 from tests.support.factories import bare_preset_text, hand_instance, paper_params, stationary_nodes
@@ -191,13 +192,27 @@ def test_the_terminal_set_keeps_a_next_plan(terminal):
 
 # -- a closed loop ---------------------------------------------------------------------------
 
-def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path):
+CAMERA_KEYS = ("pointing_error", "sensing_range", "node_prediction_growth", "node_predictor", "velocity_window")
+
+
+@pytest.mark.parametrize("camera", [False, True], ids=["without-camera", "as-shipped"])
+def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path, camera):
     """fixed-wing-case1 with tree-exact: at every step the planner's own rows (band,
     theta_max, terminal set) have a plan, the truth keeps the band and the envelope, and
-    at most 5 % of the UAV-slots are infeasible (the paper's formulation: 70 of 180)."""
+    without the camera model at most 5 % of the UAV-slots are infeasible (the paper's
+    formulation: 70 of 180). With it (as shipped) the surveillance rows carry the margins
+    of far fixes and of aging predictions, and more steps give up the surveillance or
+    average-distance layer (25 of 180, seed 1), never the safety layer."""
+    from covert_nmpc.config.scenario import preset_text
+
     out = tmp_path / "run"
-    assert main(["run", "fixed-wing-case1", "--no-plots", "--dump-instances", "--quiet", "--out", str(out)]) == 0
-    scenario = load_scenario("fixed-wing-case1")
+    text = preset_text("fixed-wing-case1")
+    if not camera:
+        text = "\n".join(line for line in text.splitlines() if not line.startswith(CAMERA_KEYS))
+    path = tmp_path / "fixed-wing-case1.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--no-plots", "--dump-instances", "--quiet", "--out", str(out)]) == 0
+    scenario = parse_scenario(text)
     log = SimLog.load(out / "log.npz")
     grid = ControlGrid(scenario.model)
     files = sorted((out / "instances").glob("slot*_uav*.json"))
@@ -208,7 +223,12 @@ def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path):
         forest = grow_forest(inst, grid, specs=tuple(s for s in OWN_ROWS if s.active(inst)))
         assert forest.leaves(inst.planner).codes.size > 0, path.name
     status = np.array(log.meta["status_names"])[log.status]
-    assert np.sum(status == "infeasible") <= 0.05 * status.size
+    if camera:
+        assert scenario.estimation.pointing_error is not None
+        assert not np.any(log.given_up[status == "infeasible"] == Layer.SAFETY.code)
+    else:
+        assert scenario.estimation.pointing_error is None
+        assert np.sum(status == "infeasible") <= 0.05 * status.size
     z, theta = log.uav_states[..., 2], log.uav_states[..., 3]
     assert np.all((z >= scenario.model.Z_min) & (z <= scenario.model.Z_max))
     assert np.all(np.abs(theta) <= scenario.model.theta_max + 1e-9)

@@ -303,3 +303,25 @@ def test_unset_keys_leave_the_scenario_text_unchanged():
     text = scenario_to_toml(load_scenario("paper-case1"))
     for key in ("sensing_range", "pointing_error", "uav_sensing_range", "node_prediction_growth", "node_predictor", "velocity_window"):
         assert key not in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["tree-exact", "tree-paper", "nmpc"])
+def test_every_backend_plans_with_the_growing_margins(backend):
+    """A plan that a backend calls feasible keeps the SNR with E_j + g l, judged by the
+    shared checker; the plan it makes without the growth does not always."""
+    from covert_nmpc.model.plan import score_plan
+    from covert_nmpc.planners import PlannerContext, PlanStatus, make_planner
+
+    s = parse_scenario(preset_text("fixed-wing-case1")).with_backend(backend).with_horizon(3)
+    sim = Simulation(s)
+    uavs = np.array([u.state for u in s.uavs])
+    e = sim.estimators[0].estimate(0, uavs, build_world(s).positions(np.arange(sim.predict_horizon + 1.0)))
+    grown = sim.instance_for(0, 0, e, None).cut(3).replace(node_prediction_growth=25.0)
+    planner = make_planner(backend, PlannerContext(uav=0), s.planner.options)
+    result = planner.plan(grown)
+    assert result.status in (PlanStatus.OPTIMAL, PlanStatus.FEASIBLE)
+    assert score_plan(grown, result.controls).feasible
+    plain = make_planner(backend, PlannerContext(uav=0), s.planner.options).plan(grown.replace(node_prediction_growth=0.0))
+    judged = score_plan(grown, plain.controls)
+    assert np.min(judged.margins.snr) < np.min(score_plan(grown, result.controls).margins.snr)
