@@ -41,6 +41,7 @@ from covert_nmpc.planners.budget import ProblemSize, ResourceLimits, format_byte
 from covert_nmpc.model.history import AvgConstraint
 from covert_nmpc.planners.horizon import planning_params
 from covert_nmpc.planners.registry import backend_names, get_backend
+from covert_nmpc.sim.sensing import Camera, node_error_bound
 from covert_nmpc.sim.truth import truth
 
 
@@ -120,6 +121,11 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
     robust = s.planner.constraints is ConstraintMode.ROBUST
     D = s.uav_bounds() if robust else np.zeros((n, n))
     E = s.node_bounds() if robust else np.zeros((n, m))
+    if robust:
+        # with a camera model the smallest margin is that of a fix straight above the node at
+        # Z_min, and the first planned instant adds one slot of prediction growth
+        camera = Camera.of(s.estimation)
+        E = np.array([camera.closest_node_margins(E[i], p.Z_min) for i in range(n)]) + s.estimation.prediction_growth
     refusals: list[str] = []
     warnings: list[str] = []
     d1 = range_for_threshold(1, p)
@@ -129,6 +135,7 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
         f"C = {p.C_db:g} dB is reached within {d1:.1f} m by one UAV, {dn:.1f} m by {n} UAVs at equal range",
         f"constraints: {s.planner.constraints.value}",
     ]
+    facts += camera_facts(s)
     if dn < p.Z_min:
         refusals.append(f"C = {p.C_db:g} dB needs d <= {dn:.1f} m with {n} UAVs, but Z_min = {p.Z_min:g} m (model.C_db, model.Z_min, model.P0_db)")
     else:
@@ -174,6 +181,26 @@ def check_scenario(s: Scenario) -> FeasibilityReport:
         )
     over_budget = _budget(s, facts, warnings) or solver_refusal(s)
     return FeasibilityReport(refusals, warnings, facts, over_budget)
+
+
+def camera_facts(s: Scenario) -> list[str]:
+    """What the camera model of ``[estimation]`` makes of the node fixes (none without one)."""
+    est = s.estimation
+    out = []
+    if est.pointing_error is not None:
+        z = 0.5 * (s.model.Z_min + s.model.Z_max)
+        far = est.sensing_range or 1000.0
+        at = float(np.max(node_error_bound(np.array(s.node_bounds()[0]), est.pointing_error, far, z)))
+        out.append(
+            f"camera: pointing error {est.pointing_error * 1e3:g} mrad; a node fix errs by up to {at:.0f} m "
+            f"at {far:g} m slant range from {z:g} m up (estimation.node_bounds + rho d^2 / z, UAV 1's bounds)"
+        )
+    if est.sensing_range is not None or est.uav_sensing_range is not None:
+        ranges = [f"{name} {getattr(est, name):g} m" for name in ("sensing_range", "uav_sensing_range") if getattr(est, name) is not None]
+        out.append("sensing ranges: " + ", ".join(ranges) + "; farther objects are not measured")
+    if est.prediction_growth:
+        out.append(f"node margins grow by {est.prediction_growth:g} m per slot ahead (predictor: {est.predictor.value})")
+    return out
 
 
 def solver_refusal(s: Scenario) -> tuple[str, str] | None:

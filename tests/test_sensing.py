@@ -325,3 +325,14 @@ def test_every_backend_plans_with_the_growing_margins(backend):
     plain = make_planner(backend, PlannerContext(uav=0), s.planner.options).plan(grown.replace(node_prediction_growth=0.0))
     judged = score_plan(grown, plain.controls)
     assert np.min(judged.margins.snr) < np.min(score_plan(grown, result.controls).margins.snr)
+
+
+def test_the_preflight_check_counts_the_camera_and_the_growth():
+    from covert_nmpc.feasibility import check_scenario
+
+    assert not check_scenario(scenario_with("node_prediction_growth = 10.0")).refusals
+    report = check_scenario(scenario_with("node_prediction_growth = 400.0"))
+    assert any("robust combined SNR stays below C" in r for r in report.refusals)
+    facts = check_scenario(scenario_with("pointing_error = 0.003\nsensing_range = 2000.0")).facts
+    # 20 m + 0.003 * 2000^2 / 150 m (the middle of the band 60-240 m) = 100 m
+    assert any("camera: pointing error 3 mrad; a node fix errs by up to 100 m at 2000 m" in f for f in facts)

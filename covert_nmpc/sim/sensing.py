@@ -124,6 +124,13 @@ class Camera:
         d_hat = np.linalg.norm(fixes - own, axis=-1)
         return node_margin(delta0, self.pointing_error, d_hat, own[2] - fixes[:, 2], self.sensing_range)
 
+    def closest_node_margins(self, delta0: np.ndarray, height: float) -> np.ndarray:
+        """``(M,)`` the smallest margins a node fix can get: from ``height`` straight above
+        the node (the lowest altitude a UAV plans from, for the pre-flight check)."""
+        if not self.ranged:
+            return np.asarray(delta0, dtype=float)
+        return node_margin(delta0, self.pointing_error, np.full(np.shape(delta0), height), height, self.sensing_range)
+
     def uav_bound(self, delta0: np.ndarray, own: np.ndarray, uavs: np.ndarray) -> np.ndarray:
         """``(N,)`` error bounds of fixes of UAVs at their true positions ``uavs (N, 3)``."""
         if not self.ranged:
