@@ -177,14 +177,20 @@ def test_kalman_measurement_noise_grows_with_range():
     assert stds[1] > 3 * stds[0]
 
 
-def test_constant_velocity_predictor_extends_the_fixes():
-    s = scenario_with('node_predictor = "constant-velocity"\nvelocity_window = 3')
+def estimates_at_the_start(s, uav: int, slots: int):
+    """(slot, true node future, estimate) of UAV ``uav`` with every UAV at its start."""
     world = build_world(s)
     uavs = np.array([u.state for u in s.uavs])
-    est = BoundedEstimator(s, 0, np.random.default_rng(4))
+    est = BoundedEstimator(s, uav, np.random.default_rng(4))
+    for k in range(slots):
+        future = world.positions(k + np.arange(4.0))
+        yield k, future, est.estimate(k, uavs, future)
+
+
+def test_constant_velocity_predictor_extends_the_fixes():
+    s = scenario_with('node_predictor = "constant-velocity"\nvelocity_window = 3')
     fixes = []
-    for k in range(6):
-        e = est.estimate(k, uavs, world.positions(k + np.arange(4.0)))
+    for k, _, e in estimates_at_the_start(s, 0, 6):
         fixes.append(e.node_trajectories[:, 0, :2])
         if k == 0:  # one fix: no velocity yet
             np.testing.assert_allclose(e.node_trajectories[:, 3, :2], fixes[0])
@@ -195,13 +201,8 @@ def test_constant_velocity_predictor_extends_the_fixes():
 
 def test_the_path_predictor_errors_grow_within_the_margins():
     s = scenario_with("node_prediction_growth = 2.0")
-    world = build_world(s)
-    uavs = np.array([u.state for u in s.uavs])
-    est = BoundedEstimator(s, 1, np.random.default_rng(4))
     drifts = []
-    for k in range(20):
-        future = world.positions(k + np.arange(4.0))
-        e = est.estimate(k, uavs, future)
+    for _, future, e in estimates_at_the_start(s, 1, 20):
         assert e.node_prediction_growth == 2.0
         error = e.node_trajectories[..., :2] - future[..., :2]  # (M, L+1, 2)
         err = np.linalg.norm(error, axis=-1)
