@@ -10,7 +10,7 @@ import pytest
 
 from comparisons.experiments.infeasible_causes import run_causes, shifted_snr, step_causes
 from covert_nmpc.cli import main
-from covert_nmpc.config.scenario import load_scenario, parse_scenario
+from covert_nmpc.config.scenario import parse_scenario, preset_text
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import Constraint, ControlGrid, ModelParams, PlanningInstance, constraint_margins, score_plan
 from covert_nmpc.model.formulation import Formulation, TerminalSet
@@ -203,8 +203,6 @@ def test_fixed_wing_closed_loop_never_lacks_an_own_plan(tmp_path, camera):
     formulation: 70 of 180). With it (as shipped) the surveillance rows carry the margins
     of far fixes and of aging predictions, and more steps give up the surveillance or
     average-distance layer (25 of 180, seed 1), never the safety layer."""
-    from covert_nmpc.config.scenario import preset_text
-
     out = tmp_path / "run"
     text = preset_text("fixed-wing-case1")
     if not camera:

@@ -337,3 +337,17 @@ def test_the_preflight_check_counts_the_camera_and_the_growth():
     facts = check_scenario(scenario_with("pointing_error = 0.003\nsensing_range = 2000.0")).facts
     # 20 m + 0.003 * 2000^2 / 150 m (the middle of the band 60-240 m) = 100 m
     assert any("camera: pointing error 3 mrad; a node fix errs by up to 100 m at 2000 m" in f for f in facts)
+
+
+@pytest.mark.parametrize("mode, preset", [("bounded", "paper-case1"), ("kalman", "paper-case2")])
+def test_the_first_estimate_is_a_cue_at_any_range(mode, preset):
+    s = scenario_with("sensing_range = 300.0\npointing_error = 0.003", preset=preset, mode=mode)
+    future = _truth(s)
+    far = np.array([[5000.0, 0.0, 150.0, 0.0, 0.0], [5000.0, 400.0, 150.0, 0.0, 0.0]])
+    est = (BoundedEstimator if mode == "bounded" else KalmanEstimator)(s, 0, np.random.default_rng(3))
+    first = est.estimate(0, far, future)
+    assert np.all(first.node_age == 0) and np.all(np.isfinite(first.node_trajectories))
+    if mode == "bounded":
+        err = np.linalg.norm(first.node_trajectories[:, 0, :2] - future[:, 0, :2], axis=1)
+        assert np.all(err <= first.node_margins + 1e-9) and np.all(first.node_margins > 100.0)
+    assert np.all(est.estimate(1, far, _truth(s, 1)).node_age == 1)

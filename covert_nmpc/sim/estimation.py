@@ -89,6 +89,8 @@ class Estimator(abc.ABC):
         self.node_age = np.zeros(m, dtype=int)
         self.uav_seen = np.zeros(n, dtype=bool)
         self.uav_seen[uav] = True
+        #: False until the first estimate, the mission's cue of where everything is
+        self.cued = False
 
     def estimate(
         self,
@@ -105,13 +107,15 @@ class Estimator(abc.ABC):
         uav_visible = np.ones(n, bool) if uav_visible is None else np.asarray(uav_visible, bool).copy()
         node_visible = np.ones(m, bool) if node_visible is None else np.asarray(node_visible, bool)
         own = np.asarray(true_uavs[self.uav, :3], dtype=float)
-        uav_visible &= self.camera.uavs_in_range(own, true_uavs[:, :3])
-        node_visible = node_visible & self.camera.nodes_in_range(own, true_node_future[:, 0, :])
+        if self.cued:  # the first estimate is the mission's cue: every object, at any range
+            uav_visible &= self.camera.uavs_in_range(own, true_uavs[:, :3])
+            node_visible = node_visible & self.camera.nodes_in_range(own, true_node_future[:, 0, :])
         uav_visible[self.uav] = True
         uavs, nodes, um, nm, node_visible = self._estimate(slot, true_uavs, true_node_future, uav_visible, node_visible)
         self.uav_age = aged(self.uav_age, uav_visible)
         self.node_age = aged(self.node_age, node_visible)
         self.uav_seen |= uav_visible
+        self.cued = True
         known = self.uav_seen & (self.uav_age < self.lost_track_slots)
         uavs = np.where(known[:, None], uavs, np.nan)
         um = um + self.uav_growth * self.uav_age
@@ -182,11 +186,15 @@ class BoundedEstimator(Estimator):
             bound = self.angle_bounds.copy()
             bound[self.uav] = 0.0
             fresh[:, 3:5] += self.rng.uniform(-1, 1, size=(n, 2)) * bound[:, None]
-        shift = uniform_ball(self.rng, self.camera.node_bound(self.E, own, true_node_future[:, 0, :]), 2)  # (M, 2)
+        node_bounds = self.camera.node_bound(self.E, own, true_node_future[:, 0, :])
+        shift = uniform_ball(self.rng, node_bounds, 2)  # (M, 2)
         fresh_nodes = np.array(true_node_future, dtype=float)
         fresh_nodes[..., :2] += shift[:, None, :]
         uav_fix_margins = self.camera.uav_margins(self.D, own, fresh[:, :3])
         node_fix_margins = self.camera.node_margins(self.E, own, fresh_nodes[:, 0, :])
+        if not self.cued:  # a cue beyond the camera's reach comes with its accuracy, the bound at the true range
+            camera_fix = usable_node_fix(node_fix_margins) & self.camera.nodes_in_range(own, true_node_future[:, 0, :])
+            node_fix_margins = np.where(camera_fix, node_fix_margins, node_bounds)
         node_visible = node_visible & usable_node_fix(node_fix_margins)
         if self.predictor is NodePredictor.CONSTANT_VELOCITY:
             fresh_nodes = self._constant_velocity(slot, fresh_nodes, node_visible)
@@ -309,7 +317,7 @@ class KalmanEstimator(Estimator):
             z = true_node_future[j, 0, :2] + self.rng.normal(0.0, node_std[j], 2)
             std = self._measurement_std(cfg.node_measurement_std, own, np.append(z, true_node_future[j, 0, 2]), node=True)
             kf = self._track(self.node_filters, j, z, std, bool(node_visible[j]))
-            if kf is None:  # cannot happen: every node is measured at slot 0 (faults start later)
+            if kf is None:  # cannot happen: every node is measured at slot 0 (the cue; faults start later)
                 raise RuntimeError(f"node {j} was never measured")
             x, P = kf.x.copy(), kf.P.copy()
             sig = 0.0
