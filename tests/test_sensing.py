@@ -283,7 +283,8 @@ def test_instances_keep_the_growth_through_json_and_old_files_read_without_it():
         ("pointing_error = 1.0", "estimation.pointing_error"),
         ("pointing_error = -0.001", "estimation.pointing_error"),
         ("node_prediction_growth = -1.0", "estimation.node_prediction_growth"),
-        ("velocity_window = 0", "estimation.velocity_window"),
+        ('velocity_window = 0\nnode_predictor = "constant-velocity"', "estimation.velocity_window"),
+        ("velocity_window = 5", "estimation.velocity_window"),
         ('node_predictor = "oracle"', "node_predictor"),
     ],
 )

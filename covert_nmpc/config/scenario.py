@@ -175,6 +175,8 @@ class EstimationConfig:
             raise InputError("estimation.node_prediction_growth", f"must be >= 0 m per slot, got {self.node_prediction_growth}")
         if self.velocity_window is not None and self.velocity_window < 1:
             raise InputError("estimation.velocity_window", f"must be >= 1 slot, got {self.velocity_window}")
+        if self.velocity_window is not None and self.node_predictor is not NodePredictor.CONSTANT_VELOCITY:
+            raise InputError("estimation.velocity_window", 'belongs to node_predictor = "constant-velocity" (set it, or leave the window out)')
         if self.mode is EstimationMode.KALMAN and self.node_predictor is not None:
             raise InputError("estimation.node_predictor", f"bounded mode only (kalman mode predicts with its filters), got {self.node_predictor.value!r}")
 
