@@ -193,10 +193,11 @@ def test_scenario_tables_round_trip_reach_the_instances_and_leave_the_presets_al
     log = Simulation(s.with_run(slots=1)).run(on_slot=records.append)
     assert log.meta["keep_in"] == [{"points": [list(p) for p in AREA_POINTS]}]
     assert all(inst.keep_in == s.keep_in for inst in records[0].instances)
-    # unset keys leave every preset's resolved text (its hash) as it was
+    # unset keys leave every preset's resolved text (its hash) as it was (the fixed-wing
+    # presets set a camera's sensing_range, docs/scenarios.md)
     for name in ("paper-case1", "paper-case2", "paper-case3", "fixed-wing-case1"):
         text = scenario_to_toml(parse_scenario(preset_text(name)))
-        for key in ("keep_in", "sensing_range", "notice_range", "keep_in_per_m", "sensing_range_per_m"):
+        for key in ("keep_in", "notice_range", "keep_in_per_m", "sensing_range_per_m") + (("sensing_range",) if name.startswith("paper") else ()):
             assert key not in text, (name, key)
 
 
