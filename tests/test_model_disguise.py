@@ -182,7 +182,7 @@ def test_score_plan_objective_equals_reference_with_1_over_S(fading: float) -> N
         score = score_plan(inst, controls)
         ref = reference_J(score.tracks, inst.node_trajectories, 1.0 / inst.uav_S, p.kappa, fading)
         assert score.objective == pytest.approx(ref, rel=1e-10), f"J = {score.objective}, loop reference {ref}"
-        np.testing.assert_allclose(score.shares, objective_shares(inst, score.tracks), rtol=0)
+        np.testing.assert_allclose(score.shares, objective_shares(inst, score.tracks, controls), rtol=0)
         assert score.objective == pytest.approx(float(np.sum(score.shares)), rel=1e-13)
         for h in range(3):
             share = reference_J(score.tracks[h : h + 1], inst.node_trajectories, [1.0 / inst.uav_S[h]], p.kappa, fading)

@@ -10,7 +10,7 @@ from covert_nmpc.model import ControlGrid, ModelParams, PlanningInstance, score_
 from covert_nmpc.nmpc.cost import abs_bearing_change
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.options import AbsMode, NmpcNlp, NmpcOptions, ProblemShape
-from covert_nmpc.nmpc.parameters import instance_values
+from covert_nmpc.nmpc.parameters import SIGN_BLOCK, instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector, sign_parameters
 from tests.support.factories import random_instance
 
@@ -19,7 +19,7 @@ def surrogate_J(options: NmpcOptions, instance: PlanningInstance, controls: np.n
     problem = build_problem(ProblemShape(instance.n_uavs, instance.n_nodes, instance.L), options, stagewise)
     values = instance_values(instance, with_signs=options.nlp.abs_mode is AbsMode.SIGN_FIX)
     if options.nlp.abs_mode is AbsMode.SIGN_FIX:
-        values["sign"] = sign_parameters(instance, controls)
+        values[SIGN_BLOCK] = sign_parameters(instance, controls)
     f = ca.Function("f", [problem.w, problem.p], [problem.f])
     return -float(f(initial_vector(problem.variables, instance, controls), problem.parameters.pack(values)))
 

@@ -37,8 +37,8 @@ class Climb(ObjectiveTerm):
     def weights(self, instance):
         return np.full(instance.n_uavs, CLIMB_WEIGHT)
 
-    def part(self, before, after, l, instance):
-        return -np.abs(after.states[..., 2] - before.states[..., 2])
+    def part(self, slot, instance):
+        return -np.abs(slot.after.states[..., 2] - slot.before.states[..., 2])
 
     def nlp_blocks(self, shape, signs):
         return (("climb_w", (shape.n_uavs,)),)
@@ -46,10 +46,10 @@ class Climb(ObjectiveTerm):
     def nlp_values(self, instance, signs):
         return {"climb_w": self.weights(instance)}
 
-    def nlp_stage(self, prev_pos, next_pos, d_prev, d_next, P, l, surrogate):
+    def nlp_stage(self, slot, P, surrogate):
         total = 0
-        for h in range(len(prev_pos)):
-            dz = next_pos[h][2] - prev_pos[h][2]
+        for h in range(len(slot.positions_before)):
+            dz = slot.positions_after[h][2] - slot.positions_before[h][2]
             total = total - P.get("climb_w", h) * ca.sqrt(dz * dz + surrogate.eps**2)
         return total
 

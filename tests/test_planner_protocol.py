@@ -43,7 +43,7 @@ def all_joint_plans(inst: PlanningInstance):
     joint = np.stack([seq[a.ravel()], seq[b.ravel()]], axis=1)
     tracks = plan_tracks(inst, grid.controls(joint))
     margins = constraint_margins(tracks, inst)
-    return joint, margins.total_violation(), np.sum(objective_shares(inst, tracks), axis=-1)
+    return joint, margins.total_violation(), np.sum(objective_shares(inst, tracks, grid.controls(joint)), axis=-1)
 
 
 # -- finish_plan ------------------------------------------------------------------------

@@ -102,7 +102,7 @@ def test_shares_and_terms_match_the_shared_scorer():
     rows = [rng.integers(0, u.size) for u in problem.uavs]
     codes = np.array([u.codes[r] for u, r in zip(problem.uavs, rows)])
     tracks = plan_tracks(inst, problem.controls(codes))
-    shares = objective_shares(inst, tracks)
+    shares = objective_shares(inst, tracks, problem.controls(codes))
     np.testing.assert_array_equal(shares, [u.shares[r] for u, r in zip(problem.uavs, rows)])
     np.testing.assert_array_equal(tracks[:, 1:, :3], np.array([u.positions[r] for u, r in zip(problem.uavs, rows)]))
     for u in problem.uavs:  # sorted by share descending, ties by code ascending

@@ -69,7 +69,7 @@ def _tables(instance: PlanningInstance, grid: ControlGrid, tol: float) -> _Table
         ok &= leaf_mask(specs, leaves, instance, tol)
         sums = sum_columns(specs, leaves, instance, tol)
         share = np.full(ok.shape, -np.inf)
-        share[ok] = objective_shares(instance, tracks[ok], h)
+        share[ok] = objective_shares(instance, tracks[ok], controls[ok], h)
         feasible.append(ok)
         shares.append(share)
         positions.append(future[..., :3])

@@ -30,7 +30,7 @@ import numpy as np
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
 from covert_nmpc.model.kinematics import advance
 from covert_nmpc.model.specs import Leaves, Scope, active_constraints, active_terms, of_scope
-from covert_nmpc.model.specs.objective import Instant, combine, extend
+from covert_nmpc.model.specs.objective import Instant, SlotInput, combine, extend, first_prev_speed
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,8 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     codes = np.zeros(n, dtype=np.int64)
     states = instance.uav_states
     before = Instant(states, nodes[:, 0])  # the vertices of depth l - 1
+    speed = np.broadcast_to(first_prev_speed(instance, owner), owner.shape)  # each vertex's last command speed (NaN: unknown)
+    commands = grid.commands
     terms = active_terms(instance)
     acc: list[np.ndarray | None] = [None] * len(terms)
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
@@ -208,9 +210,10 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
         owner = child_owner[keep]
         states = children[keep]
         after = Instant(states, nodes[:, l])
-        parents_at = before.take(parent)
-        acc = [extend(term, None if a is None else a[parent], parents_at, after, l, instance) for term, a in zip(terms, acc)]
-        before = after
+        held = commands[keep % K]  # each vertex's grid command, held over slot l
+        slot = SlotInput(before.take(parent), after, held, speed[parent], l)
+        acc = [extend(term, None if a is None else a[parent], slot, instance) for term, a in zip(terms, acc)]
+        before, speed = after, held[:, 0]
         parents.append(parent)
         levels.append(states[:, :3])
         dists.append(after.geometry[1])

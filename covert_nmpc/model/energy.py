@@ -64,15 +64,32 @@ class EnergyParams:
     c1: float = option(ZENG_ZHANG_C1, "parasitic-drag constant c1 = rho C_D0 S / 2 of the power c1 v^3", "kg/m")
     c2: float = option(ZENG_ZHANG_C2, "induced-drag constant c2 = 2 (m g)^2 / (pi e0 AR rho S) of the power (c2/v) n^2", "kg m^3/s^4")
     mass: float = option(ZENG_ZHANG_MASS, "mass m of the climb power m g v sin(theta) and of the speed steps m (v^2 - v_prev^2) / 2", "kg")
+    weight: float = option(0.0, "objective weight of the energy term: J loses weight x E_h per UAV (0: the paper's objective, no energy term)", "1/J")
+    terminal_credit: float = option(
+        1.0, "share of the mechanical energy m g z + m v^2 / 2 gained over the horizon that the energy term credits back (0: none)", ""
+    )
 
     def __post_init__(self) -> None:
         for name in ("c1", "c2", "mass"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise InputError(name, f"must be a finite number > 0, got {value!r}")
+        if isinstance(self.weight, bool) or not isinstance(self.weight, (int, float)) or not math.isfinite(self.weight) or self.weight < 0:
+            raise InputError("weight", f"must be a finite number >= 0, got {self.weight!r}")
+        credit = self.terminal_credit
+        if isinstance(credit, bool) or not isinstance(credit, (int, float)) or not 0.0 <= credit <= 1.0:
+            raise InputError("terminal_credit", f"must be a number in [0, 1], got {credit!r}")
 
     def to_dict(self) -> dict[str, float]:
-        return {"c1": float(self.c1), "c2": float(self.c2), "mass": float(self.mass)}
+        return {
+            "c1": float(self.c1), "c2": float(self.c2), "mass": float(self.mass),
+            "weight": float(self.weight), "terminal_credit": float(self.terminal_credit),
+        }
+
+    @property
+    def in_objective(self) -> bool:
+        """Whether the energy term is part of the planners' objective (weight > 0)."""
+        return self.weight > 0
 
     @property
     def best_level_speed(self) -> float:
@@ -192,3 +209,57 @@ def flight_energy(theta0, commands, flown, tau: float, params: EnergyParams, g: 
         last = np.where(flown[k], commands[k, :, 0], last)
     steps = np.where(flown, speed_step_energy(safe[..., 0], v_prev, params.mass), 0.0)
     return (slot + steps).sum(axis=0)
+
+
+def mechanical_gain(dz, v, v_prev, mass: float, g: float = GRAVITY):
+    """The mechanical energy a UAV gains over a slot, ``m g (z1 - z0) + m (v^2 - v_prev^2) / 2``
+    (J), from the climb ``dz`` and the speeds (numpy arrays or CasADi symbols; ``v_prev``
+    known: the caller puts ``v`` where it is not)."""
+    return mass * g * dz + 0.5 * mass * (v * v - v_prev * v_prev)
+
+
+# -- the NLP's surrogate of the clipped slot energy (CasADi) ---------------------------------
+
+#: Midpoints of a slot at which the NLP samples the part of P(t) below 0 (the clip).
+NLP_CLIP_NODES = 8
+#: Width of the band of :func:`smooth_plus` for the power (W) and for the speed steps (J).
+NLP_POWER_BAND_W = 10.0
+NLP_STEP_BAND_J = 10.0
+
+
+def smooth_plus(x, band: float):
+    """A C1 surrogate of ``max(0, x)`` (CasADi): 0 for x <= 0, x for x >= ``band``, and
+    ``2 x^2 / band - x^3 / band^2`` between (exact outside the band)."""
+    import casadi as ca
+
+    return ca.if_else(x <= 0, 0, ca.if_else(x >= band, x, (2.0 * x * x - x * x * x / band) / band))
+
+
+def _sinc_casadi(x):
+    import casadi as ca
+
+    return ca.if_else(ca.fabs(x) < 1e-4, 1.0 - x * x / 6.0, ca.sin(x) / ca.if_else(ca.fabs(x) < 1e-4, 1.0, x))
+
+
+def slot_energy_casadi(theta0, v, mu, phi, tau, c1, c2, mass, g):
+    """The NLP's slot energy (CasADi): the closed form of :func:`slot_energy_unclipped`
+    plus the clip's share ``int max(0, -P(t)) dt`` by the midpoint rule on
+    :data:`NLP_CLIP_NODES` points with :func:`smooth_plus` (band :data:`NLP_POWER_BAND_W`).
+    Where ``P >= 0`` at those points the correction is exactly 0: the closed form, which
+    equals the clipped energy when ``P >= 0`` over the whole slot."""
+    import casadi as ca
+
+    cphi = ca.cos(phi)
+    A = c1 * v**3 + c2 * v * mu * mu / (g * g)
+    B = c2 / (v * cphi * cphi)
+    C = 2.0 * c2 * mu / g
+    D = mass * g * v
+    half = theta0 + mu * tau / 2
+    cos2 = 0.5 * tau * (1.0 + ca.cos(2.0 * theta0 + mu * tau) * _sinc_casadi(mu * tau))
+    unclipped = A * tau + B * cos2 + (C * ca.cos(half) + D * ca.sin(half)) * tau * _sinc_casadi(mu * tau / 2)
+    below = 0
+    for k in range(NLP_CLIP_NODES):
+        theta = theta0 + mu * tau * (k + 0.5) / NLP_CLIP_NODES
+        c = ca.cos(theta)
+        below = below + smooth_plus(-(A + B * c * c + C * c + D * ca.sin(theta)), NLP_POWER_BAND_W)
+    return unclipped + below * tau / NLP_CLIP_NODES

@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.model.energy import EnergyParams
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.formulation import Formulation, TerminalSet
 from covert_nmpc.model.params import ModelParams
@@ -62,6 +64,12 @@ class PlanningInstance:
     formulation: the paper's robust constraints or the consistent tube
         (:mod:`covert_nmpc.model.formulation`, docs/model.md section 14).
     terminal: the terminal set on the planner's state at l = L (none: the paper's).
+    prev_speeds: ``(N,)`` speed of each UAV's previous command (the planner's own exactly,
+        the others' as it estimates them), NaN where unknown; None: none known. It is the
+        v_prev of slot 1's speed step in the energy (docs/model.md section 15).
+    energy: the airframe's power constants and the objective weight of the energy term
+        (:mod:`covert_nmpc.model.specs.energy_term`); None or weight 0: the paper's
+        objective, no energy term.
     """
 
     params: ModelParams
@@ -80,6 +88,8 @@ class PlanningInstance:
     history: AvgHistory | None = None
     formulation: Formulation = Formulation.PAPER
     terminal: TerminalSet = TerminalSet.NONE
+    prev_speeds: np.ndarray | None = None
+    energy: EnergyParams | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -91,6 +101,10 @@ class PlanningInstance:
             object.__setattr__(self, "schedule", _frozen(self.schedule))
         if self.weights is not None:
             object.__setattr__(self, "weights", _frozen(self.weights))
+        if self.prev_speeds is not None:
+            object.__setattr__(self, "prev_speeds", _frozen(self.prev_speeds))
+        if self.energy is not None and not isinstance(self.energy, EnergyParams):
+            raise InputError("energy", f"must be the [energy] constants, got {type(self.energy).__name__}")
         self._validate()
 
     # -- shape ----------------------------------------------------------------
@@ -198,6 +212,10 @@ class PlanningInstance:
                 raise InputError("uavs[].weight", f"need {n} finite values >= 0")
         elif np.any(self.uav_S <= 0):
             raise InputError("uavs[].S", "must be > 0 when the objective weights default to 1/S")
+        if self.prev_speeds is not None:
+            v = self.prev_speeds
+            if v.shape != (n,) or np.any(np.isinf(v)) or np.any(v[~np.isnan(v)] <= 0):
+                raise InputError("uavs[].prev_speed", f"need {n} speeds > 0 (NaN: unknown), got {v.tolist()}")
         if self.history is not None:
             if self.avg_constraint is not AvgConstraint.ROLLING:
                 raise InputError("history", "the flown instants are kept by rolling windows only: give avg_constraint = \"rolling\" or no history")
@@ -214,6 +232,8 @@ class PlanningInstance:
             }
             if self.weights is not None:
                 entry["weight"] = float(self.weights[h])
+            if self.prev_speeds is not None and np.isfinite(self.prev_speeds[h]):
+                entry["prev_speed"] = float(self.prev_speeds[h])
             uavs.append(entry)
         nodes = []
         for j in range(self.n_nodes):
@@ -241,6 +261,8 @@ class PlanningInstance:
             out["formulation"] = self.formulation.value
         if self.terminal is not TerminalSet.NONE:
             out["terminal"] = self.terminal.value
+        if self.energy is not None:
+            out["energy"] = self.energy.to_dict()
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -249,7 +271,7 @@ class PlanningInstance:
     def from_dict(cls, data: Any) -> "PlanningInstance":
         if not isinstance(data, dict):
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
-        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal"}
+        allowed = {"format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal", "energy"}
         for key in data:
             if key not in allowed:
                 raise InputError(key, f"unknown key (known: {', '.join(sorted(allowed))})")
@@ -259,12 +281,12 @@ class PlanningInstance:
         if data["format"] not in READ_FORMATS:
             raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            for key in ("avg_constraint", "history", "formulation", "terminal"):
+            for key in ("avg_constraint", "history", "formulation", "terminal", "energy"):
                 if key in data:
                     raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
         # is required (docs/instances.md, "Required fields"); only additions are optional.
-        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S", "margin"})
+        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight", "prev_speed"}, {"state", "S", "margin"})
         nodes = _list_of_objects(data["nodes"], "nodes", {"trajectory", "margin", "schedule"}, {"trajectory", "margin"})
         params = ModelParams.from_dict(data["params"], complete=True)
         states = [_numbers(u["state"], f"uavs[{h}].state", (5,)) for h, u in enumerate(uavs)]
@@ -275,6 +297,14 @@ class PlanningInstance:
             if not all("weight" in u for u in uavs):
                 raise InputError("uavs[].weight", "give a weight for every UAV or for none")
             weights = [_number(u["weight"], f"uavs[{h}].weight") for h, u in enumerate(uavs)]
+        prev_speeds = None
+        if any("prev_speed" in u for u in uavs):  # optional per UAV: a UAV without one is unknown
+            prev_speeds = [_number(u["prev_speed"], f"uavs[{h}].prev_speed") if "prev_speed" in u else math.nan for h, u in enumerate(uavs)]
+        energy = None
+        if "energy" in data:
+            if not isinstance(data["energy"], dict):
+                raise InputError("energy", f"must be an object, got {type(data['energy']).__name__}")
+            energy = load_table(EnergyParams, data["energy"], "energy")
         traj = [_numbers(nd["trajectory"], f"nodes[{j}].trajectory", (params.L + 1, 3)) for j, nd in enumerate(nodes)]
         nmargin = [_number(nd["margin"], f"nodes[{j}].margin") for j, nd in enumerate(nodes)]
         schedule = None
@@ -315,6 +345,8 @@ class PlanningInstance:
             history=history,
             formulation=data.get("formulation", Formulation.PAPER.value),
             terminal=data.get("terminal", TerminalSet.NONE.value),
+            prev_speeds=None if prev_speeds is None else np.array(prev_speeds),
+            energy=energy,
         )
 
     def save(self, path: str | Path) -> None:

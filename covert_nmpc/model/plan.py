@@ -51,14 +51,17 @@ def plan_tracks(instance: PlanningInstance, controls: np.ndarray) -> np.ndarray:
     return rollout(instance.uav_states, controls, p.tau, p.g)
 
 
-def objective_shares(instance: PlanningInstance, tracks: np.ndarray) -> np.ndarray:
-    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)``; J is their sum over N.
+def objective_shares(instance: PlanningInstance, tracks: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)`` flown with ``controls
+    (..., N, L, 3)``; J is their sum over N.
 
     Each share is the weighted shares of the objective terms added in registry order
-    (:func:`covert_nmpc.model.specs.objective.objective_shares`; today the disguise
-    term's w_h times its sum over slots and nodes), the same bits as the tree search's.
+    (:func:`covert_nmpc.model.specs.registry.objective_shares`: the disguise term's w_h
+    times its sum over slots and nodes, the energy term's when it is on), the same bits
+    as the tree search's. The terms see whole slots, commands included
+    (:class:`~covert_nmpc.model.specs.objective.SlotInput`).
     """
-    return _term_shares(instance, tracks)
+    return _term_shares(instance, tracks, controls)
 
 
 def check_controls(instance: PlanningInstance, controls: np.ndarray) -> None:
@@ -76,7 +79,8 @@ def check_controls(instance: PlanningInstance, controls: np.ndarray) -> None:
 def score_plan(instance: PlanningInstance, controls: np.ndarray, tol: float = FEASIBILITY_TOL) -> PlanScore:
     """Exact J and all constraint margins of the joint plan ``controls (N, L, 3)``."""
     check_controls(instance, controls)
-    tracks = plan_tracks(instance, np.asarray(controls, dtype=float))
-    shares = objective_shares(instance, tracks)
+    controls = np.asarray(controls, dtype=float)
+    tracks = plan_tracks(instance, controls)
+    shares = objective_shares(instance, tracks, controls)
     margins = constraint_margins(tracks, instance)
     return PlanScore(float(np.sum(shares)), shares, tracks, margins, tol)

@@ -61,7 +61,7 @@ from covert_nmpc.nmpc.estimate import nmpc_estimate
 from covert_nmpc.nmpc.fallback_nlp import RelaxedNlp
 from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.options import AbsMode, FallbackMode, NmpcOptions, ProblemShape
-from covert_nmpc.nmpc.parameters import instance_values
+from covert_nmpc.nmpc.parameters import SIGN_BLOCK, instance_values
 from covert_nmpc.nmpc.selection import Candidate, score_candidates
 from covert_nmpc.nmpc.solver import BuiltSolver, Duals, SolveOutcome
 from covert_nmpc.nmpc.warm_start import (
@@ -278,7 +278,7 @@ class NmpcPlanner(Planner):
         duals = start.duals
         for _ in range(rounds):
             if o.nlp.abs_mode is AbsMode.SIGN_FIX:
-                values = dict(values, sign=sign_parameters(instance, guess))
+                values = {**values, SIGN_BLOCK: sign_parameters(instance, guess)}
             outcome = built.solve(initial_vector(V, instance, guess), layout.pack(values), *bounds, duals=duals, wall_limit_s=wall_limit_s)
             duals = None
             outcomes.append(outcome)
@@ -290,7 +290,7 @@ class NmpcPlanner(Planner):
             if not outcome.converged or outcome.w is None:
                 break
             new_guess = into_box(instance, V.controls(outcome.w))
-            if o.nlp.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values["sign"]):
+            if o.nlp.abs_mode is AbsMode.SIGN_FIX and np.array_equal(sign_parameters(instance, new_guess), values[SIGN_BLOCK]):
                 break  # signs settled: the next round would solve the same problem
             guess = new_guess
         return outcomes
@@ -354,7 +354,7 @@ class NmpcPlanner(Planner):
         relaxed, built_s = self._relaxed_for(shape)
         values = instance_values(instance, with_signs=o.nlp.abs_mode is AbsMode.SIGN_FIX)
         if o.nlp.abs_mode is AbsMode.SIGN_FIX:
-            values = dict(values, sign=sign_parameters(instance, begin))
+            values = {**values, SIGN_BLOCK: sign_parameters(instance, begin)}
         iterates = relaxed.search(instance, relaxed.base.parameters.pack(values), begin, layered=o.orchestration.fallback is FallbackMode.LAYERED)
         stats["fallback_nlp_build_s"] = built_s
         stats["fallback_nlp_solves"] = float(len(iterates))

@@ -73,13 +73,13 @@ def _collect(pieces) -> tuple[ca.SX, list[RowGroup]]:
 def path_rows(stage: NlpStage, P: ParamSymbols, specs: tuple[ConstraintSpec, ...]) -> tuple[ca.SX, list[RowGroup]]:
     """Every spec's rows at stage l, in registry order."""
     shape = P.layout.shape
-    return _collect((spec, stage.l, spec.nlp_path_rows(stage, P, shape)) for spec in specs)
+    return _collect((spec, stage.l, spec.nlp_path_rows(stage, P.of(spec.name), shape)) for spec in specs)
 
 
 def horizon_rows(horizon: NlpHorizon, P: ParamSymbols, specs: tuple[ConstraintSpec, ...]) -> tuple[ca.SX, list[RowGroup]]:
     """Every spec's horizon rows (they belong to the last stage), in registry order."""
     shape = P.layout.shape
-    return _collect((spec, shape.L, spec.nlp_horizon_rows(horizon, P, shape)) for spec in specs)
+    return _collect((spec, shape.L, spec.nlp_horizon_rows(horizon, P.of(spec.name), shape)) for spec in specs)
 
 
 def flat_distances(d: list[list[ca.SX]]) -> ca.SX:

@@ -1,5 +1,5 @@
-"""The objective (13) as the NLP minimises it: -J, each registered objective term by its
-NLP surrogate (:meth:`~covert_nmpc.model.specs.ObjectiveTerm.nlp_stage`; the disguise
+"""The objective (13) as the NLP minimises it: -J, each objective term of the shape by its
+NLP surrogate on the slot's record (:class:`~covert_nmpc.model.specs.objective.NlpSlot`) (:meth:`~covert_nmpc.model.specs.ObjectiveTerm.nlp_stage`; the disguise
 term's smooth surrogates of |x| are described in
 :mod:`covert_nmpc.model.specs.disguise_term`).
 
@@ -16,9 +16,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from covert_nmpc.model.specs import registered_terms
 from covert_nmpc.model.specs.disguise_term import abs_bearing_change
-from covert_nmpc.model.specs.objective import Surrogate
+from covert_nmpc.model.specs.objective import NlpSlot, Surrogate
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions
 from covert_nmpc.nmpc.parameters import ParamSymbols
 
@@ -30,20 +29,14 @@ def surrogate_of(options: NmpcOptions) -> Surrogate:
     return Surrogate(options.nlp.abs_mode is AbsMode.SMOOTH, options.nlp.eps, options.nlp.eps_angle, options.nlp.softening)
 
 
-def stage_objective(
-    prev_pos: list[ca.SX],
-    next_pos: list[ca.SX],
-    d_prev: list[list[ca.SX]],
-    d_next: list[list[ca.SX]],
-    P: ParamSymbols,
-    l: int,
-    options: NmpcOptions,
-) -> ca.SX:
-    """Surrogate of step l's share of J: every registered term's, in registry order."""
+def stage_objective(slot: NlpSlot, P: ParamSymbols, options: NmpcOptions) -> ca.SX:
+    """Surrogate of slot l's share of J: the stage cost of every objective term of the
+    NLP's shape, in registry order, each written on the slot's record and reading its
+    own parameter blocks."""
     surrogate = surrogate_of(options)
     total = None
-    for term in registered_terms():
-        part = term.nlp_stage(prev_pos, next_pos, d_prev, d_next, P, l, surrogate)
+    for term in P.layout.shape.terms():
+        part = term.nlp_stage(slot, P.of(term.name), surrogate)
         total = part if total is None else total + part
     return total
 

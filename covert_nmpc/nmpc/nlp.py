@@ -17,11 +17,12 @@ from dataclasses import dataclass
 import casadi as ca
 
 from covert_nmpc.model.specs.base import NlpHorizon, NlpStage
+from covert_nmpc.model.specs.objective import NlpSlot
 from covert_nmpc.nmpc.constraints import RowGroup, flat_distances, gap_group, horizon_rows, path_rows, positions_of, uav_node_distances
 from covert_nmpc.nmpc.cost import stage_objective
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
-from covert_nmpc.nmpc.parameters import ParamLayout
-from covert_nmpc.nmpc.variables import VarLayout, shooting_gaps, stage_symbols, successor
+from covert_nmpc.nmpc.parameters import ParamLayout, ParamSymbols
+from covert_nmpc.nmpc.variables import StageSymbols, VarLayout, shooting_gaps, stage_symbols, successor
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,20 @@ class NlpProblem:
 
     def as_dict(self) -> dict[str, ca.SX]:
         return {"x": self.w, "p": self.p, "f": self.f, "g": self.g}
+
+
+def nlp_slot(S: StageSymbols, P: ParamSymbols, l: int, after: list[ca.SX], d_before: list[list[ca.SX]], d_after: list[list[ca.SX]]) -> NlpSlot:
+    """The record of slot l = 1..L: the states X[l-1] and ``after`` (X[l], or stage-wise
+    its prediction F(X[l-1], U[l-1])), the commands U[l-1] and U[l-2], the positions,
+    the nodes at l - 1 and l and the distances ``d_before``, ``d_after``."""
+    before = S.states[l - 1]
+    n_nodes = P.layout.shape.n_nodes
+    return NlpSlot(
+        l, before, after, S.controls[l - 1], S.controls[l - 2] if l >= 2 else None,
+        positions_of(before), positions_of(after),
+        [P.get("q", j, l - 1) for j in range(n_nodes)], [P.get("q", j, l) for j in range(n_nodes)],
+        d_before, d_after, P.get("tau"), P.get("g"),
+    )
 
 
 def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) -> NlpProblem:
@@ -60,13 +75,13 @@ def build_problem(shape: ProblemShape, options: NmpcOptions, stagewise: bool) ->
     for l in range(L):
         if stagewise:
             # cost and running sum of slot l+1 written as functions of (X[l], U[l])
-            pred = positions_of(successor(S, P, l))
-            d_pred = uav_node_distances(pred, P, l + 1)
-            gap = shooting_gaps(S, P, l, flat_distances(d_pred))
-            objective = objective + stage_objective(positions_of(S.states[l]), pred, d[l], d_pred, P, l + 1, options)
+            after = successor(S, P, l)
+            d_after = uav_node_distances(positions_of(after), P, l + 1)
+            gap = shooting_gaps(S, P, l, flat_distances(d_after))
         else:
+            after, d_after = S.states[l + 1], d[l + 1]
             gap = shooting_gaps(S, P, l, None)
-            objective = objective + stage_objective(positions_of(S.states[l]), positions_of(S.states[l + 1]), d[l], d[l + 1], P, l + 1, options)
+        objective = objective + stage_objective(nlp_slot(S, P, l + 1, after, d[l], d_after), P, options)
         rows.append(gap)
         groups.append(gap_group(gap.numel(), l))
         if l >= 1:  # the path rows of stage l follow its gap rows

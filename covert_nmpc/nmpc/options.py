@@ -34,7 +34,7 @@ from typing import ClassVar, Hashable
 from covert_nmpc.config.docfield import option
 from covert_nmpc.errors import InputError, enum_value
 from covert_nmpc.model import PlanningInstance
-from covert_nmpc.model.specs import active_constraints, registered_constraints
+from covert_nmpc.model.specs import active_constraints, active_terms, registered_constraints, registered_terms
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 from covert_nmpc.planners.horizon import PlannerOptions
 
@@ -190,8 +190,9 @@ class ProblemShape:
     """What fixes the structure of the NLP; everything else is a parameter.
 
     N UAVs, M nodes, L slots, and ``keys``: for each constraint spec whose rows need
-    more than these (:meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_key`), its name
-    and key. theta_max is a plain variable bound (docs/model.md section 2), so whether it
+    more than these (:meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_key`), and each
+    objective term whose stage cost does (the energy term when it is on), its name and
+    key. theta_max is a plain variable bound (docs/model.md section 2), so whether it
     is set does not change the NLP and is not part of the shape.
 
     With first-step safety (:mod:`covert_nmpc.model.first_step`) the NLP has rows on the
@@ -210,7 +211,8 @@ class ProblemShape:
     @classmethod
     def of(cls, instance: PlanningInstance) -> ProblemShape:
         """The shape of an instance: N, M, L and the keys of the specs that need one."""
-        keys = tuple((spec.name, key) for spec in active_constraints(instance) if (key := spec.nlp_key(instance)) is not None)
+        owners = active_constraints(instance) + active_terms(instance)
+        keys = tuple((owner.name, key) for owner in owners if (key := owner.nlp_key(instance)) is not None)
         return cls(instance.n_uavs, instance.n_nodes, instance.L, keys)
 
     def key(self, name: str) -> Hashable | None:
@@ -220,6 +222,10 @@ class ProblemShape:
     def specs(self) -> tuple:
         """The registered constraint specs whose rows and parameters this NLP has."""
         return tuple(spec for spec in registered_constraints() if spec.nlp_present(self))
+
+    def terms(self) -> tuple:
+        """The registered objective terms whose stage cost and parameters this NLP has."""
+        return tuple(term for term in registered_terms() if term.nlp_present(self))
 
     @property
     def n_pairs(self) -> int:

@@ -48,22 +48,50 @@ import casadi as ca
 import numpy as np
 
 from covert_nmpc.model import PlanningInstance
-from covert_nmpc.model.specs import registered_terms
+from covert_nmpc.model.specs import DISGUISE
 from covert_nmpc.model.specs.base import MIN_SCALE
 from covert_nmpc.nmpc.options import ProblemShape
 
 #: the distance scales never drop below this (m), so S_h = 0 stays finite
 MIN_DISTANCE_SCALE = MIN_SCALE
+#: The blocks every NLP has, read by everyone under these names; a spec's or term's own
+#: blocks are named ``<spec>.<block>``.
+SHARED_HEAD = ("x0", "q")
+SHARED_TAIL = ("tau", "g")
+
+
+def qualified(owner: str, block: str) -> str:
+    """The NLP name of block ``block`` of the spec or term named ``owner``."""
+    return f"{owner}.{block}"
+
+
+#: The NLP name of the disguise term's sign block (AbsMode.SIGN_FIX), set round after round.
+SIGN_BLOCK = qualified(DISGUISE.name, "sign")
+
+
+class DuplicateBlock(ValueError):
+    """Two blocks of one NLP have the same name (a spec or term declares a block twice,
+    or two specs share a name): refused when the layout is built."""
+
+
+def _owners(shape: ProblemShape) -> tuple:
+    """The specs, then the objective terms, whose blocks the NLP of ``shape`` has."""
+    return tuple(shape.specs()) + tuple(shape.terms())
 
 
 def _blocks(shape: ProblemShape, with_signs: bool) -> tuple[tuple[str, tuple[int, ...]], ...]:
     N, M, L = shape.n_uavs, shape.n_nodes, shape.L
     blocks = [("x0", (N, 5)), ("q", (M, L + 1, 3))]
     for spec in shape.specs():
-        blocks += spec.nlp_blocks(shape)
-    for term in registered_terms():
-        blocks += term.nlp_blocks(shape, with_signs)
+        blocks += [(qualified(spec.name, name), shp) for name, shp in spec.nlp_blocks(shape)]
+    for term in shape.terms():
+        blocks += [(qualified(term.name, name), shp) for name, shp in term.nlp_blocks(shape, with_signs)]
     blocks += [("tau", ()), ("g", ())]
+    seen: set[str] = set()
+    for name, _ in blocks:
+        if name in seen:
+            raise DuplicateBlock(f"NLP parameter block {name!r} is declared twice")
+        seen.add(name)
     return tuple(blocks)
 
 
@@ -105,7 +133,8 @@ class ParamLayout:
 
 
 class ParamSymbols:
-    """Symbolic access to the blocks: ``P.get('q', j, l)`` is the SX of q[j, l, :]."""
+    """Symbolic access to the blocks by their NLP names: ``P.get('q', j, l)`` is the SX
+    of q[j, l, :], ``P.get('snr.gain')`` the SNR spec's gain."""
 
     def __init__(self, layout: ParamLayout, vector: ca.SX) -> None:
         self.layout = layout
@@ -119,16 +148,37 @@ class ParamSymbols:
         length = math.prod(shp[len(index) :])
         return self.vector[start : start + length]
 
+    def of(self, owner: str) -> "OwnParams":
+        """The view of spec or term ``owner``: its own blocks by their short names."""
+        return OwnParams(self, owner)
+
+
+class OwnParams:
+    """What a spec or term reads of the parameters: ``get('gain')`` its own block
+    ``<owner>.gain``; a name with a dot (another spec's block, ``snr.gain``) or a shared
+    block (``x0``, ``q``, ``tau``, ``g``) as it is."""
+
+    def __init__(self, symbols: ParamSymbols, owner: str) -> None:
+        self.symbols = symbols
+        self.owner = owner
+        self.layout = symbols.layout
+        self.vector = symbols.vector
+
+    def get(self, name: str, *index: int) -> ca.SX:
+        shared = "." in name or name in SHARED_HEAD + SHARED_TAIL
+        return self.symbols.get(name if shared else qualified(self.owner, name), *index)
+
 
 def instance_values(instance: PlanningInstance, with_signs: bool) -> dict[str, np.ndarray]:
-    """Parameter blocks of an instance (sign block: all +1, set later by the caller;
-    each constraint spec's blocks from its :meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_values`)."""
+    """Parameter blocks of an instance by their NLP names (sign block ``disguise.sign``:
+    all +1, set later by the caller; each constraint spec's and term's blocks from its
+    ``nlp_values``, named ``<spec>.<block>``)."""
     p = instance.params
     shape = ProblemShape.of(instance)
     values = {"x0": instance.uav_states, "q": instance.node_trajectories}
     for spec in shape.specs():
-        values.update(spec.nlp_values(instance, shape))
-    for term in registered_terms():
-        values.update(term.nlp_values(instance, with_signs))
+        values.update({qualified(spec.name, k): v for k, v in spec.nlp_values(instance, shape).items()})
+    for term in shape.terms():
+        values.update({qualified(term.name, k): v for k, v in term.nlp_values(instance, with_signs).items()})
     values.update({"tau": np.array(p.tau), "g": np.array(p.g)})
     return values

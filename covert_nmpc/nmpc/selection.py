@@ -57,7 +57,7 @@ def score_candidates(instance: PlanningInstance, candidates: list[Candidate], we
     stack = np.stack([c.controls for c in candidates])  # (K, N, L, 3)
     tracks = plan_tracks(instance, stack)
     margins = constraint_margins(tracks, instance)
-    J = np.sum(objective_shares(instance, tracks), axis=-1)
+    J = np.sum(objective_shares(instance, tracks, stack), axis=-1)
     feasible = np.asarray(margins.feasible(FEASIBILITY_TOL), dtype=bool) & np.isfinite(J)
     violation = np.asarray(margins.layer_violations(weights), dtype=float)
     return Scored(tuple(candidates), J, feasible, violation)

@@ -142,14 +142,17 @@ def fallback_plan(
 
     def evaluate(h: int) -> tuple[np.ndarray, np.ndarray]:
         fixed = tracks[np.arange(n), choice][None]  # (1, N, L+1, 5)
+        fixed_controls = cand_controls[choice][None]  # (1, N, L, 3)
         violation, J = [], []
         for lo in range(0, len(cands), chunk):
             rows = tracks[h, lo : lo + chunk]
             joint = np.repeat(fixed, rows.shape[0], axis=0)  # (B, N, L+1, 5)
             joint[:, h] = rows
+            joint_controls = np.repeat(fixed_controls, rows.shape[0], axis=0)  # (B, N, L, 3)
+            joint_controls[:, h] = cand_controls[lo : lo + chunk]
             margins = constraint_margins(joint, instance)
             violation.append(np.broadcast_to(margins.layer_violations(weights), rows.shape[:1] + (len(Layer),)))
-            J.append(np.sum(objective_shares(instance, joint), axis=-1))
+            J.append(np.sum(objective_shares(instance, joint, joint_controls), axis=-1))
         return np.concatenate(violation), np.concatenate(J)
 
     for _ in range(MAX_ROUNDS):

@@ -75,6 +75,8 @@ class Simulation:
         rolling = scenario.avg_rule is AvgConstraint.ROLLING
         #: per UAV, the flown instants its rolling windows reach back to (None: horizon rule)
         self.memories = [WindowMemory(scenario.model.W - 1, scenario.n_nodes) for _ in range(n)] if rolling else None
+        #: the log of the run under way (:meth:`run`), None before
+        self.log: SimLog | None = None
 
     def _meta(self) -> dict:
         s = self.scenario
@@ -136,7 +138,25 @@ class Simulation:
             history=history,
             formulation=s.formulation,
             terminal=s.terminal,
+            **self._energy_fields(uav, slot, ids),
         )
+
+    def _energy_fields(self, uav: int, slot: int, ids: np.ndarray) -> dict:
+        """With the energy term on (``[energy] weight`` > 0): the constants and each known
+        UAV's previous command speed, the planner's own exactly (what it flew last slot),
+        the others' as its own last plan predicted their first command (NaN where it has
+        none); off: nothing, so the instance is the paper's."""
+        energy = self.scenario.energy
+        if not energy.in_objective:
+            return {}
+        speeds = np.full(ids.size, np.nan)
+        previous = self._previous.get(uav)
+        if previous is not None:
+            planned = dict(zip(previous[0], previous[1][:, 0, 0]))
+            speeds = np.array([planned.get(int(h), np.nan) for h in ids])
+        if slot > 0 and self.log is not None and np.isfinite(self.log.commands[slot - 1, uav, 0]):
+            speeds[int(np.flatnonzero(ids == uav)[0])] = self.log.commands[slot - 1, uav, 0]
+        return {"energy": energy, "prev_speeds": speeds}
 
     def new_log(self) -> SimLog:
         """An empty log of this run, for :meth:`run` to fill."""

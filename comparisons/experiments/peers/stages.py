@@ -40,6 +40,7 @@ from covert_nmpc.model import ControlGrid, PlanningInstance, plan_tracks, step_c
 from covert_nmpc.model.kinematics import derivative
 from covert_nmpc.model.specs.base import NlpHorizon, NlpStage
 from covert_nmpc.nmpc.constraints import flat_distances, horizon_rows, path_rows, positions_of, uav_node_distances
+from covert_nmpc.model.specs.objective import NlpSlot
 from covert_nmpc.nmpc.cost import stage_objective
 from covert_nmpc.nmpc.options import AbsMode, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import ParamLayout, ParamSymbols, instance_values
@@ -105,7 +106,12 @@ class StageFunctions:
             rates = [derivative(ca.vertsplit(xs[h]), ca.vertsplit(u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM]), g).tolist() for h in range(N)]
         ode = ca.Function("peer_ode", [x, u, P1.vector], [ca.vertcat(*[r for rate in rates for r in rate])])
         d_prev, d_next = uav_node_distances(positions_of(xs), P1, 0), uav_node_distances(positions_of(xn), P1, 1)
-        obj = stage_objective(positions_of(xs), positions_of(xn), d_prev, d_next, P1, 1, options)
+        us = [u[h * CONTROL_DIM : (h + 1) * CONTROL_DIM] for h in range(N)]
+        nodes = [[P1.get("q", j, l) for j in range(M)] for l in (0, 1)]
+        slot = NlpSlot(1, xs, xn, us, None, positions_of(xs), positions_of(xn), nodes[0], nodes[1], d_prev, d_next, tau, g)
+        obj = stage_objective(slot, P1, options)
+        if ca.depends_on(obj, u):
+            raise NotImplementedError("peers: an objective term that reads the commands (energy) is not cut into slots")
         objective = ca.Function("peer_objective", [x, x_next, P1.vector], [ca.cse(obj)])
         specs = shape.specs()
         d_at = uav_node_distances(positions_of(xs), P1, 1)

@@ -16,6 +16,7 @@ from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
 from covert_nmpc.model.specs.base import ConstraintSpec, Judged, Layer, Leaves, Scope, TrackView, pair_list
 from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
+from covert_nmpc.model.specs.energy_term import ENERGY
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
 from covert_nmpc.model.specs.no_fly import NO_FLY
@@ -39,6 +40,7 @@ __all__ = [
     "AVG_DISTANCE",
     "COLLISION",
     "DISGUISE",
+    "ENERGY",
     "FIRST_STEP_COLLISION",
     "FIRST_STEP_SNR",
     "FLIGHT_PATH",

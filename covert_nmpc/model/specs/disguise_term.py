@@ -50,9 +50,9 @@ class Disguise(ObjectiveTerm):
     def weights(self, instance):
         return instance.objective_weights
 
-    def part(self, before, after, l, instance):
-        p = instance.params
-        (gamma_prev, d_prev), (gamma, d) = before.geometry, after.geometry
+    def part(self, slot, instance):
+        p, l = instance.params, slot.l
+        (gamma_prev, d_prev), (gamma, d) = slot.before.geometry, slot.after.geometry
         fade = p.horizon_weights[l - 1] if isinstance(l, int) else np.asarray(p.horizon_weights)[l - 1]  # lambda^l, per slot
         return slot_share(slot_disguise(gamma_prev, d_prev, gamma, d, p.kappa), fade)
 
@@ -67,19 +67,19 @@ class Disguise(ObjectiveTerm):
             values["sign"] = np.ones((instance.n_uavs, instance.n_nodes, instance.L))  # set by the caller each round
         return values
 
-    def nlp_stage(self, prev_pos, next_pos, d_prev, d_next, P, l, surrogate):
+    def nlp_stage(self, slot, P, surrogate):
         """sum_h sum_j w_h lambda^l (kappa |dgamma| + |dd|), both |.| by their surrogates."""
         import casadi as ca
 
-        kappa = P.get("kappa")
+        kappa, l = P.get("kappa"), slot.l
         eps2 = float(surrogate.eps) ** 2
         total = 0
-        for h in range(len(prev_pos)):
+        for h in range(len(slot.positions_before)):
             w = P.get("weight", h, l - 1)
-            for j in range(P.layout.shape.n_nodes):
-                rel_prev = P.get("q", j, l - 1)[0:2] - prev_pos[h][0:2]
-                rel_next = P.get("q", j, l)[0:2] - next_pos[h][0:2]
-                dd = d_next[h][j] - d_prev[h][j]
+            for j in range(len(slot.nodes_before)):
+                rel_prev = slot.nodes_before[j][0:2] - slot.positions_before[h][0:2]
+                rel_next = slot.nodes_after[j][0:2] - slot.positions_after[h][0:2]
+                dd = slot.d_after[h][j] - slot.d_before[h][j]
                 angle = abs_bearing_change(rel_prev, rel_next, surrogate.softening, surrogate.eps_angle)
                 dist = ca.sqrt(dd * dd + eps2) if surrogate.smooth else P.get("sign", h, j, l - 1) * dd
                 total = total + w * (kappa * angle + dist)
@@ -97,11 +97,16 @@ def unweighted_share(uav_track: np.ndarray, node_track: np.ndarray, params: Mode
     The disguise term's unweighted share (:mod:`covert_nmpc.model.specs.disguise_term`),
     summed as every share is (:func:`covert_nmpc.model.specs.objective.raw_share`).
     """
-    return raw_share(DISGUISE, np.asarray(uav_track, dtype=float), _TermInputs(np.asarray(node_track, dtype=float), params))
+    track = np.asarray(uav_track, dtype=float)
+    commands = np.full(track.shape[:-2] + (track.shape[-2] - 1, 3), np.nan)  # the term reads no command
+    return raw_share(DISGUISE, track, commands, _TermInputs(np.asarray(node_track, dtype=float), params))
 
 
 class _TermInputs:
-    """What the disguise term reads of an instance: the node tracks and the parameters."""
+    """What the disguise term reads of an instance: the node tracks and the parameters
+    (no previous speeds)."""
+
+    prev_speeds = None
 
     def __init__(self, node_trajectories: np.ndarray, params: ModelParams) -> None:
         self.node_trajectories = node_trajectories

@@ -100,9 +100,9 @@ class FirstStepSnr(FirstStep):
         if stage.l != 1:
             return None
         i, _ = shape.key(self.name)
-        gain, a, log_C = P.get("gain"), P.get("a"), P.get("log_C")
+        gain, a, log_C = P.get("snr.gain"), P.get("snr.a"), P.get("snr.log_C")  # the SNR spec's link blocks
         d = stage.distances
-        return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + P.get("snr_shift", i, j), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
+        return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + P.get("snr.snr_shift", i, j), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
 
     def nlp_bounds(self, instance, l, size, backoff):
         return np.where(instance.transmitting[:, 1] > 0, backoff, -np.inf), np.full(size, np.inf)

@@ -12,6 +12,7 @@ from covert_nmpc.model.specs.avg_distance import AVG_DISTANCE
 from covert_nmpc.model.specs.base import ConstraintSpec, Scope
 from covert_nmpc.model.specs.collision import COLLISION
 from covert_nmpc.model.specs.disguise_term import DISGUISE
+from covert_nmpc.model.specs.energy_term import ENERGY
 from covert_nmpc.model.specs.first_step import FIRST_STEP_COLLISION, FIRST_STEP_SNR
 from covert_nmpc.model.specs.flight_path import FLIGHT_PATH
 from covert_nmpc.model.specs.no_fly import NO_FLY
@@ -34,7 +35,7 @@ CONSTRAINTS: tuple[ConstraintSpec, ...] = (
 )
 
 #: Every objective term, in the order their weighted shares are added.
-OBJECTIVE_TERMS: tuple[ObjectiveTerm, ...] = (DISGUISE,)
+OBJECTIVE_TERMS: tuple[ObjectiveTerm, ...] = (DISGUISE, ENERGY)
 
 
 def registered_terms() -> tuple[ObjectiveTerm, ...]:
@@ -87,9 +88,10 @@ class ConstraintRegistry:
 Constraint = ConstraintRegistry()
 
 
-def objective_shares(instance: PlanningInstance, tracks: np.ndarray, owner=None) -> np.ndarray:
-    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)`` (J is their sum over N, in
-    order h = 0..N-1), or for tracks ``(..., L+1, 5)`` of UAVs ``owner``."""
-    tracks = np.asarray(tracks, dtype=float)
+def objective_shares(instance: PlanningInstance, tracks: np.ndarray, controls: np.ndarray, owner=None) -> np.ndarray:
+    """Per-UAV shares of J for tracks ``(..., N, L+1, 5)`` flown with controls
+    ``(..., N, L, 3)`` (J is their sum over N, in order h = 0..N-1), or for tracks
+    ``(..., L+1, 5)`` and controls ``(..., L, 3)`` of UAVs ``owner``."""
+    tracks, controls = np.asarray(tracks, dtype=float), np.asarray(controls, dtype=float)
     terms = active_terms(instance)
-    return combine(instance, terms, [raw_share(term, tracks, instance) for term in terms], owner)
+    return combine(instance, terms, [raw_share(term, tracks, controls, instance, owner) for term in terms], owner)
