@@ -205,3 +205,16 @@ def test_energy_weight_and_credit_are_checked():
         EnergyParams(weight=-1e-3)
     with pytest.raises(InputError, match="terminal_credit"):
         EnergyParams(terminal_credit=1.5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["tree-exact", "nmpc"])
+def test_a_positive_weight_lowers_the_flown_energy_at_zero_truth_violations(backend):
+    """fixed-wing-case1, 20 slots, closed loop: weight 1e-3 / J against the paper's
+    objective (the numbers: comparisons/benchmarks/bench_energy_weight.py)."""
+    from comparisons.benchmarks.bench_energy_weight import fly
+
+    paper, saving = fly("fixed-wing-case1", backend, 0.0, 20), fly("fixed-wing-case1", backend, 1e-3, 20)
+    assert paper.truth_violations == 0 and saving.truth_violations == 0
+    flown = [sum(u.energy.joules for u in m.per_uav) for m in (paper, saving)]
+    assert flown[1] < 0.9 * flown[0]

@@ -36,7 +36,7 @@ def test_every_option_of_every_backend_has_a_meaning(backend):
 
 def test_every_key_of_the_scenario_tables_has_a_meaning():
     rows = scenario_rows()
-    assert {r.table for r in rows} == {"scenario", "model", "estimation", "estimation.kalman", "planner", "planner.fallback"}
+    assert {r.table for r in rows} == {"scenario", "model", "estimation", "estimation.kalman", "planner", "planner.fallback", "energy"}
     for r in rows:
         assert r.meaning, f"[{r.table}] {r.key} has no meaning"
     assert "options" not in {r.key for r in rows if r.table == "planner"}  # loader-filled fields are no keys

@@ -53,7 +53,9 @@ ZENG_ZHANG_MASS = 10.0
 
 @dataclass(frozen=True)
 class EnergyParams:
-    """``[energy]``: the airframe's power constants (the energy is measured on every flight).
+    """``[energy]``: the airframe's power constants (the energy is measured on every flight)
+    and the objective weight of the energy term (:mod:`covert_nmpc.model.specs.energy_term`;
+    weight 0, the default: the paper's objective).
 
     The defaults are Zeng and Zhang's fixed wing: its best level-flight speed
     ``(c2 / (3 c1))^(1/4)`` is 30 m/s, where it needs 100 W. ``c2`` holds the weight
