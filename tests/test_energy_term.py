@@ -218,3 +218,32 @@ def test_a_positive_weight_lowers_the_flown_energy_at_zero_truth_violations(back
     assert paper.truth_violations == 0 and saving.truth_violations == 0
     flown = [sum(u.energy.joules for u in m.per_uav) for m in (paper, saving)]
     assert flown[1] < 0.9 * flown[0]
+
+
+def test_tree_paper_scores_its_plan_with_the_energy_term():
+    from tree_search import solve_paper
+
+    inst = with_energy(random_instance(np.random.default_rng(6), 2, 2, paper_params(L=2)), weight=1e-3, prev=np.array([20.0, 25.0]))
+    result = solve_paper(inst)
+    assert result.status.ok
+    assert result.objective == score_plan(inst, result.controls).objective
+
+
+def test_in_closed_loop_the_planner_knows_its_own_previous_command_speed():
+    from dataclasses import replace
+
+    from covert_nmpc.config.scenario import load_scenario
+    from covert_nmpc.sim.simulator import Simulation
+
+    s = load_scenario("fixed-wing-case1").with_backend("tree-paper")
+    s = replace(s, run=replace(s.run, slots=2), energy=replace(s.energy, weight=1e-3))
+    records = []
+    sim = Simulation(s)
+    log = sim.run(on_slot=records.append)
+    first, second = records
+    assert all(inst.prev_speeds is not None and np.all(np.isnan(inst.prev_speeds)) for inst in first.instances)
+    for inst, i in zip(second.instances, second.planners):
+        assert inst.energy == s.energy
+        assert inst.prev_speeds[inst.planner] == log.commands[0, i, 0]
+        others = [h for h in range(inst.n_uavs) if h != inst.planner]
+        np.testing.assert_array_equal(inst.prev_speeds[others], log.plans[0, i, [inst.meta["uav_ids"][h] for h in others], 0, 0])

@@ -178,7 +178,9 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     applied to its parent's state (as :func:`~covert_nmpc.model.kinematics.advance` with
     the grid's :attr:`~covert_nmpc.model.ControlGrid.rates`, the same bits), and so are its
     bearing and distance to every node and, for each objective term, the sum of its slot
-    parts along the path: :func:`~covert_nmpc.model.specs.objective.extend` of its
+    parts along the path (each from the slot's record,
+    :class:`~covert_nmpc.model.specs.objective.SlotInput`: the parent's and the vertex's
+    states, the vertex's grid command and its parent's command speed): :func:`~covert_nmpc.model.specs.objective.extend` of its
     parent's sum, the function the shared scorer sums every share with, so a leaf's
     share is bit for bit the model's. All UAVs' vertices of one depth go through one
     vectorised call.
@@ -192,9 +194,10 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     codes = np.zeros(n, dtype=np.int64)
     states = instance.uav_states
     before = Instant(states, nodes[:, 0])  # the vertices of depth l - 1
-    speed = np.broadcast_to(first_prev_speed(instance, owner), owner.shape)  # each vertex's last command speed (NaN: unknown)
-    commands = grid.commands
     terms = active_terms(instance)
+    commands = grid.commands
+    reads = any(term.reads_commands for term in terms)  # else NaN views: no memory per vertex
+    speed = np.broadcast_to(first_prev_speed(instance, owner), owner.shape)  # each vertex's last command speed (NaN: unknown)
     acc: list[np.ndarray | None] = [None] * len(terms)
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
@@ -210,8 +213,11 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
         owner = child_owner[keep]
         states = children[keep]
         after = Instant(states, nodes[:, l])
-        held = commands[keep % K]  # each vertex's grid command, held over slot l
-        slot = SlotInput(before.take(parent), after, held, speed[parent], l)
+        if reads:
+            held, prev = commands[keep % K], speed[parent]  # each vertex's grid command, held over slot l
+        else:
+            held, prev = np.broadcast_to(np.nan, (keep.size, 3)), np.broadcast_to(np.nan, keep.shape)
+        slot = SlotInput(before.take(parent), after, held, prev, l)
         acc = [extend(term, None if a is None else a[parent], slot, instance) for term, a in zip(terms, acc)]
         before, speed = after, held[:, 0]
         parents.append(parent)

@@ -41,6 +41,7 @@ from covert_nmpc.model.specs.objective import ObjectiveTerm
 
 class Energy(ObjectiveTerm):
     name = "energy"
+    reads_commands = True
 
     def active(self, instance):
         return instance.energy is not None and instance.energy.in_objective

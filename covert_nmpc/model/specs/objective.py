@@ -160,6 +160,9 @@ class ObjectiveTerm(RegisteredSingleton):
     """One term of the objective: a per-UAV share sum_l part(l), weighted per UAV."""
 
     kind = "objective term"
+    #: its parts read ``SlotInput.controls`` / ``prev_speed`` (the tree search fills them
+    #: only for such terms: NaN otherwise)
+    reads_commands: bool = False
 
     def active(self, instance: PlanningInstance) -> bool:
         return True
