@@ -10,10 +10,13 @@ blocks are namespaced per spec and refuse a duplicate.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
 
+from covert_nmpc.config.scenario import load_scenario
 from covert_nmpc.errors import InputError
 from covert_nmpc.model import ControlGrid, PlanningInstance, score_plan
 from covert_nmpc.model.energy import NLP_POWER_BAND_W, EnergyParams, power, slot_energy, speed_step_energy
@@ -25,8 +28,10 @@ from covert_nmpc.nmpc.nlp import build_problem
 from covert_nmpc.nmpc.options import NmpcNlp, NmpcOptions, ProblemShape
 from covert_nmpc.nmpc.parameters import DuplicateBlock, ParamLayout, instance_values
 from covert_nmpc.nmpc.warm_start import initial_vector
+from covert_nmpc.sim.metrics import compute_metrics
+from covert_nmpc.sim.simulator import Simulation
 from tests.support.factories import paper_params, random_instance
-from tree_search import solve_brute, solve_exact
+from tree_search import solve_brute, solve_exact, solve_paper
 
 WEIGHT = 2e-4  # 1/J: a few kJ per slot weigh about as much as the disguise
 
@@ -212,17 +217,15 @@ def test_energy_weight_and_credit_are_checked():
 def test_a_positive_weight_lowers_the_flown_energy_at_zero_truth_violations(backend):
     """fixed-wing-case1, 20 slots, closed loop: weight 1e-3 / J against the paper's
     objective (the numbers: comparisons/benchmarks/bench_energy_weight.py)."""
-    from comparisons.benchmarks.bench_energy_weight import fly
-
-    paper, saving = fly("fixed-wing-case1", backend, 0.0, 20), fly("fixed-wing-case1", backend, 1e-3, 20)
+    base = load_scenario("fixed-wing-case1").with_backend(backend)
+    base = replace(base, run=replace(base.run, slots=20))
+    paper, saving = (compute_metrics(Simulation(replace(base, energy=replace(base.energy, weight=w))).run()) for w in (0.0, 1e-3))
     assert paper.truth_violations == 0 and saving.truth_violations == 0
     flown = [sum(u.energy.joules for u in m.per_uav) for m in (paper, saving)]
     assert flown[1] < 0.9 * flown[0]
 
 
 def test_tree_paper_scores_its_plan_with_the_energy_term():
-    from tree_search import solve_paper
-
     inst = with_energy(random_instance(np.random.default_rng(6), 2, 2, paper_params(L=2)), weight=1e-3, prev=np.array([20.0, 25.0]))
     result = solve_paper(inst)
     assert result.status.ok
@@ -230,11 +233,6 @@ def test_tree_paper_scores_its_plan_with_the_energy_term():
 
 
 def test_in_closed_loop_the_planner_knows_its_own_previous_command_speed():
-    from dataclasses import replace
-
-    from covert_nmpc.config.scenario import load_scenario
-    from covert_nmpc.sim.simulator import Simulation
-
     s = load_scenario("fixed-wing-case1").with_backend("tree-paper")
     s = replace(s, run=replace(s.run, slots=2), energy=replace(s.energy, weight=1e-3))
     records = []
