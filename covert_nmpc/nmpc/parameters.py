@@ -8,8 +8,9 @@ blocks, in order:
     q        (M, L+1, 3)   predicted node positions at l = 0..L
 
 then the blocks of every constraint spec of the shape, in registry order (each spec's
-module lists them: :meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_blocks`), for
-the paper's constraints
+module lists them: :meth:`~covert_nmpc.model.specs.ConstraintSpec.nlp_blocks`), each
+named ``<spec>.<block>`` (``snr.gain``, ``collision.coll_r2``, ...; a name declared twice
+is refused when the layout is built, :class:`DuplicateBlock`), for the paper's constraints
 
     snr_shift(N, M)        D_h + E_j, added to d_hj in the robust SNR (18)
     gain     ()            link gain P P0 / sigma0^2 of f(d) = gain / d^a, (4)-(5)
@@ -28,7 +29,9 @@ commands in index order)
     fs_inv   (N-1,)        1 / max(fs_r2, 1 m^2), its scale
     fs_worst (M,)          W_j, the others' smallest SNR contribution to node j at l = 1
 
-then the blocks of every objective term, in registry order (the disguise term's)
+then the blocks of every objective term of the shape, in registry order, named
+``<term>.<block>`` (the disguise term's; the energy term's when it is on:
+:mod:`covert_nmpc.model.specs.energy_term`)
 
     weight   (N, L)        w_h lambda^l of the objective (13)
     kappa    ()            angle weight of (10)
