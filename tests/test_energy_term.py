@@ -31,6 +31,7 @@ from covert_nmpc.nmpc.warm_start import initial_vector
 from covert_nmpc.sim.metrics import compute_metrics
 from covert_nmpc.sim.simulator import Simulation
 from tests.support.factories import paper_params, random_instance
+from tests.test_pinned_flights import without_time_budget
 from tree_search import solve_brute, solve_exact, solve_paper
 
 WEIGHT = 2e-4  # 1/J: a few kJ per slot weigh about as much as the disguise
@@ -217,7 +218,7 @@ def test_energy_weight_and_credit_are_checked():
 def test_a_positive_weight_lowers_the_flown_energy_at_zero_truth_violations(backend):
     """fixed-wing-case1, 20 slots, closed loop: weight 1e-3 / J against the paper's
     objective (the numbers: comparisons/benchmarks/bench_energy_weight.py)."""
-    base = load_scenario("fixed-wing-case1").with_backend(backend)
+    base = without_time_budget(load_scenario("fixed-wing-case1").with_backend(backend))  # independent of the load
     base = replace(base, run=replace(base.run, slots=20))
     paper, saving = (compute_metrics(Simulation(replace(base, energy=replace(base.energy, weight=w))).run()) for w in (0.0, 1e-3))
     assert paper.truth_violations == 0 and saving.truth_violations == 0

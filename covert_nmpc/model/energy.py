@@ -68,7 +68,7 @@ class EnergyParams:
     mass: float = option(ZENG_ZHANG_MASS, "mass m of the climb power m g v sin(theta) and of the speed steps m (v^2 - v_prev^2) / 2", "kg")
     weight: float = option(0.0, "objective weight of the energy term: J loses weight x E_h per UAV (0: the paper's objective, no energy term)", "1/J")
     terminal_credit: float = option(
-        1.0, "share of the mechanical energy m g z + m v^2 / 2 gained over the horizon that the energy term credits back (0: none)", ""
+        0.5, "share of the mechanical energy m g z + m v^2 / 2 gained over the horizon that the energy term credits back (0: none)", ""
     )
 
     def __post_init__(self) -> None:

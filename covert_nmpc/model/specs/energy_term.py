@@ -15,10 +15,10 @@ speed v_prev, the altitudes at both ends):
   (:func:`~covert_nmpc.model.energy.speed_step_energy`), 0 at slot 1 when the instance
   does not know the UAV's previous speed (then v_prev = v in G too);
 * ``G`` is the mechanical energy the slot stores; summed over the slots it is
-  M(L) - M(0) with M = m g z + m v^2 / 2, so ``c G`` (c = ``terminal_credit``, default 1)
-  is the terminal value of the energy stored in altitude and speed: a plan that ends low
-  and slow does not look cheap. With c = 1 the part is minus the energy dissipated:
-  drag, and what the clip and the braking throw away.
+  M(L) - M(0) with M = m g z + m v^2 / 2, so ``c G`` (c = ``terminal_credit``, default
+  0.5, docs/model.md section 15) is the terminal value of the energy stored in altitude
+  and speed: a plan that ends low and slow does not look cheap. With c = 1 the part is
+  minus the energy dissipated: drag, and what the clip and the braking throw away.
 
 The NLP's stage cost is the same with ``E_slot`` by
 :func:`~covert_nmpc.model.energy.slot_energy_casadi` (the closed form plus a smooth
