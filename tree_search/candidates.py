@@ -30,7 +30,7 @@ import numpy as np
 from covert_nmpc.model import FEASIBILITY_TOL, ControlGrid, PlanningInstance
 from covert_nmpc.model.kinematics import advance
 from covert_nmpc.model.specs import Leaves, active_constraints, active_terms, sum_constraints
-from covert_nmpc.model.specs.objective import Instant, combine, extend
+from covert_nmpc.model.specs.objective import Instant, SlotInput, combine, extend, first_prev_speed
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,9 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     applied to its parent's state (as :func:`~covert_nmpc.model.kinematics.advance` with
     the grid's :attr:`~covert_nmpc.model.ControlGrid.rates`, the same bits), and so are its
     bearing and distance to every node and, for each objective term, the sum of its slot
-    parts along the path: :func:`~covert_nmpc.model.specs.objective.extend` of its
+    parts along the path (each from the slot's record,
+    :class:`~covert_nmpc.model.specs.objective.SlotInput`: the parent's and the vertex's
+    states, the vertex's grid command and its parent's command speed): :func:`~covert_nmpc.model.specs.objective.extend` of its
     parent's sum, the function the shared scorer sums every share with, so a leaf's
     share is bit for bit the model's. All UAVs' vertices of one depth go through one
     vectorised call.
@@ -193,6 +195,9 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
     states = instance.uav_states
     before = Instant(states, nodes[:, 0])  # the vertices of depth l - 1
     terms = active_terms(instance)
+    commands = grid.commands
+    reads = any(term.reads_commands for term in terms)  # else NaN views: no memory per vertex
+    speed = np.broadcast_to(first_prev_speed(instance, owner), owner.shape)  # each vertex's last command speed (NaN: unknown)
     acc: list[np.ndarray | None] = [None] * len(terms)
     levels, parents, dists = [], [], []  # per depth: positions, parent rows, distances
     outside = np.zeros(n, dtype=np.int64)
@@ -208,9 +213,13 @@ def grow_forest(instance: PlanningInstance, grid: ControlGrid, tol: float = FEAS
         owner = child_owner[keep]
         states = children[keep]
         after = Instant(states, nodes[:, l])
-        parents_at = before.take(parent)
-        acc = [extend(term, None if a is None else a[parent], parents_at, after, l, instance) for term, a in zip(terms, acc)]
-        before = after
+        if reads:
+            held, prev = commands[keep % K], speed[parent]  # each vertex's grid command, held over slot l
+        else:
+            held, prev = np.broadcast_to(np.nan, (keep.size, 3)), np.broadcast_to(np.nan, keep.shape)
+        slot = SlotInput(before.take(parent), after, held, prev, l)
+        acc = [extend(term, None if a is None else a[parent], slot, instance) for term, a in zip(terms, acc)]
+        before, speed = after, held[:, 0]
         parents.append(parent)
         levels.append(states[:, :3])
         dists.append(after.geometry[1])

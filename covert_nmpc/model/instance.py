@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from covert_nmpc.config.tables import load_table
 from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.model.energy import EnergyParams
 from covert_nmpc.model.history import HISTORY_KEYS, AvgConstraint, AvgHistory
 from covert_nmpc.model.formulation import FirstStepMode, Formulation, TerminalSet
 from covert_nmpc.model.params import INSTANCE_OPTIONAL, ModelParams
@@ -70,6 +72,12 @@ class PlanningInstance:
         node (:mod:`covert_nmpc.model.specs.sensing`); None: not kept (the paper).
     node_prediction_growth: m per slot ahead added to every node margin: the margin of
         node j at instant l is E_j + g l (:meth:`node_margins_ahead`); 0: E_j throughout.
+    prev_speeds: ``(N,)`` speed of each UAV's previous command (the planner's own exactly,
+        the others' as it estimates them), NaN where unknown; None: none known. It is the
+        v_prev of slot 1's speed step in the energy (docs/model.md section 15).
+    energy: the airframe's power constants and the objective weight of the energy term
+        (:mod:`covert_nmpc.model.specs.energy_term`); None or weight 0: the paper's
+        objective, no energy term.
     """
 
     params: ModelParams
@@ -91,6 +99,8 @@ class PlanningInstance:
     keep_in: tuple[KeepInArea, ...] = ()
     keep_in_sensing_range: float | None = None
     node_prediction_growth: float = 0.0
+    prev_speeds: np.ndarray | None = None
+    energy: EnergyParams | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "no_fly", zones_from_list(self.no_fly))
@@ -104,6 +114,10 @@ class PlanningInstance:
             object.__setattr__(self, "schedule", _frozen(self.schedule))
         if self.weights is not None:
             object.__setattr__(self, "weights", _frozen(self.weights))
+        if self.prev_speeds is not None:
+            object.__setattr__(self, "prev_speeds", _frozen(self.prev_speeds))
+        if self.energy is not None and not isinstance(self.energy, EnergyParams):
+            raise InputError("energy", f"must be the [energy] constants, got {type(self.energy).__name__}")
         self._validate()
 
     # -- shape ----------------------------------------------------------------
@@ -230,6 +244,10 @@ class PlanningInstance:
             if isinstance(R, bool) or not isinstance(R, (int, float, np.integer, np.floating)) or not (math.isfinite(R) and 0 < R <= MAX_DISTANCE):
                 raise InputError("keep_in_sensing_range", f"must be a slant range in (0, {MAX_DISTANCE:g}] m or null, got {R!r}")
             object.__setattr__(self, "keep_in_sensing_range", float(R))
+        if self.prev_speeds is not None:
+            v = self.prev_speeds
+            if v.shape != (n,) or np.any(np.isinf(v)) or np.any(v[~np.isnan(v)] <= 0):
+                raise InputError("uavs[].prev_speed", f"need {n} speeds > 0 (NaN: unknown), got {v.tolist()}")
         if self.history is not None:
             if self.avg_constraint is not AvgConstraint.ROLLING:
                 raise InputError("history", "the flown instants are kept by rolling windows only: give avg_constraint = \"rolling\" or no history")
@@ -246,6 +264,8 @@ class PlanningInstance:
             }
             if self.weights is not None:
                 entry["weight"] = float(self.weights[h])
+            if self.prev_speeds is not None and np.isfinite(self.prev_speeds[h]):
+                entry["prev_speed"] = float(self.prev_speeds[h])
             uavs.append(entry)
         nodes = []
         for j in range(self.n_nodes):
@@ -279,6 +299,8 @@ class PlanningInstance:
             out["keep_in_sensing_range"] = self.keep_in_sensing_range
         if self.node_prediction_growth:
             out["node_prediction_growth"] = float(self.node_prediction_growth)
+        if self.energy is not None:
+            out["energy"] = self.energy.to_dict()
         if self.meta:
             out["meta"] = self.meta
         return out
@@ -289,7 +311,7 @@ class PlanningInstance:
             raise InputError("", f"an instance must be a JSON object, got {type(data).__name__}")
         allowed = {
             "format", "params", "planner", "uavs", "nodes", "meta", "first_step_safe", "no_fly", "avg_constraint", "history", "formulation", "terminal",
-            "keep_in", "keep_in_sensing_range", "node_prediction_growth",
+            "keep_in", "keep_in_sensing_range", "node_prediction_growth", "energy",
         }
         for key in data:
             if key not in allowed:
@@ -300,12 +322,12 @@ class PlanningInstance:
         if data["format"] not in READ_FORMATS:
             raise InputError("format", f"must be {' or '.join(map(repr, READ_FORMATS))}, got {data['format']!r}")
         if data["format"] != FORMAT:
-            for key in ("avg_constraint", "history", "formulation", "terminal", "keep_in", "keep_in_sensing_range", "node_prediction_growth"):
+            for key in ("avg_constraint", "history", "formulation", "terminal", "keep_in", "keep_in_sensing_range", "node_prediction_growth", "energy"):
                 if key in data:
                     raise InputError(key, f"not part of {data['format']!r} (it came with {FORMAT!r})")
         # An instance is one UAV's whole knowledge of one step: every field of the format
         # is required (docs/instances.md, "Required fields"); only additions are optional.
-        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight"}, {"state", "S", "margin"})
+        uavs = _list_of_objects(data["uavs"], "uavs", {"state", "S", "margin", "weight", "prev_speed"}, {"state", "S", "margin"})
         nodes = _list_of_objects(data["nodes"], "nodes", {"trajectory", "margin", "schedule"}, {"trajectory", "margin"})
         params = ModelParams.from_dict(data["params"], complete=True)
         states = [_numbers(u["state"], f"uavs[{h}].state", (5,)) for h, u in enumerate(uavs)]
@@ -316,6 +338,14 @@ class PlanningInstance:
             if not all("weight" in u for u in uavs):
                 raise InputError("uavs[].weight", "give a weight for every UAV or for none")
             weights = [_number(u["weight"], f"uavs[{h}].weight") for h, u in enumerate(uavs)]
+        prev_speeds = None
+        if any("prev_speed" in u for u in uavs):  # optional per UAV: a UAV without one is unknown
+            prev_speeds = [_number(u["prev_speed"], f"uavs[{h}].prev_speed") if "prev_speed" in u else math.nan for h, u in enumerate(uavs)]
+        energy = None
+        if "energy" in data:
+            if not isinstance(data["energy"], dict):
+                raise InputError("energy", f"must be an object, got {type(data['energy']).__name__}")
+            energy = load_table(EnergyParams, data["energy"], "energy")
         traj = [_numbers(nd["trajectory"], f"nodes[{j}].trajectory", (params.L + 1, 3)) for j, nd in enumerate(nodes)]
         nmargin = [_number(nd["margin"], f"nodes[{j}].margin") for j, nd in enumerate(nodes)]
         schedule = None
@@ -360,6 +390,8 @@ class PlanningInstance:
             keep_in=areas_from_list(data.get("keep_in", [])),
             keep_in_sensing_range=data.get("keep_in_sensing_range"),
             node_prediction_growth=_number(data.get("node_prediction_growth", 0.0), "node_prediction_growth"),
+            prev_speeds=None if prev_speeds is None else np.array(prev_speeds),
+            energy=energy,
         )
 
     def save(self, path: str | Path) -> None:

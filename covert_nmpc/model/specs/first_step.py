@@ -108,7 +108,7 @@ class FirstStepSnr(FirstStep):
         if stage.l != 1:
             return None
         i, _ = shape.key(self.name)
-        gain, a, log_C = P.get("gain"), P.get("a"), P.get("log_C")
+        gain, a, log_C = P.get("snr.gain"), P.get("snr.a"), P.get("snr.log_C")  # the SNR spec's link blocks
         d = stage.distances
         return ca.vertcat(*[ca.log(snr_casadi(d[i][j] + snr_shift(P, shape, i, j, 1), gain, a) + P.get("fs_worst", j)) - log_C for j in range(shape.n_nodes)])
 

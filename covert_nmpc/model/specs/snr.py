@@ -107,8 +107,8 @@ class Snr(SumConstraint):
 def snr_shift(P, shape, h: int, j: int, l: int):
     """The NLP parameter D_h + E_j(l) of stage l (the SNR's block ``snr_shift``)."""
     if shape.key(SNR.name) is None:
-        return P.get("snr_shift", h, j)
-    return P.get("snr_shift", h, j, l - 1)
+        return P.get("snr.snr_shift", h, j)  # named in full: first-step safety reads it too
+    return P.get("snr.snr_shift", h, j, l - 1)
 
 
 SNR = Snr()
