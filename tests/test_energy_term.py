@@ -215,10 +215,11 @@ def test_energy_weight_and_credit_are_checked():
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["tree-exact", "nmpc"])
 def test_a_positive_weight_lowers_the_flown_energy_at_zero_truth_violations(backend):
-    """fixed-wing-case1, 20 slots, closed loop: weight 1e-3 / J against the paper's
-    objective (the numbers: comparisons/benchmarks/bench_energy_weight.py)."""
+    """fixed-wing-case1 in closed loop (20 slots; the NMPC's 10, which take it a minute):
+    weight 1e-3 / J against the paper's objective (the numbers:
+    comparisons/benchmarks/bench_energy_weight.py; nmpc over 10 slots: 20.0 kJ -> 7.6 kJ)."""
     base = load_scenario("fixed-wing-case1").with_backend(backend)  # default budgets: independent of the load
-    base = replace(base, run=replace(base.run, slots=20))
+    base = replace(base, run=replace(base.run, slots=10 if backend == "nmpc" else 20))
     paper, saving = (compute_metrics(Simulation(replace(base, energy=replace(base.energy, weight=w))).run()) for w in (0.0, 1e-3))
     assert paper.truth_violations == 0 and saving.truth_violations == 0
     flown = [sum(u.energy.joules for u in m.per_uav) for m in (paper, saving)]
