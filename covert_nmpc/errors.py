@@ -62,3 +62,9 @@ def enum_value(value: object, enum_type: type[E], field: str) -> E:
 
 class InfeasibleScenarioError(InputError):
     """The closed-form feasibility check (docs/model.md section 9) refused a scenario."""
+
+
+def require_integer(value: object, field: str, least: int) -> None:
+    """Refuse ``value`` unless it is an integer (not a bool) of at least ``least``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise InputError(field, f"must be an integer >= {least}, got {value!r}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.errors import InputError, enum_value, require_integer
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
 from covert_nmpc.planners.horizon import PlannerOptions
 from tree_search.paper import CollisionTie
@@ -78,7 +78,5 @@ class TreeBruteOptions(PlannerOptions):
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in ("max_combinations", "chunk_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(name, f"must be an integer >= 1, got {value!r}")
+            require_integer(getattr(self, name), name, 1)
         check_memory_limit(self.memory_limit_gib)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Hashable
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.errors import InputError, enum_value, require_integer
 from covert_nmpc.model import PlanningInstance
 from covert_nmpc.model.specs import active_constraints, active_terms, registered_constraints, registered_terms
 from covert_nmpc.planners.budget import DEFAULT_MEMORY_LIMIT_GIB, check_memory_limit
@@ -279,9 +279,7 @@ def _positive(options: object, name: str) -> None:
 
 
 def _integer(options: object, name: str, least: int) -> None:
-    value = getattr(options, name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise InputError(name, f"must be an integer >= {least}, got {value!r}")
+    require_integer(getattr(options, name), name, least)
 
 
 def _flags(options: object, *names: str) -> None:

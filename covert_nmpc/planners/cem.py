@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from covert_nmpc.config.docfield import option
-from covert_nmpc.errors import InputError, enum_value
+from covert_nmpc.errors import InputError, enum_value, require_integer
 from covert_nmpc.model import ControlGrid, PlanningInstance, ViolationWeights
 from covert_nmpc.model.constraints import LEXICOGRAPHIC_TOL, lexicographic_best
 from covert_nmpc.model.plan import score_batch
@@ -55,11 +55,6 @@ from covert_nmpc.planners.budget import ProblemSize, plan_score_bytes, score_chu
 SEARCH_STREAM = 19
 #: Key of the given starts in the draw order: after every draw of any iteration.
 START_KEY = 1 << 40
-
-
-def _check_int(value: object, name: str, least: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise InputError(name, f"must be an integer >= {least}, got {value!r}")
 
 
 def _check_fraction(value: object, name: str, low: float, high: float, low_open: bool) -> None:
@@ -98,9 +93,9 @@ class CemOptions:
     with_starts: bool = option(True, "the given starts (shifted previous plan, seed) join the first population (a start is then never lost); false: only the draws count")
 
     def __post_init__(self) -> None:
-        _check_int(self.samples, "samples", 1)
-        _check_int(self.iterations, "iterations", 1)
-        _check_int(self.elites, "elites", 1)
+        require_integer(self.samples, "samples", 1)
+        require_integer(self.iterations, "iterations", 1)
+        require_integer(self.elites, "elites", 1)
         if self.elites > self.samples:
             raise InputError("elites", f"must be at most samples = {self.samples}, got {self.elites}")
         _check_fraction(self.smoothing, "smoothing", 0.0, 1.0, True)
